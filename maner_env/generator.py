@@ -49,6 +49,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -89,7 +90,7 @@ class _Retry(Exception):
 # ---------------------------------------------------------------------------------- shapes
 def _ccw(poly: np.ndarray) -> np.ndarray:
     x, y = poly[:, 0], poly[:, 1]
-    area2 = float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    area2 = float(x[:-1] @ y[1:] - x[1:] @ y[:-1] + x[-1] * y[0] - x[0] * y[-1])
     return poly if area2 > 0 else poly[::-1].copy()
 
 
@@ -250,6 +251,13 @@ class _Sampler:
             raise _Retry("no free cell for a robot")
         self.main = labels == int(np.argmax(counts))
         cs = grid.cell_size
+        # Exact distance from every cell centre to the nearest centre of a robot-component cell
+        # (OpenCV's precise Euclidean transform); points whose cell is clearly within / beyond
+        # reach skip the exact window test below.
+        self.to_main = cv2.distanceTransform(
+            (~self.main).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE
+        ).astype(np.float64) * cs
+        self.slack = cs * math.sqrt(0.5)
         k = int(math.ceil(robot.reach / cs)) + 1
         dr, dc = np.mgrid[-k : k + 1, -k : k + 1]
         self.win = np.stack([dr.ravel(), dc.ravel()], axis=1)
@@ -267,6 +275,16 @@ class _Sampler:
         cs = self.grid.cell_size
         h, w = self.grid.shape
         cell = np.floor(pts[:, ::-1] / cs).astype(np.int64)
+        d = self.to_main[np.clip(cell[:, 0], 0, h - 1), np.clip(cell[:, 1], 0, w - 1)]
+        out = d + self.slack <= self.robot.reach
+        unsure = ~out & (d - self.slack <= self.robot.reach)
+        if unsure.any():
+            out[unsure] = self._reachable_exact(pts[unsure], cell[unsure])
+        return out
+
+    def _reachable_exact(self, pts: np.ndarray, cell: np.ndarray) -> np.ndarray:
+        cs = self.grid.cell_size
+        h, w = self.grid.shape
         rc = cell[:, None, :] + self.win[None]
         inb = (rc[..., 0] >= 0) & (rc[..., 0] < h) & (rc[..., 1] >= 0) & (rc[..., 1] < w)
         rr = np.clip(rc[..., 0], 0, h - 1)
@@ -335,14 +353,14 @@ def _sample_points(
     avoid: np.ndarray,
     avoid_sep: float,
     what: str,
-    batches: int = 4,
+    batches: int = 8,
 ) -> np.ndarray:
     """Rejection-sample ``n`` points in ``[0, hi]^2`` that pass ``valid``, are pairwise
     ``>= sep`` apart and ``>= avoid_sep`` from every point of ``avoid``."""
     got = np.zeros((0, 2))
     for _ in range(batches):
         need = n - len(got)
-        cand = rng.uniform(0.0, hi, size=(max(12 * need, 48), 2))
+        cand = rng.uniform(0.0, hi, size=(4 * need + 32, 2))
         cand = cand[valid(cand)]
         cand = cand[_far_from(cand, avoid, avoid_sep) & _far_from(cand, got, sep)]
         got = np.vstack([got, _greedy_pick(cand, need, sep)])
@@ -474,6 +492,7 @@ def _attempt(config: EnvConfig, spec: EpisodeSpec, rng: np.random.Generator) -> 
         floor_gray=floor_gray,
         task=task,
         robot=robot,
+        _grid=grid,
     )
 
 

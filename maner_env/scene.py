@@ -8,10 +8,14 @@ perception's :class:`~maner_agents.perception.SceneEstimate` against it field by
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from maner_env.robot import DEFAULT_ROBOT, RobotSpec
+
+if TYPE_CHECKING:
+    from maner_env.planning import GridMap
 
 
 @dataclass(frozen=True)
@@ -47,7 +51,8 @@ class Scene:
     object_positions : np.ndarray
         ``(N, 2)`` float64 current object centres in metres.
     object_colors : np.ndarray
-        ``(N,)`` int64 colour class of each object (index into :data:`maner_env.palette.COLOR_NAMES`).
+        ``(N,)`` int64 colour class of each object (index into
+        :data:`maner_env.palette.COLOR_NAMES`).
     object_rgb : np.ndarray
         ``(N, 3)`` uint8 rendered colour of each object (class colour plus Gaussian noise).
     target_positions : np.ndarray
@@ -60,12 +65,20 @@ class Scene:
     occupancy : np.ndarray
         ``(H, W)`` bool rasterised static obstacles (True = blocked; the arena border is not
         included), cell ``(r, c)`` centred at ``((c + 0.5) * cell_size, (r + 0.5) * cell_size)``.
+        A cell is blocked iff an obstacle polygon covers its centre. The generator uses
+        ``H = W = floor(arena_size / cell_size)`` so the grid never extends past the arena.
     cell_size : float
         Side of one occupancy cell in metres.
     floor_gray : int
         Floor grey level in ``[128, 255]``.
     task : str
         ``"shuffle"``, ``"sort"`` or ``"random"`` (a ``"mixed"`` config draws one of these).
+
+    Notes
+    -----
+    :meth:`static_grid` returns the planner's :class:`~maner_env.planning.GridMap` of
+    ``occupancy``, built once and shared by copies (the generator already built it, so its
+    inflation and components come cached).
     """
 
     arena_size: float
@@ -81,6 +94,7 @@ class Scene:
     floor_gray: int
     task: str
     robot: RobotSpec = field(default_factory=lambda: DEFAULT_ROBOT)
+    _grid: Any = field(default=None, repr=False, compare=False)
 
     @property
     def n_robots(self) -> int:
@@ -91,6 +105,17 @@ class Scene:
     def n_objects(self) -> int:
         """Number of objects ``N``."""
         return int(self.object_positions.shape[0])
+
+    def static_grid(self) -> GridMap:
+        """The :class:`~maner_env.planning.GridMap` of the static ``occupancy`` (cached).
+
+        Shared by :meth:`copy`; treat it as read-only, like ``occupancy``.
+        """
+        if self._grid is None:
+            from maner_env.planning import GridMap
+
+            self._grid = GridMap(np.asarray(self.occupancy, dtype=bool), float(self.cell_size))
+        return self._grid
 
     def copy(self) -> Scene:
         """Deep copy of the mutable arrays (obstacles and occupancy are shared, read-only)."""
@@ -108,4 +133,5 @@ class Scene:
             floor_gray=self.floor_gray,
             task=self.task,
             robot=self.robot,
+            _grid=self._grid,
         )
