@@ -16,6 +16,10 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+#: Slack (metres) added to the tolerance so that a distance of exactly ``tolerance`` counts
+#: despite floating-point rounding of the coordinates.
+TOLERANCE_SLACK: float = 1e-9
+
 
 @dataclass(frozen=True)
 class MatchResult:
@@ -86,7 +90,8 @@ def match_targets(
     target_colors : array_like, optional
         ``(K,)`` integer colour class per target.
     tolerance : float
-        Largest object-target distance (metres, inclusive) that counts as placed; must be >= 0.
+        Largest object-target distance (metres, inclusive up to :data:`TOLERANCE_SLACK`) that
+        counts as placed; must be >= 0.
 
     Returns
     -------
@@ -124,7 +129,7 @@ def match_targets(
         oi = np.flatnonzero(obj_c == color)
         ti = np.flatnonzero(tgt_c == color)
         d = np.linalg.norm(obj_p[oi, None, :] - tgt_p[None, ti, :], axis=-1)
-        ok = d <= tol
+        ok = d <= tol + TOLERANCE_SLACK
         if not ok.any():
             continue
         # Any pair outside tolerance costs more than all in-tolerance pairs together, so the
