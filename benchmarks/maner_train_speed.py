@@ -1,0 +1,117 @@
+"""Throughput of MANER's heatmap networks on this machine (forward+backward and inference).
+
+Prints samples/s for a few candidate ``cpu`` preset configurations and for the paper config, so
+the ``cpu`` preset choice (``maner_agents.maner.config``) is documented by measurement. Each
+figure is the median over ``--repeats`` timed runs of ``--iters`` steps after one warm-up step.
+Also prints the estimated time to train all three networks (pick, feas, qual) for the preset's
+epochs on ``--samples`` samples (80 % used for training).
+
+Usage::
+
+    python benchmarks/maner_train_speed.py [--threads 2] [--repeats 3] [--iters 3] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+
+from maner_agents.maner.config import NetConfig, in_channels, preset
+from maner_agents.maner.networks import build_network, count_parameters
+
+
+def _cand(size: int, p: int, d: int, depth: int, widths: tuple[int, ...]) -> NetConfig:
+    return NetConfig(
+        image_size=size, patch_size=p, d_model=d, depth=depth, heads=4, mlp_ratio=2.0,
+        conv_widths=widths,
+    )
+
+
+CANDIDATES: dict[str, NetConfig] = {
+    "96/p4 d64 L2 w(16,32)": _cand(96, 4, 64, 2, (16, 32)),
+    "96/p4 d96 L3 w(32,64) [cpu]": preset("cpu").net,
+    "96/p4 d128 L4 w(32,64)": _cand(96, 4, 128, 4, (32, 64)),
+    "120/p5 d96 L3 w(32,)": _cand(120, 5, 96, 3, (32,)),
+    "120/p5 d128 L3 w(48,)": _cand(120, 5, 128, 3, (48,)),
+}
+
+
+def _time(fn, iters: int, repeats: int) -> float:
+    fn()  # warm-up
+    runs = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(iters):
+            fn()
+        runs.append((time.perf_counter() - t0) / iters)
+    return statistics.median(runs)
+
+
+def measure(cfg: NetConfig, net: str, batch: int, iters: int, repeats: int) -> tuple[float, float]:
+    """Return (train samples/s, inference samples/s) for one network and batch size."""
+    model = build_network(net, cfg, seed=0)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+    x = torch.rand(batch, in_channels(net), cfg.image_size, cfg.image_size)
+    y = torch.rand(batch, cfg.grid_size, cfg.grid_size)
+
+    def train_step() -> None:
+        model.train()
+        opt.zero_grad(set_to_none=True)
+        loss = torch.nn.functional.mse_loss(model(x), y)
+        loss.backward()
+        opt.step()
+
+    @torch.no_grad()
+    def infer() -> None:
+        model.eval()
+        model(x)
+
+    t_train = _time(train_step, iters, repeats)
+    t_inf = _time(infer, iters, repeats)
+    return batch / t_train, batch / t_inf
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--iters", type=int, default=3)
+    parser.add_argument("--samples", type=int, default=3000)
+    parser.add_argument("--quick", action="store_true", help="batch 32 only, skip paper config")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, "
+          f"median of {args.repeats} x {args.iters} steps")
+    batches = (32,) if args.quick else (32, 64)
+    print(f"{'config':32s} {'net':5s} {'params':>8s} {'batch':>5s} {'train/s':>9s} {'infer/s':>9s}")
+    cpu_pick_rate = None
+    for name, cfg in CANDIDATES.items():
+        for net in ("pick", "feas", "qual") if "[cpu]" in name else ("pick",):
+            for batch in batches:
+                tr, inf = measure(cfg, net, batch, args.iters, args.repeats)
+                n_par = count_parameters(build_network(net, cfg, seed=0))
+                print(f"{name:32s} {net:5s} {n_par:8d} {batch:5d} {tr:9.1f} {inf:9.1f}",
+                      flush=True)
+                if "[cpu]" in name and batch == 32:
+                    cpu_pick_rate = (cpu_pick_rate or 0.0) + 1.0 / tr
+    if cpu_pick_rate is not None:
+        p = preset("cpu")
+        n_train = int(args.samples * (1 - p.train.val_fraction))
+        # seconds per training sample summed over the three nets, times samples and epochs,
+        # plus validation forward passes (~1/3 of a training step each)
+        est = cpu_pick_rate * n_train * p.train.epochs * (1 + 0.25 / 3 * 1)
+        print(f"cpu preset: est. {est / 60:.1f} min to train pick+feas+qual for "
+              f"{p.train.epochs} epochs on {args.samples} samples (batch 32)")
+    if not args.quick:
+        cfg = preset("paper").net
+        tr, inf = measure(cfg, "pick", 2, 1, 1)
+        print(f"{'paper 480/p20 d512 L6':32s} {'pick':5s} "
+              f"{count_parameters(build_network('pick', cfg, seed=0)):8d} {2:5d} "
+              f"{tr:9.2f} {inf:9.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,241 @@
+"""Checkpoints of MANER's heatmap networks: safetensors weights with JSON metadata.
+
+A checkpoint is one ``.safetensors`` file. Its header metadata (string -> string, readable
+without loading any tensor) holds, under the key ``"maner"``, a JSON object with:
+
+``format_version``, ``net`` (pick / feas / qual), ``net_config`` (:meth:`NetConfig.to_dict`),
+``data_manifest_sha256`` (the dataset it was trained on, or null), ``step``, ``epoch``,
+``val_loss`` and ``package_version``.
+
+Loading validates the file exists, parses, carries MANER metadata of a supported version, and
+that its net name and config match the network it is loaded into; every failure raises
+:class:`CheckpointError` (a ``ValueError``) naming the file. The optimiser/scheduler state used
+to resume training is stored separately by :mod:`maner_agents.maner.training` with
+``torch.save`` and read back with ``torch.load(..., weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import save_file
+
+from .config import NetConfig, check_net_name, config_json
+from .networks import HeatmapNet
+
+CHECKPOINT_FORMAT_VERSION = 1
+METADATA_KEY = "maner"
+
+
+def _package_version() -> str:
+    try:
+        from importlib.metadata import PackageNotFoundError, version
+
+        return version("maner-gym")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing, corrupt, or does not match the network it is loaded into."""
+
+
+class CheckpointNotFoundError(CheckpointError, FileNotFoundError):
+    """The checkpoint file does not exist."""
+
+
+@dataclass(frozen=True)
+class CheckpointInfo:
+    """Metadata stored with a checkpoint."""
+
+    path: Path
+    net_name: str
+    net_config: NetConfig
+    data_manifest_sha256: str | None
+    step: int
+    epoch: int
+    val_loss: float | None
+    package_version: str
+    format_version: int
+
+
+def save_checkpoint(
+    path: str | os.PathLike[str],
+    model: HeatmapNet,
+    *,
+    data_manifest_sha256: str | None = None,
+    step: int = 0,
+    epoch: int = 0,
+    val_loss: float | None = None,
+) -> Path:
+    """Write ``model``'s weights and metadata to ``path`` (atomically: temp file + rename).
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "format_version": CHECKPOINT_FORMAT_VERSION,
+        "net": model.net_name,
+        "net_config": model.config.to_dict(),
+        "data_manifest_sha256": data_manifest_sha256,
+        "step": int(step),
+        "epoch": int(epoch),
+        "val_loss": None if val_loss is None else float(val_loss),
+        "package_version": _package_version(),
+    }
+    tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    tmp = path.with_name(f".{path.name}.tmp")
+    save_file(tensors, str(tmp), metadata={METADATA_KEY: json.dumps(meta, sort_keys=True)})
+    os.replace(tmp, path)
+    return path
+
+
+def read_checkpoint_info(path: str | os.PathLike[str]) -> CheckpointInfo:
+    """Read and validate a checkpoint's metadata without loading its tensors.
+
+    Raises
+    ------
+    CheckpointNotFoundError
+        If the file does not exist.
+    CheckpointError
+        If the file is not a safetensors file, lacks MANER metadata, or the metadata is invalid.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointNotFoundError(f"checkpoint not found: {path}")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            metadata = f.metadata() or {}
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(
+            f"checkpoint {path} is corrupt or not a safetensors file: {exc}"
+        ) from None
+    if METADATA_KEY not in metadata:
+        raise CheckpointError(f"checkpoint {path} has no {METADATA_KEY!r} metadata")
+    try:
+        meta = json.loads(metadata[METADATA_KEY])
+        version = meta["format_version"]
+        if version != CHECKPOINT_FORMAT_VERSION:
+            raise ValueError(
+                f"format_version {version!r} (supported: {CHECKPOINT_FORMAT_VERSION})"
+            )
+        return CheckpointInfo(
+            path=path,
+            net_name=check_net_name(meta["net"]),
+            net_config=NetConfig.from_dict(meta["net_config"]),
+            data_manifest_sha256=meta.get("data_manifest_sha256"),
+            step=int(meta["step"]),
+            epoch=int(meta["epoch"]),
+            val_loss=None if meta.get("val_loss") is None else float(meta["val_loss"]),
+            package_version=str(meta.get("package_version", "")),
+            format_version=int(version),
+        )
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"checkpoint {path} has invalid metadata: {exc}") from None
+
+
+def _read_tensors(path: Path) -> dict[str, torch.Tensor]:
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            return {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"checkpoint {path} is corrupt: {exc}") from None
+
+
+def load_weights(model: HeatmapNet, path: str | os.PathLike[str]) -> CheckpointInfo:
+    """Load a checkpoint into an existing network after checking that it matches.
+
+    Raises
+    ------
+    CheckpointError
+        Missing or corrupt file, or a checkpoint of another network or another config.
+    """
+    info = read_checkpoint_info(path)
+    if info.net_name != model.net_name:
+        raise CheckpointError(
+            f"checkpoint {info.path} is for network {info.net_name!r}, "
+            f"not {model.net_name!r}"
+        )
+    if config_json(info.net_config) != config_json(model.config):
+        raise CheckpointError(
+            f"checkpoint {info.path} was saved with a different NetConfig:\n"
+            f"  checkpoint: {info.net_config}\n  network:    {model.config}"
+        )
+    tensors = _read_tensors(info.path)
+    device = next(model.parameters()).device
+    try:
+        model.load_state_dict({k: v.to(device) for k, v in tensors.items()}, strict=True)
+    except RuntimeError as exc:
+        raise CheckpointError(f"checkpoint {info.path} does not fit the network: {exc}") from None
+    return info
+
+
+def load_checkpoint(
+    path: str | os.PathLike[str],
+    net_name: str | None = None,
+    net_config: NetConfig | None = None,
+    device: str | torch.device = "cpu",
+) -> tuple[HeatmapNet, CheckpointInfo]:
+    """Build a network from a checkpoint (in eval mode).
+
+    Parameters
+    ----------
+    path : path
+        ``.safetensors`` checkpoint.
+    net_name, net_config : optional
+        When given, the checkpoint must be of this network / config (else ``CheckpointError``).
+    device : str or torch.device
+        Where to put the network.
+    """
+    info = read_checkpoint_info(path)
+    if net_name is not None and info.net_name != check_net_name(net_name):
+        raise CheckpointError(
+            f"checkpoint {info.path} is for network {info.net_name!r}, not {net_name!r}"
+        )
+    if net_config is not None and config_json(net_config) != config_json(info.net_config):
+        raise CheckpointError(
+            f"checkpoint {info.path} was saved with a different NetConfig:\n"
+            f"  checkpoint: {info.net_config}\n  requested:  {net_config}"
+        )
+    model = HeatmapNet(info.net_name, info.net_config).to(device)
+    load_weights(model, info.path)
+    model.eval()
+    return model, info
+
+
+def info_to_dict(info: CheckpointInfo) -> dict[str, Any]:
+    """JSON-serialisable view of a :class:`CheckpointInfo`."""
+    return {
+        "path": str(info.path),
+        "net": info.net_name,
+        "net_config": info.net_config.to_dict(),
+        "data_manifest_sha256": info.data_manifest_sha256,
+        "step": info.step,
+        "epoch": info.epoch,
+        "val_loss": info.val_loss,
+        "package_version": info.package_version,
+        "format_version": info.format_version,
+    }
+
+
+__all__ = [
+    "CHECKPOINT_FORMAT_VERSION",
+    "CheckpointError",
+    "CheckpointInfo",
+    "CheckpointNotFoundError",
+    "info_to_dict",
+    "load_checkpoint",
+    "load_weights",
+    "read_checkpoint_info",
+    "save_checkpoint",
+]

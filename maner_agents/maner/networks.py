@@ -1,0 +1,272 @@
+"""MANER's heatmap network: FCN patch encoder + transformer encoder + 1×1 conv head (paper IV-C-1).
+
+One architecture, :class:`HeatmapNet`, is instantiated three times (Φ_pick with 7 input channels,
+Φ_feas with 2, Φ_qual with 9). It maps ``(B, C, H, W)`` float inputs to ``(B, H/p, W/p)`` scores.
+The paper's per-robot output ``H_l × W_l × m`` is obtained by evaluating the network once per
+robot with that robot's encoding: stack the robots along the batch dimension.
+
+Inputs are stored compactly (images uint8, signed maps int8) and turned into floats by
+:func:`normalize_input` -- the single function training and inference both use:
+
+* image channels (uint8 0..255) -> ``x / 255`` in [0, 1];
+* map channels (int8 -127..127, encoding values in [-1, 1]) -> ``x / 127`` in [-1, 1]
+  (use :func:`encode_map` to quantise float maps, e.g. M_f with +1 / -1 / 0).
+
+The transformer is **pre-norm** (LayerNorm before attention and before the MLP, a residual around
+each, dropout ``NetConfig.dropout`` on both residual branches, inside the GELU MLP and on the
+embeddings; attention-weight dropout ``NetConfig.attn_dropout``, 0 by default), with a final
+LayerNorm before the head. The output activation is a sigmoid by default (labels
+are in [0, 1] and the loss is L2); ``NetConfig(output_activation="none")`` returns raw scores.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .config import NET_CHANNELS, NetConfig, check_net_name, in_channels
+
+IMAGE_SCALE = 255.0
+MAP_SCALE = 127.0
+
+
+def encode_map(values: np.ndarray) -> np.ndarray:
+    """Quantise a float map with values in [-1, 1] to int8 (``round(v * 127)``).
+
+    Raises
+    ------
+    ValueError
+        If any value lies outside [-1, 1] or is not finite.
+    """
+    values = np.asarray(values, dtype=np.float32)
+    if not np.all(np.isfinite(values)) or values.size and (values.min() < -1 or values.max() > 1):
+        raise ValueError("map values must be finite and in [-1, 1]")
+    return np.rint(values * MAP_SCALE).astype(np.int8)
+
+
+def normalize_input(
+    images: torch.Tensor | np.ndarray | None,
+    maps: torch.Tensor | np.ndarray | None,
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | str | None = None,
+) -> torch.Tensor:
+    """Turn stored network inputs into the float tensor the networks consume.
+
+    Parameters
+    ----------
+    images : (B, Ci, H, W) uint8 or (Ci, H, W), optional
+        Image channels (RGB of Z_t, Z_T ...), scaled to [0, 1]. ``None`` or ``Ci = 0`` for none.
+    maps : (B, Cm, H, W) int8 or (Cm, H, W), optional
+        Signed map channels (M_r, B_t, M_f, M_seg ...) quantised by :func:`encode_map`, scaled to
+        [-1, 1]. ``None`` or ``Cm = 0`` for none.
+    dtype, device
+        Output dtype and device.
+
+    Returns
+    -------
+    torch.Tensor
+        ``(B, Ci + Cm, H, W)`` (or ``(Ci + Cm, H, W)`` for unbatched input), images first.
+    """
+    parts = []
+    for arr, expected, scale, name in (
+        (images, torch.uint8, IMAGE_SCALE, "images"),
+        (maps, torch.int8, MAP_SCALE, "maps"),
+    ):
+        if arr is None:
+            continue
+        t = torch.as_tensor(arr)
+        if t.dtype != expected:
+            raise ValueError(f"{name} must have dtype {expected}, got {t.dtype}")
+        if t.ndim not in (3, 4):
+            raise ValueError(
+                f"{name} must be (B, C, H, W) or (C, H, W), got shape {tuple(t.shape)}"
+            )
+        parts.append(t.to(device=device).to(dtype) / scale)
+    if not parts:
+        raise ValueError("normalize_input needs images or maps")
+    if len(parts) == 2 and parts[0].shape[-2:] != parts[1].shape[-2:]:
+        raise ValueError(
+            f"images and maps must share H, W; got {tuple(parts[0].shape)} and "
+            f"{tuple(parts[1].shape)}"
+        )
+    return torch.cat(parts, dim=-3)
+
+
+class PatchEncoder(nn.Module):
+    """FCN encoder: ``Conv3x3 -> ReLU -> MaxPool(f)`` per prime factor f of p, then 1×1 to d."""
+
+    def __init__(self, in_ch: int, config: NetConfig) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        ch = in_ch
+        for width, factor in zip(config.resolved_conv_widths, config.pool_factors, strict=True):
+            layers += [
+                nn.Conv2d(ch, width, kernel_size=3, padding=1),
+                nn.ReLU(inplace=True),
+                nn.MaxPool2d(factor),
+            ]
+            ch = width
+        layers.append(nn.Conv2d(ch, config.d_model, kernel_size=1))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, C, H, W) -> (B, d, H/p, W/p)``."""
+        return self.net(x)
+
+
+class EncoderBlock(nn.Module):
+    """Pre-norm transformer block: ``x + Drop(MSA(LN(x)))`` then ``x + Drop(MLP(LN(x)))``.
+
+    Attention uses :func:`torch.nn.functional.scaled_dot_product_attention` (fused kernels);
+    ``attn_dropout`` drops attention weights (0 by default: the paper applies *residual* dropout,
+    and attention-weight dropout makes CPU training ~10× slower by forcing the unfused path).
+    """
+
+    def __init__(
+        self, d_model: int, heads: int, mlp_dim: int, dropout: float, attn_dropout: float
+    ) -> None:
+        super().__init__()
+        self.heads = heads
+        self.attn_dropout = attn_dropout
+        self.norm1 = nn.LayerNorm(d_model)
+        self.qkv = nn.Linear(d_model, 3 * d_model)
+        self.proj = nn.Linear(d_model, d_model)
+        self.norm2 = nn.LayerNorm(d_model)
+        self.mlp = nn.Sequential(
+            nn.Linear(d_model, mlp_dim),
+            nn.GELU(),
+            nn.Dropout(dropout),
+            nn.Linear(mlp_dim, d_model),
+        )
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, N, d) -> (B, N, d)``."""
+        b, n, d = x.shape
+        qkv = self.qkv(self.norm1(x)).reshape(b, n, 3, self.heads, d // self.heads)
+        q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)  # each (B, heads, N, d_head)
+        att = F.scaled_dot_product_attention(
+            q, k, v, dropout_p=self.attn_dropout if self.training else 0.0
+        )
+        x = x + self.drop(self.proj(att.transpose(1, 2).reshape(b, n, d)))
+        return x + self.drop(self.mlp(self.norm2(x)))
+
+
+class HeatmapNet(nn.Module):
+    """One MANER heatmap network (Φ_pick, Φ_feas or Φ_qual).
+
+    Parameters
+    ----------
+    net_name : {"pick", "feas", "qual"}
+        Which network; fixes the number of input channels (7, 2, 9).
+    config : NetConfig
+        Architecture.
+
+    Notes
+    -----
+    ``forward`` takes normalised float input ``(B, C, H, W)`` with ``H == W ==
+    config.image_size`` (see :func:`normalize_input`) and returns ``(B, H_l, W_l)`` scores in
+    (0, 1) with the default sigmoid output.
+    """
+
+    def __init__(self, net_name: str, config: NetConfig) -> None:
+        super().__init__()
+        self.net_name = check_net_name(net_name)
+        self.config = config
+        self.in_channels = in_channels(net_name)
+        g = config.grid_size
+        self.encoder = PatchEncoder(self.in_channels, config)
+        self.pos_embed = nn.Parameter(torch.zeros(1, g * g, config.d_model))
+        nn.init.trunc_normal_(self.pos_embed, std=0.02)
+        self.embed_dropout = nn.Dropout(config.dropout)
+        mlp_dim = max(1, round(config.d_model * config.mlp_ratio))
+        self.blocks = nn.Sequential(
+            *(
+                EncoderBlock(
+                    config.d_model, config.heads, mlp_dim, config.dropout, config.attn_dropout
+                )
+                for _ in range(config.depth)
+            )
+        )
+        self.norm = nn.LayerNorm(config.d_model)
+        self.head = nn.Conv2d(config.d_model, 1, kernel_size=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Score every patch: ``(B, C, H, W) -> (B, H/p, W/p)``."""
+        cfg = self.config
+        if x.ndim != 4 or x.shape[1] != self.in_channels or x.shape[2:] != (
+            cfg.image_size,
+            cfg.image_size,
+        ):
+            raise ValueError(
+                f"{self.net_name} network expects input (B, {self.in_channels}, "
+                f"{cfg.image_size}, {cfg.image_size}), got {tuple(x.shape)}"
+            )
+        b = x.shape[0]
+        g = cfg.grid_size
+        tokens = self.encoder(x).flatten(2).transpose(1, 2)  # (B, g*g, d)
+        tokens = self.embed_dropout(tokens + self.pos_embed)
+        tokens = self.norm(self.blocks(tokens))
+        grid = tokens.transpose(1, 2).reshape(b, cfg.d_model, g, g)
+        out = self.head(grid)[:, 0]
+        if cfg.output_activation == "sigmoid":
+            out = torch.sigmoid(out)
+        return out
+
+    @torch.no_grad()
+    def predict(
+        self,
+        images: np.ndarray | torch.Tensor | None,
+        maps: np.ndarray | torch.Tensor | None,
+        batch_size: int = 64,
+    ) -> np.ndarray:
+        """Inference on stored-format inputs (uint8 images, int8 maps) -> float32 heatmaps.
+
+        Accepts batched ``(B, C, H, W)`` or single ``(C, H, W)`` inputs; evaluates in eval mode
+        (no dropout) in chunks of ``batch_size`` and restores the previous train/eval mode.
+        """
+        was_training = self.training
+        self.eval()
+        try:
+            device = next(self.parameters()).device
+            x = normalize_input(images, maps, device=device)
+            single = x.ndim == 3
+            if single:
+                x = x[None]
+            outs = [self(x[i : i + batch_size]) for i in range(0, x.shape[0], batch_size)]
+            y = torch.cat(outs).float().cpu().numpy()
+            return y[0] if single else y
+        finally:
+            self.train(was_training)
+
+
+def build_network(net_name: str, config: NetConfig, seed: int | None = None) -> HeatmapNet:
+    """Create a :class:`HeatmapNet`; ``seed`` makes the initial weights reproducible.
+
+    The seed is applied through a forked torch RNG, so the global torch RNG is left untouched.
+    """
+    check_net_name(net_name)
+    if seed is None:
+        return HeatmapNet(net_name, config)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return HeatmapNet(net_name, config)
+
+
+def count_parameters(model: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)
+
+
+__all__ = [
+    "NET_CHANNELS",
+    "HeatmapNet",
+    "EncoderBlock",
+    "PatchEncoder",
+    "build_network",
+    "count_parameters",
+    "encode_map",
+    "normalize_input",
+]

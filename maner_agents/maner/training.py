@@ -1,0 +1,344 @@
+"""Training loop for MANER's heatmap networks (paper IV-C-2).
+
+:func:`train` trains one network (pick, feas or qual) on a shard directory
+(:mod:`maner_agents.maner.dataset`) with the L2 loss, Adam (β = 0.9, 0.98, ε = 1e-9) and the
+Noam learning-rate schedule, evaluates the validation loss after every epoch and writes to
+``out_dir``:
+
+* ``{net}_best.safetensors`` -- lowest validation loss so far (returned path);
+* ``{net}_last.safetensors`` -- end of the latest epoch;
+* ``{net}_resume.pt`` -- model, optimiser, scheduler, epoch, step, best loss, RNG state and configs
+  (``torch.save``; read back with ``torch.load(weights_only=True)``);
+* ``{net}_log.jsonl`` -- one JSON line per epoch (epoch, step, train_loss, val_loss, lr, seconds).
+
+Re-running :func:`train` with the same arguments resumes after the last completed epoch; a run
+whose epochs are all done returns the best checkpoint at once. Resuming with a different config
+or dataset raises ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from .checkpoint import save_checkpoint
+from .config import ManerConfig, TrainConfig, check_net_name, config_json, noam_lr, preset
+from .dataset import ShardDataset, ShardGroupedSampler, manifest_hash
+from .networks import HeatmapNet, build_network, normalize_input
+
+RESUME_FORMAT_VERSION = 1
+
+
+def resolve_device(device: str) -> torch.device:
+    """``"auto"`` -> CUDA when available else CPU; other strings are passed to torch."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r} requested but CUDA is not available")
+    return torch.device(device)
+
+
+def make_optimizer(
+    model: torch.nn.Module, train_cfg: TrainConfig, d_model: int
+) -> tuple[torch.optim.Adam, torch.optim.lr_scheduler.LambdaLR]:
+    """Adam with the paper's betas/eps and a per-step Noam ``LambdaLR`` (base lr 1)."""
+    opt = torch.optim.Adam(
+        model.parameters(),
+        lr=1.0,
+        betas=train_cfg.betas,
+        eps=train_cfg.eps,
+        weight_decay=train_cfg.weight_decay,
+    )
+    warmup, scale = train_cfg.warmup_steps, train_cfg.lr_scale
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda i: noam_lr(i + 1, d_model, warmup, scale)
+    )
+    return opt, sched
+
+
+def heatmap_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """L2 loss: mean squared error over patches and batch."""
+    return torch.nn.functional.mse_loss(pred, target)
+
+
+def train_step(
+    model: HeatmapNet,
+    batch: dict[str, torch.Tensor],
+    optimizer: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
+    grad_clip: float | None = None,
+) -> float:
+    """One optimiser step on a batch of stored-format tensors; returns the loss before the step."""
+    device = next(model.parameters()).device
+    model.train()
+    x = normalize_input(batch["img"], batch["map"], device=device)
+    y = batch["y"].to(device=device, dtype=torch.float32)
+    optimizer.zero_grad(set_to_none=True)
+    loss = heatmap_loss(model(x), y)
+    loss.backward()
+    if grad_clip is not None:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+    optimizer.step()
+    if scheduler is not None:
+        scheduler.step()
+    return float(loss.detach())
+
+
+@torch.no_grad()
+def evaluate(model: HeatmapNet, loader: DataLoader) -> float:
+    """Mean L2 loss over a loader (eval mode, sample-weighted)."""
+    device = next(model.parameters()).device
+    was_training = model.training
+    model.eval()
+    total, n = 0.0, 0
+    for batch in loader:
+        x = normalize_input(batch["img"], batch["map"], device=device)
+        y = batch["y"].to(device=device, dtype=torch.float32)
+        total += float(heatmap_loss(model(x), y)) * y.shape[0]
+        n += y.shape[0]
+    model.train(was_training)
+    return total / max(n, 1)
+
+
+def _rng_state() -> dict[str, Any]:
+    state: dict[str, Any] = {"torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def _atomic_torch_save(obj: Any, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def train(
+    net_name: str,
+    data_dir: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    config: ManerConfig | str = "cpu",
+    progress: bool = True,
+    max_epochs: int | None = None,
+) -> Path:
+    """Train one heatmap network; resumable.
+
+    Parameters
+    ----------
+    net_name : {"pick", "feas", "qual"}
+        Network to train; must match the dataset's ``net``.
+    data_dir : path
+        Shard directory written by :class:`~maner_agents.maner.dataset.ShardWriter`.
+    out_dir : path
+        Where checkpoints, resume state and the log go (created if missing).
+    config : ManerConfig or str
+        Architecture + training recipe, or a preset name (``"cpu"``, ``"paper"``). The dataset's
+        image/label shapes must match ``config.net``.
+    progress : bool
+        Show tqdm progress bars (epochs and batches) with the running losses.
+    max_epochs : int, optional
+        Stop after this many epochs *in this call* (the run stays resumable); ``None`` runs to
+        ``config.train.epochs``.
+
+    Returns
+    -------
+    Path
+        The best checkpoint (``out_dir/{net}_best.safetensors``).
+
+    Raises
+    ------
+    ValueError
+        Bad arguments, a dataset for another network or of other shapes, or a resume state that
+        was produced with another config or dataset.
+    """
+    check_net_name(net_name)
+    if isinstance(config, str):
+        config = preset(config)
+    if not isinstance(config, ManerConfig):
+        raise ValueError(f"config must be a ManerConfig or preset name, got {type(config)}")
+    if max_epochs is not None and not (isinstance(max_epochs, int) and max_epochs >= 1):
+        raise ValueError(f"max_epochs must be an int >= 1 or None, got {max_epochs!r}")
+    net_cfg, tcfg = config.net, config.train
+    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if tcfg.num_threads is not None:
+        torch.set_num_threads(tcfg.num_threads)
+    device = resolve_device(tcfg.device)
+
+    common = dict(
+        val_fraction=tcfg.val_fraction, split_by=tcfg.split_by, split_seed=tcfg.seed
+    )
+    train_ds = ShardDataset(data_dir, "train", augment=tcfg.augment, aug_seed=tcfg.seed, **common)
+    val_ds = ShardDataset(data_dir, "val", augment=False, verify=False, **common)
+    if train_ds.net_name != net_name:
+        raise ValueError(
+            f"dataset {data_dir} is for network {train_ds.net_name!r}, not {net_name!r}"
+        )
+    shapes = train_ds.manifest["arrays"]
+    if shapes["img"]["shape"][1:] != [net_cfg.image_size] * 2 or shapes["y"]["shape"] != [
+        net_cfg.grid_size
+    ] * 2:
+        raise ValueError(
+            f"dataset {data_dir} has inputs {shapes['img']['shape']} and labels "
+            f"{shapes['y']['shape']}, but the NetConfig expects {net_cfg.image_size}x"
+            f"{net_cfg.image_size} inputs and {net_cfg.grid_size}x{net_cfg.grid_size} labels"
+        )
+    data_hash = manifest_hash(data_dir)
+
+    model = build_network(net_name, net_cfg, seed=tcfg.seed).to(device)
+    optimizer, scheduler = make_optimizer(model, tcfg, net_cfg.d_model)
+    sampler = ShardGroupedSampler(train_ds.shard_indices(), seed=tcfg.seed)
+    pin = device.type == "cuda"
+    train_loader = DataLoader(
+        train_ds, batch_size=tcfg.batch_size, sampler=sampler, num_workers=tcfg.num_workers,
+        pin_memory=pin, drop_last=len(train_ds) > tcfg.batch_size,
+    )
+    val_loader = DataLoader(
+        val_ds, batch_size=tcfg.batch_size, shuffle=False, num_workers=tcfg.num_workers,
+        pin_memory=pin,
+    )
+
+    best_path = out_dir / f"{net_name}_best.safetensors"
+    last_path = out_dir / f"{net_name}_last.safetensors"
+    resume_path = out_dir / f"{net_name}_resume.pt"
+    log_path = out_dir / f"{net_name}_log.jsonl"
+    cfg_text = config_json(config)
+
+    start_epoch, step, best_val = 0, 0, math.inf
+    if resume_path.is_file():
+        try:
+            state = torch.load(resume_path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # noqa: BLE001 - any unpickling failure means a bad file
+            raise ValueError(f"resume state {resume_path} is unreadable: {exc}") from None
+        if state.get("format_version") != RESUME_FORMAT_VERSION:
+            raise ValueError(f"resume state {resume_path} has an unsupported format_version")
+        if state["config"] != cfg_text:
+            raise ValueError(
+                f"cannot resume from {resume_path}: it was trained with a different config "
+                f"(delete {out_dir} or use another out_dir)"
+            )
+        if state["data_manifest_sha256"] != data_hash:
+            raise ValueError(
+                f"cannot resume from {resume_path}: it was trained on a different dataset"
+            )
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        _set_rng_state(state["rng"])
+        start_epoch, step, best_val = state["epoch"], state["step"], state["best_val"]
+    else:
+        log_path.unlink(missing_ok=True)  # a fresh run starts a fresh log
+
+    end_epoch = tcfg.epochs if max_epochs is None else min(tcfg.epochs, start_epoch + max_epochs)
+    tqdm = _tqdm(progress)
+    epoch_bar = tqdm(
+        range(start_epoch, end_epoch), desc=f"train {net_name}", initial=start_epoch,
+        total=tcfg.epochs, unit="epoch",
+    )
+    for epoch in epoch_bar:
+        t0 = time.perf_counter()
+        train_ds.set_epoch(epoch)
+        sampler.set_epoch(epoch)
+        losses: list[float] = []
+        batch_bar = tqdm(train_loader, desc=f"epoch {epoch + 1}", leave=False, unit="batch")
+        for batch in batch_bar:
+            losses.append(train_step(model, batch, optimizer, scheduler, tcfg.grad_clip))
+            step += 1
+            batch_bar.set_postfix(loss=f"{losses[-1]:.4f}")
+        val_loss = evaluate(model, val_loader)
+        train_loss = float(np.mean(losses)) if losses else float("nan")
+        improved = val_loss < best_val
+        if improved:
+            best_val = val_loss
+            save_checkpoint(best_path, model, data_manifest_sha256=data_hash, step=step,
+                            epoch=epoch + 1, val_loss=val_loss)
+        save_checkpoint(last_path, model, data_manifest_sha256=data_hash, step=step,
+                        epoch=epoch + 1, val_loss=val_loss)
+        _atomic_torch_save(
+            {
+                "format_version": RESUME_FORMAT_VERSION,
+                "config": cfg_text,
+                "data_manifest_sha256": data_hash,
+                "epoch": epoch + 1,
+                "step": step,
+                "best_val": best_val,
+                "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+                "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict(),
+                "rng": _rng_state(),
+            },
+            resume_path,
+        )
+        record = {
+            "epoch": epoch + 1,
+            "step": step,
+            "train_loss": train_loss,
+            "val_loss": val_loss,
+            "best": improved,
+            "lr": scheduler.get_last_lr()[0],
+            "seconds": round(time.perf_counter() - t0, 3),
+        }
+        with open(log_path, "a") as f:
+            f.write(json.dumps(record) + "\n")
+        epoch_bar.set_postfix(train=f"{train_loss:.4f}", val=f"{val_loss:.4f}")
+    if not best_path.is_file():
+        raise ValueError(f"no epoch completed in {out_dir}; nothing to return")
+    return best_path
+
+
+def read_log(out_dir: str | os.PathLike[str], net_name: str) -> list[dict[str, Any]]:
+    """Per-epoch records written by :func:`train` (empty list when none)."""
+    path = Path(out_dir) / f"{check_net_name(net_name)}_log.jsonl"
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _tqdm(enabled: bool) -> Any:
+    if enabled:
+        from tqdm.auto import tqdm
+
+        return tqdm
+
+    def passthrough(iterable: Any, **_: Any) -> Any:
+        return _Quiet(iterable)
+
+    return passthrough
+
+
+class _Quiet:
+    """Stand-in for a tqdm bar when progress is off."""
+
+    def __init__(self, iterable: Any) -> None:
+        self._it = iterable
+
+    def __iter__(self) -> Any:
+        return iter(self._it)
+
+    def set_postfix(self, **_: Any) -> None:
+        """No-op."""
+
+
+__all__ = [
+    "evaluate",
+    "heatmap_loss",
+    "make_optimizer",
+    "read_log",
+    "resolve_device",
+    "train",
+    "train_step",
+]

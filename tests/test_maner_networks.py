@@ -1,0 +1,220 @@
+"""Tests of MANER's configs, heatmap networks, input normalisation and checkpoints."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from maner_agents.maner import (
+    CheckpointError,
+    CheckpointNotFoundError,
+    NetConfig,
+    TrainConfig,
+    build_network,
+    encode_map,
+    in_channels,
+    load_checkpoint,
+    load_weights,
+    noam_lr,
+    normalize_input,
+    preset,
+    read_checkpoint_info,
+    save_checkpoint,
+)
+
+TINY = NetConfig(image_size=16, patch_size=4, d_model=16, depth=1, heads=2, mlp_ratio=2.0)
+
+
+# ----------------------------------------------------------------------------- config
+def test_presets_and_unknown_name() -> None:
+    paper = preset("paper")
+    assert (paper.net.image_size, paper.net.patch_size, paper.net.d_model) == (480, 20, 512)
+    assert paper.net.grid_size == 24 and paper.net.pool_factors == (2, 2, 5)
+    assert (paper.train.batch_size, paper.train.epochs, paper.train.warmup_steps) == (
+        120,
+        100,
+        3200,
+    )
+    assert paper.train.betas == (0.9, 0.98) and paper.train.eps == 1e-9
+    assert paper.net.dropout == 0.1
+    assert preset("cpu").net.grid_size == 24
+    with pytest.raises(ValueError, match="unknown preset 'gpu'.*paper"):
+        preset("gpu")
+
+
+def test_configs_are_frozen_and_roundtrip() -> None:
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        TINY.d_model = 8  # type: ignore[misc]
+    cfg = preset("cpu")
+    assert NetConfig.from_dict(cfg.net.to_dict()) == cfg.net
+    assert TrainConfig.from_dict(cfg.train.to_dict()) == cfg.train
+    with pytest.raises(ValueError, match="unknown NetConfig keys"):
+        NetConfig.from_dict({**cfg.net.to_dict(), "bogus": 1})
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"image_size": 30, "patch_size": 4}, "patch_size .* must divide"),
+        ({"d_model": 10, "heads": 3}, "heads .* must divide"),
+        ({"dropout": 1.0}, r"dropout must be in \[0, 1\)"),
+        ({"patch_size": 20, "conv_widths": (8, 8)}, "one entry per prime factor"),
+        ({"output_activation": "relu"}, "output_activation"),
+    ],
+)
+def test_netconfig_errors(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        NetConfig(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"batch_size": 0}, "batch_size must be an int >= 1"),
+        ({"val_fraction": 1.0}, "val_fraction"),
+        ({"device": "tpu"}, "device must be"),
+        ({"betas": (0.9, 1.0)}, "betas"),
+    ],
+)
+def test_trainconfig_errors(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(**kwargs)
+
+
+def test_noam_schedule_values() -> None:
+    d, w = 512, 3200
+    peak = noam_lr(w, d, w)
+    assert peak == pytest.approx(512**-0.5 * 3200**-0.5)
+    assert noam_lr(1, d, w) == pytest.approx(512**-0.5 * 3200**-1.5)
+    assert noam_lr(w // 2, d, w) == pytest.approx(peak / 2)  # linear warm-up
+    assert noam_lr(4 * w, d, w) == pytest.approx(peak / 2)  # 1/sqrt decay
+    steps = np.arange(1, 4 * w)
+    lrs = np.array([noam_lr(int(s), d, w) for s in steps])
+    assert int(np.argmax(lrs)) + 1 == w
+    assert noam_lr(w, d, w, scale=2.0) == pytest.approx(2 * peak)
+    with pytest.raises(ValueError, match="step must be >= 1"):
+        noam_lr(0, d, w)
+
+
+# ----------------------------------------------------------------------------- networks
+@pytest.mark.parametrize(("net", "channels"), [("pick", 7), ("feas", 2), ("qual", 9)])
+def test_output_shapes_small(net: str, channels: int) -> None:
+    assert in_channels(net) == channels
+    model = build_network(net, TINY, seed=0)
+    out = model(torch.rand(3, channels, 16, 16))
+    assert out.shape == (3, 4, 4)
+    assert torch.all((out > 0) & (out < 1))  # sigmoid output
+    with pytest.raises(ValueError, match=f"expects input \\(B, {channels}, 16, 16\\)"):
+        model(torch.rand(3, channels + 1, 16, 16))
+
+
+def test_paper_token_grid_with_tiny_width() -> None:
+    cfg = dataclasses.replace(
+        preset("paper").net, d_model=8, heads=2, depth=1, conv_widths=(4, 4, 8)
+    )
+    model = build_network("pick", cfg, seed=0)
+    tokens = model.encoder(torch.rand(1, 7, 480, 480))
+    assert tokens.shape == (1, 8, 24, 24)
+    with torch.no_grad():
+        assert model(torch.rand(1, 7, 480, 480)).shape == (1, 24, 24)
+
+
+def test_robots_batched_along_batch_dim_are_independent() -> None:
+    model = build_network("feas", TINY, seed=1).eval()
+    x = torch.rand(4, 2, 16, 16)
+    with torch.no_grad():
+        together = model(x)
+        alone = torch.stack([model(x[i : i + 1])[0] for i in range(4)])
+    torch.testing.assert_close(together, alone, atol=1e-5, rtol=1e-5)
+
+
+def test_seeded_build_is_reproducible_and_leaves_global_rng() -> None:
+    state = torch.get_rng_state()
+    a, b = build_network("qual", TINY, seed=3), build_network("qual", TINY, seed=3)
+    assert torch.equal(torch.get_rng_state(), state)
+    for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+    c = build_network("qual", TINY, seed=4)
+    assert not torch.equal(next(a.parameters()), next(c.parameters()))
+
+
+def test_normalize_input_ranges_and_errors() -> None:
+    img = np.array([[[0, 255]]], dtype=np.uint8)  # (1, 1, 2)
+    maps = encode_map(np.array([[[-1.0, 1.0]]]))
+    assert maps.dtype == np.int8 and maps.tolist() == [[[-127, 127]]]
+    x = normalize_input(img, maps)
+    assert x.shape == (2, 1, 2) and x.dtype == torch.float32
+    assert x[0].flatten().tolist() == [0.0, 1.0]
+    assert x[1].flatten().tolist() == [-1.0, 1.0]
+    only_maps = normalize_input(None, encode_map(np.zeros((2, 2, 4, 4))))
+    assert only_maps.shape == (2, 2, 4, 4)
+    with pytest.raises(ValueError, match="images must have dtype torch.uint8"):
+        normalize_input(img.astype(np.float32), maps)
+    with pytest.raises(ValueError, match=r"in \[-1, 1\]"):
+        encode_map(np.array([1.5]))
+
+
+def test_predict_matches_forward_in_eval_mode() -> None:
+    rng = np.random.default_rng(0)
+    model = build_network("pick", TINY, seed=0)
+    img = rng.integers(0, 256, (2, 6, 16, 16), dtype=np.uint8)
+    maps = encode_map(rng.uniform(-1, 1, (2, 1, 16, 16)))
+    y = model.predict(img, maps)
+    assert model.training  # mode restored
+    model.eval()
+    with torch.no_grad():
+        ref = model(normalize_input(img, maps)).numpy()
+    np.testing.assert_allclose(y, ref, atol=1e-6)
+    assert model.predict(img[0], maps[0]).shape == (4, 4)
+
+
+# ----------------------------------------------------------------------------- checkpoints
+def test_checkpoint_roundtrip_identical_outputs(tmp_path) -> None:
+    model = build_network("qual", TINY, seed=0).eval()
+    path = save_checkpoint(tmp_path / "q.safetensors", model, data_manifest_sha256="ab" * 32,
+                           step=7, epoch=2, val_loss=0.125)
+    loaded, info = load_checkpoint(path)
+    assert (info.net_name, info.step, info.epoch, info.val_loss) == ("qual", 7, 2, 0.125)
+    assert info.net_config == TINY and info.data_manifest_sha256 == "ab" * 32
+    x = torch.rand(2, 9, 16, 16)
+    with torch.no_grad():
+        assert torch.equal(model(x), loaded(x))
+    other = build_network("qual", TINY, seed=5)
+    load_weights(other, path)
+    other.eval()
+    with torch.no_grad():
+        assert torch.equal(model(x), other(x))
+    assert read_checkpoint_info(path).net_config == TINY
+
+
+def test_checkpoint_errors(tmp_path) -> None:
+    model = build_network("pick", TINY, seed=0)
+    path = save_checkpoint(tmp_path / "p.safetensors", model)
+    missing = tmp_path / "nope.safetensors"
+    with pytest.raises(CheckpointNotFoundError, match="nope.safetensors"):
+        load_checkpoint(missing)
+    with pytest.raises(FileNotFoundError):
+        load_checkpoint(missing)
+    # another config
+    bigger = build_network("pick", dataclasses.replace(TINY, d_model=32), seed=0)
+    with pytest.raises(CheckpointError, match="p.safetensors.*different NetConfig"):
+        load_weights(bigger, path)
+    with pytest.raises(CheckpointError, match="different NetConfig"):
+        load_checkpoint(path, net_config=dataclasses.replace(TINY, depth=2))
+    # another network
+    with pytest.raises(CheckpointError, match="for network 'pick', not 'feas'"):
+        load_weights(build_network("feas", TINY), path)
+    # corrupt: truncated file and garbage bytes
+    data = path.read_bytes()
+    trunc = tmp_path / "trunc.safetensors"
+    trunc.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="trunc.safetensors"):
+        load_checkpoint(trunc)
+    garbage = tmp_path / "garbage.safetensors"
+    garbage.write_bytes(b"\x00not a checkpoint" * 10)
+    with pytest.raises(CheckpointError, match="garbage.safetensors"):
+        load_checkpoint(garbage)
+    assert isinstance(CheckpointError("x"), ValueError)
