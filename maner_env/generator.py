@@ -237,10 +237,7 @@ def rasterize(
 class _Sampler:
     """Vectorized validity tests for one attempt (static map fixed)."""
 
-    def __init__(
-        self, arena: float, obstacles: tuple[Obstacle, ...], grid: GridMap, robot: RobotSpec
-    ) -> None:
-        self.arena = arena
+    def __init__(self, obstacles: tuple[Obstacle, ...], grid: GridMap, robot: RobotSpec) -> None:
         self.edges = _Edges(obstacles)
         self.grid = grid
         self.robot = robot
@@ -276,8 +273,9 @@ class _Sampler:
         h, w = self.grid.shape
         cell = np.floor(pts[:, ::-1] / cs).astype(np.int64)
         d = self.to_main[np.clip(cell[:, 0], 0, h - 1), np.clip(cell[:, 1], 0, w - 1)]
-        out = d + self.slack <= self.robot.reach
-        unsure = ~out & (d - self.slack <= self.robot.reach)
+        # (1e-6 m absorbs the float32 rounding of OpenCV's transform)
+        out = d + self.slack + 1e-6 <= self.robot.reach
+        unsure = ~out & (d - self.slack - 1e-6 <= self.robot.reach)
         if unsure.any():
             out[unsure] = self._reachable_exact(pts[unsure], cell[unsure])
         return out
@@ -449,7 +447,7 @@ def _attempt(config: EnvConfig, spec: EpisodeSpec, rng: np.random.Generator) -> 
     n_cells = int(math.floor(arena / cs + 1e-9))
     occupancy = rasterize(obstacles, (n_cells, n_cells), cs)
     grid = GridMap(occupancy, cs)
-    sampler = _Sampler(arena, obstacles, grid, robot)
+    sampler = _Sampler(obstacles, grid, robot)
     ext = n_cells * cs
 
     empty = np.zeros((0, 2))
