@@ -256,7 +256,11 @@ class EnvConfig:
             if bad:
                 raise ValueError(f"robot: unknown RobotSpec field(s) {bad}; allowed "
                                  f"{sorted(robot_fields)}")
-            kw = {**kw, "robot": RobotSpec(**robot)}
+            try:
+                spec = RobotSpec(**robot)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"robot: {exc}") from exc
+            kw = {**kw, "robot": spec}
         for name in ("n_obstacles", "arena_size"):
             if isinstance(kw.get(name), list):
                 kw = {**kw, name: tuple(kw[name])}

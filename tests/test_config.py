@@ -73,7 +73,7 @@ BAD = [
     ("planner_budget", 0), ("planner_budget", 1.5), ("planner_budget", 10**9),
     ("success_tol", 0.0), ("success_tol", 1.5), ("success_tol", NAN),
     ("cell_size", 0.0), ("cell_size", 0.5), ("cell_size", NAN),
-    ("robot", {"radius": 0.2, "wheels": 2}), ("robot", "turtlebot"),
+    ("robot", {"radius": 0.2, "wheels": 2}), ("robot", "turtlebot"), ("robot", {"radius": -1.0}),
 ]
 
 
