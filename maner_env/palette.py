@@ -22,17 +22,22 @@ OBJECT_CLASS_RGB: tuple[tuple[int, int, int], ...] = ((210, 40, 40), (40, 180, 6
 #: Static obstacles.
 OBSTACLE_RGB: tuple[int, int, int] = (25, 25, 25)
 
-#: Robot body fill (dark slate, distinct from obstacles and from every floor grey).
-ROBOT_BODY_RGB: tuple[int, int, int] = (70, 70, 90)
+#: Robot body fill: achromatic dark grey, darker than every floor grey and lighter than the
+#: obstacles, so that perception's chroma channel sees only the objects and the ID rings.
+ROBOT_BODY_RGB: tuple[int, int, int] = (80, 80, 80)
 
-#: Identification ring colour of robot ``i`` (up to 6 robots): hues far from red/green/blue.
+#: Identification ring colour of robot ``i`` (up to 6 robots). Hue angles (opponent-colour
+#: ``atan2(sqrt(3)/2 (G - B), R - (G + B)/2)``) of the first four are 45, 87, 182 and 300
+#: degrees: >= 41 degrees from each other and from the object classes (red 0, green 128,
+#: blue 230). No channel is saturated at 255, so a lighting gain up to ~1.1 shifts no hue and
+#: stronger gains shift hues by well under half the spacing.
 ROBOT_ID_RGB: tuple[tuple[int, int, int], ...] = (
-    (255, 220, 0),  # yellow
-    (255, 0, 255),  # magenta
-    (0, 230, 230),  # cyan
-    (255, 140, 0),  # orange
-    (160, 0, 255),  # violet
-    (255, 110, 180),  # pink
+    (230, 170, 0),  # amber
+    (220, 0, 220),  # magenta
+    (0, 200, 210),  # cyan
+    (120, 220, 0),  # lime
+    (150, 0, 230),  # violet
+    (240, 120, 170),  # pink
 )
 
 #: Floor grey range (inclusive), paper IV-A.

@@ -273,13 +273,15 @@ class ImageNoise:
     blur : float
         Sigma in pixels of an isotropic Gaussian blur (defocus / motion smear). >= 0.
     lighting : float
-        Strength of the lighting variation, in [0, 1]. With strength ``a`` the image is
-        multiplied by ``g * (1 + a/2 * ramp) * (1 - a/2 * vignette)`` where ``g`` is a global gain
-        drawn uniformly in ``[1 - a/2, 1 + a/4]``, ``ramp`` a linear brightness gradient of
-        unit amplitude (-1 at one side of the image, +1 at the opposite side) in a uniformly
-        random direction, and ``vignette`` the squared distance from a random centre near the
-        image centre, normalised to 1 at the image corner. ``a = 0.3`` darkens a 128 floor to
-        ~100 in places, beyond the training floor range [128, 255].
+        Strength of the lighting variation, in [0, 1] (the env config's ``lighting``). With
+        strength ``a`` the image is multiplied by ``g * (1 + a/2 * ramp) * (1 - a/2 * vignette)``
+        where ``g`` is a global gain drawn uniformly in ``[1 - a/2, 1 + a/2]``, ``ramp`` a
+        linear brightness gradient of unit amplitude (-1 at one side of the image, +1 at the
+        opposite side) in a uniformly random direction, and ``vignette`` the squared distance
+        from a random centre near the image centre, normalised to 1 at the farthest image
+        corner. Gain and gradient together change brightness by up to ``+-a``; the vignette
+        darkens corners by up to a further ``a/2``. ``a = 0.2`` can darken a 128 floor to ~95,
+        beyond the training floor range [128, 255].
     """
 
     noise_std: float = 0.0
@@ -323,7 +325,7 @@ def lighting_field(shape: tuple[int, int], lighting: float, rng: np.random.Gener
     if lighting == 0:
         return np.ones((h, w), dtype=np.float32)
     a = float(lighting)
-    gain = rng.uniform(1 - a / 2, 1 + a / 4)
+    gain = rng.uniform(1 - a / 2, 1 + a / 2)
     ang = rng.uniform(0, 2 * np.pi)
     centre = rng.uniform(0.35, 0.65, size=2) * np.array([w, h])
     ys = (np.arange(h, dtype=np.float32) + 0.5)[:, None]

@@ -198,7 +198,7 @@ def test_config_like_knobs(setup):
 def test_lighting_field_range():
     f = lighting_field((64, 64), 0.4, np.random.default_rng(0))
     assert f.shape == (64, 64) and f.dtype == np.float32
-    assert f.min() > 0 and f.max() < 1.3 and np.ptp(f) > 0.05
+    assert f.min() > 0 and f.max() < 1.45 and np.ptp(f) > 0.05
     assert np.array_equal(lighting_field((8, 8), 0.0, np.random.default_rng(0)), np.ones((8, 8)))
 
 

@@ -1,0 +1,214 @@
+"""Benchmark of the classical perception on randomized rendered scenes.
+
+Draws scenes with :func:`maner_env.generator.generate_scene` (all tasks, 8-24 objects, 2-4
+robots), renders ``Z_t`` and ``Z_T`` with :class:`maner_env.render.SceneRenderer`, runs
+:func:`maner_agents.perception.perceive` / :func:`~maner_agents.perception.perceive_target` and
+compares with the ground truth:
+
+* object recall / precision by colour: an estimate matches a true object of the *same colour*
+  within one object radius (one-to-one, Hungarian on distance);
+* centroid error of matched objects in pixels (median, p99);
+* robot identification accuracy (ring colour found, within half a robot radius of the truth)
+  and the median heading error;
+* milliseconds per 480x480 image (OpenCV on one thread).
+
+Rows: default settings (current and target images), a ``contact`` row where objects are pushed
+against each other, against obstacles and against robots (as happens mid-episode), and each
+image-side noise knob at a few levels (see :class:`maner_env.render.ImageNoise`).
+
+Run ``python benchmarks/perception.py`` (``--n 100`` for a quick run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from maner_agents.perception import SceneEstimate, perceive, perceive_target
+from maner_env.camera import Camera
+from maner_env.config import EnvConfig
+from maner_env.generator import generate_scene
+from maner_env.palette import COLOR_NAMES
+from maner_env.render import ImageNoise, SceneRenderer, apply_image_noise
+from maner_env.scene import Scene
+
+
+@dataclass
+class Tally:
+    """Accumulated match statistics over many images."""
+
+    tp: np.ndarray = field(default_factory=lambda: np.zeros(3, np.int64))
+    n_true: np.ndarray = field(default_factory=lambda: np.zeros(3, np.int64))
+    n_est: np.ndarray = field(default_factory=lambda: np.zeros(3, np.int64))
+    errors_px: list[float] = field(default_factory=list)
+    robots_ok: int = 0
+    robots_total: int = 0
+    heading_err: list[float] = field(default_factory=list)
+    ms: list[float] = field(default_factory=list)
+    images: int = 0
+
+    def add_objects(self, est: SceneEstimate, pos: np.ndarray, cols: np.ndarray,
+                    cam: Camera, tol_m: float) -> None:
+        for c in range(3):
+            t = pos[cols == c]
+            e = est.object_positions[est.object_colors == c]
+            self.n_true[c] += len(t)
+            self.n_est[c] += len(e)
+            if len(t) == 0 or len(e) == 0:
+                continue
+            d = np.linalg.norm(t[:, None] - e[None], axis=2)
+            ri, ci = linear_sum_assignment(d)
+            ok = d[ri, ci] <= tol_m
+            self.tp[c] += int(ok.sum())
+            tp_px = cam.world_to_pixel(t[ri[ok]])
+            ep_px = cam.world_to_pixel(e[ci[ok]])
+            self.errors_px.extend(np.linalg.norm(tp_px - ep_px, axis=1).tolist())
+
+    def add_robots(self, est: SceneEstimate, poses: np.ndarray, tol_m: float) -> None:
+        for i, p in enumerate(poses):
+            self.robots_total += 1
+            if i < est.n_robots and est.robot_found[i] and np.hypot(
+                *(est.robot_positions[i] - p[:2])
+            ) <= tol_m:
+                self.robots_ok += 1
+                if np.isfinite(est.robot_headings[i]):
+                    dh = np.angle(np.exp(1j * (est.robot_headings[i] - p[2])))
+                    self.heading_err.append(abs(float(dh)))
+
+    def row(self, name: str) -> str:
+        rec = self.tp / np.maximum(self.n_true, 1)
+        prec = self.tp / np.maximum(self.n_est, 1)
+        tot_r = self.tp.sum() / max(self.n_true.sum(), 1)
+        tot_p = self.tp.sum() / max(self.n_est.sum(), 1)
+        err = np.asarray(self.errors_px) if self.errors_px else np.array([np.nan])
+        rob = self.robots_ok / self.robots_total if self.robots_total else float("nan")
+        head = np.degrees(np.median(self.heading_err)) if self.heading_err else float("nan")
+        per = " ".join(f"{100 * r:6.2f}/{100 * p:6.2f}" for r, p in zip(rec, prec, strict=True))
+        return (f"{name:<16} {self.images:5d} {100 * tot_r:7.2f} {100 * tot_p:7.2f}  {per}  "
+                f"{np.median(err):5.2f} {np.percentile(err, 99):5.2f}  "
+                f"{100 * rob:7.2f} {head:5.1f}  {np.median(self.ms):5.2f}")
+
+
+HEADER = (f"{'setting':<16} {'imgs':>5} {'recall':>7} {'prec':>7}  "
+          + " ".join(f"{n + ' R/P':>13}" for n in COLOR_NAMES)
+          + f"  {'med':>5} {'p99':>5}  {'robotID':>7} {'hdg°':>5}  {'ms':>5}")
+
+
+def draw_config(rng: np.random.Generator) -> EnvConfig:
+    """A random benchmark config: 2-4 robots, 8-24 objects, mixed tasks."""
+    return EnvConfig(n_agents=int(rng.integers(2, 5)), n_objects=int(rng.integers(8, 25)),
+                     task="mixed")
+
+
+def push_into_contact(scene: Scene, rng: np.random.Generator) -> Scene:
+    """Move some objects against another object, an obstacle or a robot (episode-like states).
+
+    Each chosen object is moved along a random direction until it touches (within 0.5 mm) an
+    existing object, an obstacle or a robot body, keeping all discs non-overlapping.
+    """
+    s = scene.copy()
+    r = s.robot.object_radius
+    rr = s.robot.radius
+    occ = s.occupancy
+    cs = s.cell_size
+    n = s.n_objects
+    for i in rng.permutation(n)[: max(n // 2, 1)]:
+        start = s.object_positions[i].copy()
+        others = np.delete(s.object_positions, i, axis=0)
+        ang = rng.uniform(0, 2 * np.pi)
+        d = np.array([np.cos(ang), np.sin(ang)])
+        best = start
+        for step in np.arange(0.0005, 1.0, 0.0005):
+            p = start + d * step
+            if np.any(p < r) or np.any(p > s.arena_size - r):
+                break
+            if len(others) and np.min(np.linalg.norm(others - p, axis=1)) < 2 * r + 1e-4:
+                break
+            if np.min(np.linalg.norm(s.robot_poses[:, :2] - p, axis=1)) < rr + r + 1e-4:
+                break
+            # Obstacle contact: an occupied cell centre closer than r + half a cell.
+            lo = np.clip(np.floor((p - r) / cs).astype(int) - 1, 0, None)
+            hi = np.floor((p + r) / cs).astype(int) + 2
+            sub = occ[lo[1]:hi[1], lo[0]:hi[0]]
+            if sub.any():
+                rows, cols = np.nonzero(sub)
+                centres = np.stack([(cols + lo[0] + 0.5) * cs, (rows + lo[1] + 0.5) * cs], 1)
+                if np.min(np.linalg.norm(centres - p, axis=1)) < r + 0.5 * cs:
+                    break
+            best = p
+        s.object_positions[i] = best
+    return s
+
+
+def run(n: int, n_noise: int, seed: int) -> None:
+    cv2.setNumThreads(1)
+    rng = np.random.default_rng(seed)
+    scenes: list[tuple[Scene, Camera, SceneRenderer]] = []
+    t0 = time.perf_counter()
+    for _ in range(n):
+        cfg = draw_config(rng)
+        sc = generate_scene(cfg, rng)
+        cam = Camera.for_arena(sc.arena_size, cfg.image_size)
+        scenes.append((sc, cam, SceneRenderer(sc, cam)))
+    print(f"generated and cached {n} scenes in {time.perf_counter() - t0:.1f} s")
+    print(HEADER)
+
+    def evaluate(name: str, subset, noise: ImageNoise | None, contact: bool = False,
+                 target: bool = False) -> None:
+        tally = Tally()
+        nrng = np.random.default_rng(seed + 1)
+        for sc, cam, ren in subset:
+            if contact:
+                sc = push_into_contact(sc, nrng)
+            img = ren.target() if target else ren.current(sc)
+            if noise is not None and noise.active:
+                img = apply_image_noise(img, noise, nrng)
+            t = time.perf_counter()
+            if target:
+                est = perceive_target(img, cam, robot=sc.robot)
+            else:
+                est = perceive(img, cam, n_robots=sc.n_robots, robot=sc.robot)
+            tally.ms.append(1000 * (time.perf_counter() - t))
+            tally.images += 1
+            tol = sc.robot.object_radius
+            if target:
+                tally.add_objects(est, sc.target_positions, sc.target_colors, cam, tol)
+            else:
+                tally.add_objects(est, sc.object_positions, sc.object_colors, cam, tol)
+                tally.add_robots(est, sc.robot_poses, sc.robot.radius / 2)
+        print(tally.row(name), flush=True)
+
+    evaluate("default Z_t", scenes, None)
+    evaluate("default Z_T", scenes, None, target=True)
+    sub = scenes[:n_noise]
+    evaluate("contact Z_t", sub, None, contact=True)
+    for std in (2.0, 5.0, 10.0, 20.0):
+        evaluate(f"noise {std:g}", sub, ImageNoise(noise_std=std))
+    for b in (0.5, 1.0, 1.5, 2.5):
+        evaluate(f"blur {b:g}", sub, ImageNoise(blur=b))
+    for a in (0.1, 0.2, 0.4, 0.7):
+        evaluate(f"lighting {a:g}", sub, ImageNoise(lighting=a))
+    evaluate("all 5/1/0.2", sub, ImageNoise(noise_std=5.0, blur=1.0, lighting=0.2))
+    print("recall/prec in %, per colour R/P; med/p99 = centroid error in px; robotID in %;"
+          " hdg = median heading error in degrees; ms = median per image, 1 OpenCV thread")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=1000, help="scenes at default settings")
+    ap.add_argument("--n-noise", type=int, default=None,
+                    help="scenes per noise/contact row (default min(n, 200))")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    if args.n < 1:
+        raise ValueError(f"--n must be >= 1, got {args.n}")
+    run(args.n, args.n_noise if args.n_noise is not None else min(args.n, 200), args.seed)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,624 @@
+"""Classical perception ``Φ_seg``: objects, robots, obstacles and free space from a top-down image.
+
+The paper (III-A) runs an instance-segmentation network on the bird's-eye images; this module
+does the same job on the package's rendered images (:mod:`maner_env.render`) with a classical
+colour pipeline, accurate and fast enough that perception is never why a policy fails:
+
+1. **Denoise** (automatic): the pixel-noise level is estimated from horizontal differences of
+   the image (robust MAD); above :attr:`PerceptionConfig.denoise_above` a Gaussian blur is
+   applied first (centroids of blurred discs are unbiased).
+2. **Chroma**: the floor, the obstacles and the robot bodies are (nearly) achromatic, objects
+   and robot ID rings are saturated. Each pixel's opponent-colour vector
+   ``(a, b) = (R - (G + B) / 2, sqrt(3) / 2 * (G - B))`` is zero for any grey and scales
+   *linearly* with a disc's coverage of an anti-aliased pixel, whatever the grey behind it.
+   Its projection on the class direction, normalised by the blob's interior value, is the
+   pixel's coverage, so centroids (coverage-weighted) are sub-pixel and blob masses count
+   objects; everything is invariant to the floor grey (128-255) and to global lighting.
+3. **Components**: ``cv2.connectedComponentsWithStats`` on the saturated mask; each pixel's hue
+   angle is classified to the nearest palette colour (3 object classes + the robots' ring
+   colours). Components holding several significant classes (e.g. a red and a green object
+   touching) are split by class.
+4. **Robots**: ring-coloured components with at least :attr:`PerceptionConfig.min_ring_mass`
+   of the ring's area. Centre = coverage-weighted centroid of the annulus (the heading tick
+   inside the ring is excluded), heading = direction of the tick pixels.
+5. **Objects**: every other component; ``k = round(mass / single-object mass)`` objects per
+   same-colour blob, split by a weighted k-means on pixel coordinates (farthest-point
+   initialisation; for equal touching discs the Voronoi cut is the tangent line, so centres are
+   exact).
+6. **Obstacles**: dark achromatic pixels, below half-way between the obstacle grey and a
+   quadratic fit of the local floor brightness (robust to lighting gradients), minus the robot
+   discs. ``blocked`` (``B_t`` of paper III-B) = obstacles | object pixels (coverage >= 1/2);
+   robots are **not** counted as blocked (the paper counts static obstacles and objects; use
+   :attr:`SceneEstimate.robot_mask` to add them).
+
+The camera comes from the env's reset infos (``infos[agent]["camera"]``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from maner_env.camera import Camera
+from maner_env.palette import OBJECT_CLASS_RGB, OBSTACLE_RGB, ROBOT_ID_RGB
+from maner_env.render import (
+    ROBOT_RING_INNER_FRAC,
+    ROBOT_RING_OUTER_FRAC,
+    ROBOT_TICK_HALF_WIDTH_FRAC,
+)
+from maner_env.robot import DEFAULT_ROBOT, RobotSpec
+
+__all__ = ["PerceptionConfig", "SceneEstimate", "perceive", "perceive_target", "opponent"]
+
+_SQ3_2 = float(np.sqrt(3.0) / 2.0)
+_N_CLASSES = len(OBJECT_CLASS_RGB)
+
+
+def opponent(rgb: np.ndarray) -> np.ndarray:
+    """Opponent-colour vector ``(a, b)`` of RGB values ``(..., 3)`` (zero for every grey).
+
+    ``a = R - (G + B) / 2``, ``b = sqrt(3)/2 * (G - B)``; its angle is the hue, its length the
+    chroma, and both are linear in alpha-blending with any grey.
+    """
+    rgb = np.asarray(rgb, dtype=np.float32)
+    a = rgb[..., 0] - 0.5 * (rgb[..., 1] + rgb[..., 2])
+    b = _SQ3_2 * (rgb[..., 1] - rgb[..., 2])
+    return np.stack([a, b], axis=-1)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """Thresholds of the classical pipeline (defaults work for every render setting).
+
+    Attributes
+    ----------
+    chroma_threshold : float
+        Minimum max-minus-min channel spread (grey levels) of a pixel to count as saturated
+        (at the minimum; raised automatically to ``noise_factor`` times the residual noise).
+    noise_factor : float
+        Saturation threshold in units of the (post-denoise) estimated pixel-noise std.
+    denoise_above : float
+        Estimated pixel-noise std (grey levels) above which the image is blurred first.
+    denoise_sigma : float or None
+        Sigma in pixels of that blur; ``None`` scales it with the noise (1.0 up to std 10,
+        1.5 above).
+    min_object_mass : float
+        Blobs lighter than this fraction of one object's area are discarded as noise.
+    min_ring_mass : float
+        A ring-coloured blob is a robot only if its mass is at least this fraction of the
+        ring's area (otherwise it is an object of the nearest object colour).
+    split_class_mass : float
+        A second colour class inside one blob is split off only if it holds at least this
+        fraction of one object's area.
+    kmeans_iters : int
+        Maximum Lloyd iterations when splitting touching same-colour objects.
+    """
+
+    chroma_threshold: float = 24.0
+    noise_factor: float = 6.0
+    denoise_above: float = 2.0
+    denoise_sigma: float | None = None
+    min_object_mass: float = 0.35
+    min_ring_mass: float = 0.45
+    split_class_mass: float = 0.3
+    kmeans_iters: int = 30
+
+    def __post_init__(self) -> None:
+        for name in ("chroma_threshold", "noise_factor", "denoise_above", "min_object_mass",
+                     "min_ring_mass", "split_class_mass"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"PerceptionConfig.{name} must be a finite number >= 0, got {v!r}")
+        if self.denoise_sigma is not None and not (self.denoise_sigma > 0):
+            raise ValueError(
+                f"PerceptionConfig.denoise_sigma must be None or > 0, got {self.denoise_sigma!r}"
+            )
+        if int(self.kmeans_iters) != self.kmeans_iters or self.kmeans_iters < 1:
+            raise ValueError(
+                f"PerceptionConfig.kmeans_iters must be an int >= 1, got {self.kmeans_iters!r}"
+            )
+
+
+DEFAULT_PERCEPTION = PerceptionConfig()
+
+
+@dataclass(frozen=True)
+class SceneEstimate:
+    """What perception sees in one image; names mirror :class:`maner_env.scene.Scene`.
+
+    For a target image (:func:`perceive_target`) the objects are the targets and there are no
+    robots.
+
+    Attributes
+    ----------
+    object_positions : np.ndarray
+        ``(N, 2)`` float64 object centres in world metres.
+    object_colors : np.ndarray
+        ``(N,)`` int64 colour class (index into :data:`maner_env.palette.COLOR_NAMES`).
+    object_pixels : np.ndarray
+        ``(N, 2)`` float64 sub-pixel centroids ``(u, v)`` (pixel ``(c, r)`` centred at
+        ``(c + .5, r + .5)``).
+    object_mass : np.ndarray
+        ``(N,)`` float64 coverage-weighted area of each object in pixels (~``pi r_px^2``).
+    object_labels : np.ndarray
+        ``(H, W)`` int32 label image: ``i + 1`` on pixels of object ``i`` (any coverage), 0
+        elsewhere. :meth:`object_mask` gives one object's mask.
+    robot_positions : np.ndarray
+        ``(M, 2)`` float64 robot centres in metres, in robot-index (ring colour) order; a NaN
+        row for a robot not found. ``M`` is ``n_robots`` when given, else one more than the
+        highest ring index found.
+    robot_headings : np.ndarray
+        ``(M,)`` float64 headings in radians (world frame), NaN where not found.
+    robot_pixels : np.ndarray
+        ``(M, 2)`` float64 robot centres ``(u, v)`` in pixels (NaN where not found).
+    robot_found : np.ndarray
+        ``(M,)`` bool.
+    robot_mask : np.ndarray
+        ``(H, W)`` bool discs of the found robots.
+    obstacle_mask : np.ndarray
+        ``(H, W)`` bool static obstacles (coverage >= 1/2).
+    blocked : np.ndarray
+        ``(H, W)`` bool occupancy image ``B_t``: obstacles | objects; robots not included.
+    floor_gray : float
+        Estimated median floor brightness.
+    noise_std : float
+        Estimated pixel-noise std of the input image (grey levels).
+    camera : Camera
+        The camera used for pixel -> world.
+    """
+
+    object_positions: np.ndarray
+    object_colors: np.ndarray
+    object_pixels: np.ndarray
+    object_mass: np.ndarray
+    object_labels: np.ndarray
+    robot_positions: np.ndarray
+    robot_headings: np.ndarray
+    robot_pixels: np.ndarray
+    robot_found: np.ndarray
+    robot_mask: np.ndarray
+    obstacle_mask: np.ndarray
+    blocked: np.ndarray
+    floor_gray: float
+    noise_std: float
+    camera: Camera = field(repr=False)
+
+    @property
+    def n_objects(self) -> int:
+        """Number of objects found."""
+        return int(self.object_positions.shape[0])
+
+    @property
+    def n_robots(self) -> int:
+        """Length of the robot arrays (found or not)."""
+        return int(self.robot_positions.shape[0])
+
+    def object_mask(self, i: int) -> np.ndarray:
+        """``(H, W)`` bool mask of object ``i``."""
+        if not (0 <= i < self.n_objects):
+            raise ValueError(f"i must be in [0, {self.n_objects - 1}], got {i}")
+        return self.object_labels == (i + 1)
+
+    def objects_of_color(self, color: int) -> np.ndarray:
+        """Indices of the objects of colour class ``color``."""
+        return np.flatnonzero(self.object_colors == color)
+
+
+# ============================================================================ helpers
+def _check_image(image: object, camera: Camera, name: str) -> np.ndarray:
+    if not isinstance(camera, Camera):
+        raise ValueError(f"camera must be a maner_env.camera.Camera, got {type(camera).__name__}")
+    if not isinstance(image, np.ndarray):
+        raise ValueError(
+            f"{name} must be a numpy uint8 (H, W, 3) array, got {type(image).__name__}"
+        )
+    if image.dtype != np.uint8:
+        raise ValueError(f"{name} must have dtype uint8, got {image.dtype}")
+    s = camera.image_size
+    if image.shape != (s, s, 3):
+        raise ValueError(
+            f"{name} must have shape ({s}, {s}, 3) (camera.image_size = {s}), got {image.shape}"
+        )
+    return np.ascontiguousarray(image)
+
+
+def _estimate_noise(image: np.ndarray) -> float:
+    """Robust pixel-noise std (grey levels) from horizontal differences of the green channel.
+
+    The median absolute difference of neighbouring pixels (interpolated within its histogram
+    bin) is dominated by flat floor/obstacle areas; edges are outliers that it ignores.
+    """
+    g = np.ascontiguousarray(image[::6, :, 1])
+    d = cv2.absdiff(g[:, 1:], g[:, :-1])
+    hist = np.bincount(d.ravel(), minlength=256).astype(np.float64) / d.size
+    cdf = np.cumsum(hist)
+    k = int(np.searchsorted(cdf, 0.5))
+    below = cdf[k - 1] if k > 0 else 0.0
+    lo, width = (k - 0.5, 1.0) if k > 0 else (0.0, 0.5)
+    med = lo + width * (0.5 - below) / max(hist[k], 1e-12)
+    return float(1.4826 * med / np.sqrt(2.0))
+
+
+def _floor_level(v: np.ndarray, chroma: np.ndarray) -> tuple[np.ndarray | float, float]:
+    """Floor brightness: a scalar for a uniform floor, else a quadratic fit ``(H, W)`` map.
+
+    Fitted to the brightness ``V`` of achromatic bright pixels on a coarse subsample (the
+    floor dominates them), with one round of outlier rejection. Returns ``(level, median)``.
+    """
+    h, w = v.shape
+    step = max(min(h, w) // 60, 1)
+    vs = v[::step, ::step].astype(np.float32).ravel()
+    cs = chroma[::step, ::step].ravel()
+    achrom = cs < 16
+    med = float(np.median(vs[achrom])) if achrom.sum() >= 12 else float(np.median(vs))
+    keep = achrom & (vs > 0.6 * med)
+    z = vs[keep]
+    if z.size < 12:
+        return med, med
+    lo, hi = np.percentile(z, [2, 98])
+    if hi - lo <= 6 + 0.03 * med:
+        return float(np.median(z)), float(np.median(z))
+    rr, cc = np.divmod(np.flatnonzero(keep), (w + step - 1) // step)
+    x = (cc * step + 0.5) / w - 0.5
+    y = (rr * step + 0.5) / h - 0.5
+    for _ in range(2):
+        a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
+        coef = np.linalg.solve(a.T @ a + 1e-9 * np.eye(6), a.T @ z)
+        resid = np.abs(z - a @ coef)
+        good = resid < 3.0 * np.median(resid) + 4.0
+        if good.sum() < 12:
+            break
+        x, y, z = x[good], y[good], z[good]
+    n = 32
+    gy, gx = (np.mgrid[0:n, 0:n] + 0.5) / n - 0.5
+    small = (coef[0] + coef[1] * gx + coef[2] * gy + coef[3] * gx * gx + coef[4] * gx * gy
+             + coef[5] * gy * gy).astype(np.float32)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR), float(np.median(z))
+
+
+def _q75(v: np.ndarray) -> float:
+    """75th percentile (lower order statistic; cheaper than ``np.percentile``)."""
+    k = (3 * (v.size - 1)) // 4
+    return float(np.partition(v, k)[k])
+
+
+def _farthest_points(x: np.ndarray, w: np.ndarray, k: int) -> np.ndarray:
+    """Deterministic k-means initialisation: farthest-point sampling from the blob's centroid."""
+    c0 = (x * w[:, None]).sum(0) / w.sum()
+    heavy = w > 0.5
+    d = ((x - c0) ** 2).sum(1) * heavy
+    idx = [int(np.argmax(d))]
+    dmin = ((x - x[idx[0]]) ** 2).sum(1)
+    for _ in range(1, k):
+        j = int(np.argmax(dmin * heavy))
+        idx.append(j)
+        dmin = np.minimum(dmin, ((x - x[j]) ** 2).sum(1))
+    return x[idx].copy()
+
+
+def _weighted_kmeans(x: np.ndarray, w: np.ndarray, k: int, iters: int) -> np.ndarray:
+    """Weighted Lloyd iterations on pixel coordinates; returns each pixel's cluster index."""
+    centres = _farthest_points(x, w, k)
+    assign = np.full(x.shape[0], -1, dtype=np.int64)
+    for _ in range(iters):
+        d = ((x[:, None, :] - centres[None, :, :]) ** 2).sum(2)
+        new = np.argmin(d, axis=1)
+        if np.array_equal(new, assign):
+            break
+        assign = new
+        mass = np.bincount(assign, weights=w, minlength=k)
+        for dim in range(2):
+            s = np.bincount(assign, weights=w * x[:, dim], minlength=k)
+            centres[:, dim] = np.where(mass > 0, s / np.maximum(mass, 1e-12), centres[:, dim])
+    return assign
+
+
+@dataclass(frozen=True)
+class _Blob:
+    """One single-class blob: indices into the saturated-pixel arrays and a palette class."""
+
+    idx: np.ndarray
+    cls: int  # 0..2 object classes, 3 + i ring of robot i
+
+
+def _split_components(
+    lab: np.ndarray, pix_cls: np.ndarray, proj: np.ndarray, xs: np.ndarray, ys: np.ndarray,
+    n_lab: int, min_split: float,
+) -> list[_Blob]:
+    """Group saturated pixels by component; split components holding several colour classes."""
+    n_cls = proj.shape[1]
+    order = np.argsort(lab, kind="stable")
+    bounds = np.searchsorted(lab[order], np.arange(1, n_lab + 1))
+    blobs: list[_Blob] = []
+    for comp in range(1, n_lab):
+        idx = order[bounds[comp - 1]:bounds[comp]]
+        if idx.size == 0:
+            continue
+        cls_here = pix_cls[idx]
+        pm = proj[idx, cls_here]
+        scale = _q75(pm)
+        if scale <= 0:
+            continue
+        per_cls = np.bincount(cls_here, weights=pm, minlength=n_cls) / scale
+        significant = np.flatnonzero(per_cls >= min_split)
+        if significant.size <= 1:
+            blobs.append(_Blob(idx, int(np.argmax(per_cls))))
+            continue
+        # Several colours touch: every pixel goes to the best of the significant classes, then
+        # each class is split by connectivity.
+        sub_cls = significant[np.argmax(proj[idx][:, significant], axis=1)]
+        x0, y0 = int(xs[idx].min()), int(ys[idx].min())
+        bw, bh = int(xs[idx].max()) - x0 + 1, int(ys[idx].max()) - y0 + 1
+        for c in significant:
+            sel = idx[sub_cls == c]
+            crop = np.zeros((bh, bw), np.uint8)
+            crop[ys[sel] - y0, xs[sel] - x0] = 1
+            nl, sl = cv2.connectedComponents(crop, connectivity=8)
+            sub_lab = sl[ys[sel] - y0, xs[sel] - x0]
+            for s in range(1, nl):
+                blobs.append(_Blob(sel[sub_lab == s], int(c)))
+    return blobs
+
+
+def _robot_pose(
+    x: np.ndarray, wgt: np.ndarray, r_in: float, r_tick: float, rot: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """Ring centre (coverage-weighted annulus centroid, tick excluded) and world heading."""
+    c = (x * wgt[:, None]).sum(0) / wgt.sum()
+    for _ in range(3):
+        ann = ((x - c) ** 2).sum(1) >= r_in * r_in
+        m = wgt[ann].sum()
+        if m <= 0:
+            break
+        c = (x[ann] * wgt[ann, None]).sum(0) / m
+    tick = ((x - c) ** 2).sum(1) < r_tick * r_tick
+    heading = float("nan")
+    if wgt[tick].sum() > 0:
+        d_img = ((x[tick] - c) * wgt[tick, None]).sum(0)
+        d_world = d_img @ rot  # inverse of the camera rotation (orthonormal)
+        heading = float(np.arctan2(d_world[1], d_world[0]))
+    return c, heading
+
+
+# ============================================================================ main entry
+def perceive(
+    image: np.ndarray,
+    camera: Camera,
+    *,
+    n_robots: int | None = None,
+    robot: RobotSpec = DEFAULT_ROBOT,
+    config: PerceptionConfig = DEFAULT_PERCEPTION,
+) -> SceneEstimate:
+    """Segment a top-down image into objects, robots, obstacles and free space.
+
+    Parameters
+    ----------
+    image : np.ndarray
+        ``(S, S, 3)`` uint8 RGB image with ``S = camera.image_size`` (``Z_t`` or ``Z_T``).
+    camera : Camera
+        Pixel <-> world calibration (from the env's reset infos).
+    n_robots : int, optional
+        Number of robots in the arena: only the first ``n_robots`` ring colours are
+        candidates and the robot arrays have this length. ``None`` looks for every ring colour
+        of :data:`~maner_env.palette.ROBOT_ID_RGB` (arrays as long as the highest ring found).
+        ``0`` for target images.
+    robot : RobotSpec
+        Robot and object radii (defaults: :data:`maner_env.robot.DEFAULT_ROBOT`).
+    config : PerceptionConfig
+        Pipeline thresholds.
+
+    Returns
+    -------
+    SceneEstimate
+
+    Raises
+    ------
+    ValueError
+        If ``image`` is not a ``(S, S, 3)`` uint8 array matching ``camera.image_size``, or
+        ``n_robots`` is not in ``[0, len(ROBOT_ID_RGB)]``.
+    """
+    img = _check_image(image, camera, "image")
+    if n_robots is None:
+        n_ring = len(ROBOT_ID_RGB)
+    else:
+        if isinstance(n_robots, bool) or int(n_robots) != n_robots or not (
+            0 <= int(n_robots) <= len(ROBOT_ID_RGB)
+        ):
+            raise ValueError(
+                f"n_robots must be None or an int in [0, {len(ROBOT_ID_RGB)}], got {n_robots!r}"
+            )
+        n_ring = int(n_robots)
+    h, w = img.shape[:2]
+    ppm = camera.pixels_per_meter
+    r_obj = robot.object_radius * ppm
+    r_rob = robot.radius * ppm
+    m_obj = np.pi * r_obj**2
+    r_in, r_out = ROBOT_RING_INNER_FRAC * r_rob, ROBOT_RING_OUTER_FRAC * r_rob
+    m_ring = np.pi * (r_out**2 - r_in**2)
+    r_tick = r_in - max(1.0, ROBOT_TICK_HALF_WIDTH_FRAC * r_rob)
+
+    # 1. denoise ----------------------------------------------------------------------------
+    noise = _estimate_noise(img)
+    work = img
+    resid = noise
+    if noise > config.denoise_above:
+        sigma = config.denoise_sigma or (1.0 if noise <= 10 else 1.5)
+        work = cv2.GaussianBlur(img, (0, 0), sigmaX=sigma, sigmaY=sigma,
+                                borderType=cv2.BORDER_REFLECT)
+        resid = noise / (2 * np.sqrt(np.pi) * sigma)
+
+    # 2. chroma, saturated mask ---------------------------------------------------------------
+    ch = cv2.split(work)
+    vmax = cv2.max(cv2.max(ch[0], ch[1]), ch[2])
+    chroma = cv2.subtract(vmax, cv2.min(cv2.min(ch[0], ch[1]), ch[2]))
+    # The max-min spread of pure noise on grey has std ~1.7x the per-channel noise.
+    thr = max(config.chroma_threshold, config.noise_factor * 1.7 * resid)
+    sat = (chroma > thr).view(np.uint8)
+
+    # 3. components and per-pixel classes ---------------------------------------------------
+    pts = cv2.findNonZero(sat)
+    if pts is None:
+        xs = ys = np.zeros(0, np.int64)
+        n_lab, labels = 1, None
+    else:
+        pts = pts.reshape(-1, 2)
+        xs, ys = pts[:, 0].astype(np.int64), pts[:, 1].astype(np.int64)
+        n_lab, labels = cv2.connectedComponents(sat, connectivity=8, ltype=cv2.CV_32S)
+    palette = np.asarray(list(OBJECT_CLASS_RGB) + list(ROBOT_ID_RGB[:n_ring]), np.float32)
+    dirs = _unit(opponent(palette))  # (C, 2)
+    if xs.size:
+        lab = labels[ys, xs]
+        proj = opponent(work[ys, xs]) @ dirs.T  # (P, C) chroma along each class direction
+        pix_cls = np.argmax(proj, axis=1)
+        blobs = _split_components(lab, pix_cls, proj, xs, ys, n_lab,
+                                  config.split_class_mass * m_obj)
+    else:
+        proj = np.zeros((0, dirs.shape[0]), np.float32)
+        blobs = []
+
+    # 4. robots --------------------------------------------------------------------------------
+    n_out = n_ring
+    ring_cands: dict[int, tuple[float, np.ndarray]] = {}
+    obj_blobs: list[tuple[np.ndarray, int]] = []
+    for blob in blobs:
+        if blob.cls >= _N_CLASSES:
+            pm = proj[blob.idx, blob.cls]
+            mass = float(np.clip(pm / max(_q75(pm), 1e-6), 0, 1.5).sum())
+            if mass >= config.min_ring_mass * m_ring:
+                rid = blob.cls - _N_CLASSES
+                if rid not in ring_cands or ring_cands[rid][0] < mass:
+                    ring_cands[rid] = (mass, blob.idx)
+                continue
+            # Too small for a ring: an object whose hue drifted towards a ring colour.
+            cls = int(np.argmax(proj[blob.idx, :_N_CLASSES].sum(0)))
+            obj_blobs.append((blob.idx, cls))
+        else:
+            obj_blobs.append((blob.idx, blob.cls))
+    if n_robots is None:
+        n_out = max(ring_cands) + 1 if ring_cands else 0
+    r_uv = np.full((n_out, 2), np.nan)
+    r_head = np.full(n_out, np.nan)
+    found = np.zeros(n_out, bool)
+    rot = camera._rotation()
+    for rid, (_, idx) in ring_cands.items():
+        x = np.stack([xs[idx] + 0.5, ys[idx] + 0.5], axis=1).astype(np.float64)
+        pm = proj[idx, _N_CLASSES + rid]
+        wgt = np.clip(pm / max(_q75(pm), 1e-6), 0.0, 1.5)
+        r_uv[rid], r_head[rid] = _robot_pose(x, wgt, r_in, r_tick, rot)
+        found[rid] = True
+    centres = r_uv[found]
+
+    # 5. objects: coverage weights, count per blob, k-means split -------------------------------
+    cand: list[tuple[np.ndarray, int, np.ndarray, np.ndarray, float, float]] = []
+    for idx, cls in obj_blobs:
+        if centres.shape[0]:
+            # Objects never lie under robots: drop pixels inside a robot body (noise there).
+            px = np.stack([xs[idx] + 0.5, ys[idx] + 0.5], axis=1)
+            d2 = ((px[:, None, :] - centres[None, :, :]) ** 2).sum(2).min(1)
+            idx = idx[d2 >= (r_rob - 1.0) ** 2]
+            if idx.size == 0:
+                continue
+        pm = proj[idx, cls]
+        scale = _q75(pm)
+        if scale <= 0:
+            continue
+        wgt = np.clip(pm / scale, 0.0, 1.5)
+        mass = float(wgt.sum())
+        if mass < config.min_object_mass * m_obj:
+            continue
+        x = np.stack([xs[idx] + 0.5, ys[idx] + 0.5], axis=1).astype(np.float64)
+        c = (x * wgt[:, None]).sum(0) / mass
+        dx = x - c
+        cov = (dx.T * wgt) @ dx / mass
+        lam = float(np.linalg.eigvalsh(cov)[-1])
+        cand.append((idx, cls, x, wgt, mass, lam))
+    # Unit mass of one object: the median over blobs that are clearly single discs (largest
+    # spatial variance below that of two touching discs); absorbs blur, which spreads a disc's
+    # chroma so that its interior value (the coverage scale) is underestimated.
+    singles = [m for (*_, m, lam) in cand if lam < 2.5 * r_obj**2 / 4]
+    unit = float(np.median(singles)) if len(singles) >= 3 else m_obj
+    unit = float(np.clip(unit, 0.8 * m_obj, 2.5 * m_obj))
+    obj_uv: list[np.ndarray] = []
+    obj_cls: list[int] = []
+    obj_mass: list[float] = []
+    obj_pix: list[np.ndarray] = []
+    obj_full: list[np.ndarray] = []
+    iters = int(config.kmeans_iters)
+    for idx, cls, x, wgt, mass, _ in cand:
+        k = max(int(round(mass / unit)), 1)
+        assign = np.zeros(idx.size, np.int64) if k == 1 else _weighted_kmeans(x, wgt, k, iters)
+        for j in range(k):
+            sel = assign == j if k > 1 else slice(None)
+            mj = float(wgt[sel].sum())
+            if mj < config.min_object_mass * unit:
+                continue
+            obj_uv.append((x[sel] * wgt[sel, None]).sum(0) / mj)
+            obj_cls.append(cls)
+            obj_mass.append(mj * m_obj / unit)
+            obj_pix.append(idx[sel])
+            obj_full.append(idx[sel][wgt[sel] >= 0.5])
+
+    # 6. obstacles, labels, occupancy ---------------------------------------------------------
+    robot_mask = np.zeros((h, w), np.uint8)
+    for c in centres:
+        cv2.circle(robot_mask, (int(round((c[0] - 0.5) * 16)), int(round((c[1] - 0.5) * 16))),
+                   int(round((r_rob + 0.5) * 16)), 1, -1, cv2.LINE_8, 4)
+    robot_mask_b = robot_mask.view(bool)
+    floor, floor_med = _floor_level(vmax, chroma)
+    dark_thr = 0.5 * (floor + float(max(OBSTACLE_RGB)) * floor / max(floor_med, 1.0))
+    if isinstance(dark_thr, np.ndarray):
+        dark = vmax.astype(np.float32) < dark_thr
+    else:
+        dark = vmax < dark_thr
+    obstacle = dark & (chroma <= thr)
+    if centres.shape[0]:
+        obstacle &= ~robot_mask_b
+
+    labels_out = np.zeros((h, w), np.int32)
+    blocked = obstacle.copy()
+    for i, pix in enumerate(obj_pix):
+        labels_out[ys[pix], xs[pix]] = i + 1
+    if obj_full:
+        full = np.concatenate(obj_full)
+        blocked[ys[full], xs[full]] = True
+
+    uv = np.asarray(obj_uv, dtype=np.float64).reshape(-1, 2)
+    return SceneEstimate(
+        object_positions=camera.pixel_to_world(uv) if uv.size else np.zeros((0, 2)),
+        object_colors=np.asarray(obj_cls, dtype=np.int64),
+        object_pixels=uv,
+        object_mass=np.asarray(obj_mass, dtype=np.float64),
+        object_labels=labels_out,
+        robot_positions=camera.pixel_to_world(r_uv) if n_out else np.zeros((0, 2)),
+        robot_headings=r_head,
+        robot_pixels=r_uv,
+        robot_found=found,
+        robot_mask=robot_mask_b,
+        obstacle_mask=obstacle,
+        blocked=blocked,
+        floor_gray=floor_med,
+        noise_std=noise,
+        camera=camera,
+    )
+
+
+def perceive_target(
+    image: np.ndarray,
+    camera: Camera,
+    *,
+    robot: RobotSpec = DEFAULT_ROBOT,
+    config: PerceptionConfig = DEFAULT_PERCEPTION,
+) -> SceneEstimate:
+    """Perceive the target image ``Z_T``: the objects found are the targets.
+
+    Same as :func:`perceive` with ``n_robots=0`` (the target image has no robots), so every
+    saturated blob is an object: ``object_positions`` / ``object_colors`` of the result are the
+    target positions and colours.
+    """
+    return perceive(image, camera, n_robots=0, robot=robot, config=config)
