@@ -28,6 +28,15 @@ from maner_agents.maner import (
 TINY = NetConfig(image_size=16, patch_size=4, d_model=16, depth=1, heads=2, mlp_ratio=2.0)
 
 
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Tiny nets run fastest on one thread (and multi-threading thrashes on a shared machine)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
 # ----------------------------------------------------------------------------- config
 def test_presets_and_unknown_name() -> None:
     paper = preset("paper")

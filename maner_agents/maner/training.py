@@ -170,6 +170,22 @@ def train(
         config = preset(config)
     if not isinstance(config, ManerConfig):
         raise ValueError(f"config must be a ManerConfig or preset name, got {type(config)}")
+    # Dropout draws from torch's global RNG: seed it inside a fork so the caller's RNG is left
+    # as it was and the run is reproducible (the state is saved for resume).
+    devices = list(range(torch.cuda.device_count())) if torch.cuda.is_available() else []
+    with torch.random.fork_rng(devices=devices):
+        torch.manual_seed(config.train.seed)
+        return _train(net_name, data_dir, out_dir, config, progress, max_epochs)
+
+
+def _train(
+    net_name: str,
+    data_dir: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    config: ManerConfig,
+    progress: bool,
+    max_epochs: int | None,
+) -> Path:
     if max_epochs is not None and not (isinstance(max_epochs, int) and max_epochs >= 1):
         raise ValueError(f"max_epochs must be an int >= 1 or None, got {max_epochs!r}")
     net_cfg, tcfg = config.net, config.train
