@@ -1,0 +1,282 @@
+"""Results directory of a benchmark run: ``episodes.jsonl``, ``summary.json``, ``run.json``.
+
+Layout of ``DIR``:
+
+``run.json``
+    The run specification (suite, policies with their import strings and keyword arguments,
+    env configurations, seeds, time limit). A re-run with a different specification in the same
+    directory is refused with a message listing what changed (or accepted with ``--extend``).
+``episodes.jsonl``
+    One JSON object per finished episode, appended as each finishes: the complete line is
+    written, flushed and ``fsync``-ed before the next one. A run killed mid-write leaves at most
+    one torn last line; :meth:`ResultsDir.load_records` ignores it and
+    :meth:`ResultsDir.repair` truncates it before appending again, so resuming never produces a
+    corrupt or duplicated record.
+``summary.json``
+    Written atomically (temporary file in ``DIR`` + ``os.replace``).
+
+Episode records are keyed by ``(policy, config_key, seed)``; if a key appears twice (a retried
+episode) the last record wins.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import warnings
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "EPISODE_FIELDS",
+    "ResultsDir",
+    "SpecMismatchError",
+    "atomic_write_json",
+    "atomic_write_text",
+    "episode_key",
+    "read_jsonl",
+]
+
+#: Fields every episode record has (the DESIGN.md "Benchmark results" contract plus extras).
+EPISODE_FIELDS: tuple[str, ...] = (
+    "policy", "n_agents", "n_objects", "task", "seed", "episode_index", "config_key",
+    "placed", "n_targets", "success", "distance_m", "completion_time_s", "inference_time_s",
+    "inference_wall_s", "steps", "failure_reason",
+)
+
+
+class SpecMismatchError(RuntimeError):
+    """``DIR/run.json`` describes a different run than the one requested."""
+
+
+def episode_key(record: Mapping[str, Any]) -> tuple[str, str, int]:
+    """Identity of an episode: ``(policy, config_key, seed)``."""
+    return (str(record["policy"]), str(record["config_key"]), int(record["seed"]))
+
+
+def _to_jsonable(value: Any) -> Any:
+    """Plain Python values; NaN/inf floats become ``None`` (strict JSON)."""
+    if isinstance(value, dict):
+        return {str(k): _to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_to_jsonable(v) for v in value]
+    if hasattr(value, "item") and callable(value.item) and not isinstance(value, str):
+        try:
+            value = value.item()
+        except (TypeError, ValueError):
+            value = value.tolist()
+            return _to_jsonable(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def dumps(obj: Any, indent: int | None = None) -> str:
+    """Strict JSON (no NaN), numpy scalars converted."""
+    return json.dumps(_to_jsonable(obj), allow_nan=False, indent=indent,
+                      sort_keys=indent is not None)
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
+    """Write ``text`` to ``path`` atomically: temp file in the same directory, fsync, replace."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> None:
+    """:func:`atomic_write_text` of ``obj`` as indented strict JSON."""
+    atomic_write_text(path, dumps(obj, indent=2) + "\n")
+
+
+def read_jsonl(path: str | os.PathLike[str]) -> tuple[list[dict[str, Any]], int]:
+    """Parse a JSON-lines file written by :class:`ResultsDir`.
+
+    Returns
+    -------
+    records : list of dict
+        Every complete, parseable line in order.
+    good_bytes : int
+        Length of the valid prefix (everything up to and including the last good newline);
+        a torn tail beyond it is ignored.
+
+    Warns
+    -----
+    RuntimeWarning
+        For an unparseable line in the middle of the file (skipped).
+    """
+    path = Path(path)
+    if not path.exists():
+        return [], 0
+    data = path.read_bytes()
+    records: list[dict[str, Any]] = []
+    good = 0
+    pos = 0
+    lineno = 0
+    while pos < len(data):
+        end = data.find(b"\n", pos)
+        if end < 0:  # no newline: a torn last line from an interrupted write
+            break
+        lineno += 1
+        line = data[pos:end].strip()
+        pos = end + 1
+        if not line:
+            good = pos
+            continue
+        try:
+            obj = json.loads(line)
+            if not isinstance(obj, dict):
+                raise ValueError("not a JSON object")
+        except ValueError as exc:
+            if pos >= len(data):  # torn (partly overwritten) last line
+                break
+            warnings.warn(f"{path}:{lineno}: skipping unparseable line ({exc})",
+                          RuntimeWarning, stacklevel=2)
+            good = pos
+            continue
+        records.append(obj)
+        good = pos
+    return records, good
+
+
+class ResultsDir:
+    """The files of one results directory (see module docstring).
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The directory (created on first write).
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+
+    @property
+    def episodes_path(self) -> Path:
+        """``DIR/episodes.jsonl``."""
+        return self.path / "episodes.jsonl"
+
+    @property
+    def summary_path(self) -> Path:
+        """``DIR/summary.json``."""
+        return self.path / "summary.json"
+
+    @property
+    def run_path(self) -> Path:
+        """``DIR/run.json``."""
+        return self.path / "run.json"
+
+    # -- episode records ---------------------------------------------------------------------
+    def load_records(self) -> list[dict[str, Any]]:
+        """All episode records, de-duplicated by :func:`episode_key` (last wins, first order)."""
+        raw, _ = read_jsonl(self.episodes_path)
+        return dedupe(raw)
+
+    def finished_keys(self) -> set[tuple[str, str, int]]:
+        """Keys of the episodes already recorded."""
+        return {episode_key(r) for r in self.load_records()}
+
+    def repair(self) -> int:
+        """Truncate a torn tail of ``episodes.jsonl``; returns the number of bytes removed."""
+        path = self.episodes_path
+        if not path.exists():
+            return 0
+        _, good = read_jsonl(path)
+        size = path.stat().st_size
+        if good < size:
+            with open(path, "r+b") as fh:
+                fh.truncate(good)
+                fh.flush()
+                os.fsync(fh.fileno())
+        return size - good
+
+    def append(self, record: Mapping[str, Any]) -> None:
+        """Append one record as a complete line, flushed and fsync-ed."""
+        line = dumps(record)
+        if "\n" in line:
+            raise ValueError("a JSON record must not contain a raw newline")
+        self.path.mkdir(parents=True, exist_ok=True)
+        with open(self.episodes_path, "a", encoding="utf-8") as fh:
+            fh.write(line + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    # -- run specification -------------------------------------------------------------------
+    def load_spec(self) -> dict[str, Any] | None:
+        """The stored run specification, or ``None``."""
+        if not self.run_path.exists():
+            return None
+        return json.loads(self.run_path.read_text(encoding="utf-8"))
+
+    def check_spec(self, spec: Mapping[str, Any], *, extend: bool = False) -> None:
+        """Store ``spec`` in ``run.json``, or check it matches the stored one.
+
+        Parameters
+        ----------
+        spec : mapping
+            JSON-safe run specification.
+        extend : bool
+            Accept a different specification (new policies, configs or episodes) and replace
+            ``run.json``; already recorded episodes are kept and skipped.
+
+        Raises
+        ------
+        SpecMismatchError
+            The stored specification differs and ``extend`` is False; the message lists the
+            differing fields.
+        """
+        spec = json.loads(dumps(spec))  # normalise (tuples -> lists, numpy -> python)
+        old = self.load_spec()
+        if old is not None and _comparable(old) != _comparable(spec) and not extend:
+            diffs = [
+                f"  {key}: {old.get(key)!r} (stored) -> {spec.get(key)!r} (requested)"
+                for key in sorted(set(old) | set(spec))
+                if key not in _IGNORED_SPEC_KEYS and old.get(key) != spec.get(key)
+            ]
+            raise SpecMismatchError(
+                f"{self.path} holds results of a different run specification:\n"
+                + "\n".join(diffs)
+                + "\nUse a new --out directory, or pass --extend to add the new episodes to it."
+            )
+        if old is None or _comparable(old) != _comparable(spec) or old != spec:
+            atomic_write_json(self.run_path, spec)
+
+    # -- summary -----------------------------------------------------------------------------
+    def write_summary(self, summary: Mapping[str, Any]) -> None:
+        """Write ``summary.json`` atomically."""
+        atomic_write_json(self.summary_path, summary)
+
+    def load_summary(self) -> dict[str, Any]:
+        """Read ``summary.json``."""
+        return json.loads(self.summary_path.read_text(encoding="utf-8"))
+
+
+#: run.json keys that do not define the episodes (may change between resumes).
+_IGNORED_SPEC_KEYS = frozenset({"version", "backend", "workers", "created"})
+
+
+def _comparable(spec: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in spec.items() if k not in _IGNORED_SPEC_KEYS}
+
+
+def dedupe(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """De-duplicate records by :func:`episode_key`: last record wins, first-seen order kept."""
+    out: dict[tuple[str, str, int], dict[str, Any]] = {}
+    for r in records:
+        out[episode_key(r)] = dict(r)
+    return list(out.values())

@@ -1,0 +1,513 @@
+"""Run benchmark episodes: one episode = (policy, env configuration, seed) -> one record.
+
+:func:`run_episode` is the unit of work every backend executes (in-process, in a process pool
+or as a Ray task). It never raises for a failing policy or env: the failure is recorded in the
+episode's ``failure_reason`` so that one bad episode never loses the others.
+
+Timing
+------
+``inference_time_s`` is the process CPU time (``time.process_time``) spent inside
+``policy.act`` over the episode, with BLAS/OpenMP and torch limited to one thread (the paper's
+"1 CPU"); ``inference_wall_s`` is the wall time of the same calls. ``env_step_wall_s`` is the
+wall time spent in ``env.step`` (the env's multi-robot planner σ and the physics), reported
+separately. The only wall-clock limit is ``time_limit_s`` (paper: 120 s) on the cumulative
+wall time of ``policy.act``: a call that would exceed it is interrupted (``SIGALRM`` where
+available, otherwise the limit is checked after each call) and the episode ends with
+``failure_reason = "time_limit"``.
+
+Failure reasons
+---------------
+``None`` (success), ``"time_limit"``, ``"max_cycles"`` (the env truncated the episode),
+``"terminated"`` (the env ended it without success), ``"policy_error: <exception>"``,
+``"invalid_action: <exception>"`` (``env.step`` rejected the action), ``"env_error: ..."``,
+``"policy_init_error: ..."``, ``"reset_error: ..."``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from maner_agents.bench.suites import Suite, config_key
+from maner_agents.registry import PolicySpec
+
+__all__ = ["EpisodeTask", "RunSpec", "run_episode", "single_thread_env"]
+
+#: Hard cap on macro-steps per episode in case an env never ends (env truncation comes first).
+MAX_STEPS_GUARD = 100_000
+
+#: Environment variables that pin native thread pools to one thread (set in worker processes
+#: before numpy/torch are imported).
+SINGLE_THREAD_ENV: dict[str, str] = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "NUMEXPR_NUM_THREADS": "1",
+    "VECLIB_MAXIMUM_THREADS": "1",
+    "NUMBA_NUM_THREADS": "1",
+}
+
+
+def single_thread_env() -> None:
+    """Set :data:`SINGLE_THREAD_ENV` in ``os.environ`` (worker initialiser)."""
+    os.environ.update(SINGLE_THREAD_ENV)
+
+
+def package_version() -> str:
+    """Installed version of the package (``maner_agents.__version__``)."""
+    from maner_agents import __version__
+
+    return __version__
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode to run (picklable; sent to workers).
+
+    Attributes
+    ----------
+    policy : PolicySpec
+        How to build the policy (its ``name`` labels the record).
+    config : dict
+        Env keyword arguments for :func:`maner_env.parallel_env` (JSON-safe values).
+    seed : int
+        Episode seed (env reset seed and policy seed).
+    episode_index : int
+        Index of the episode within its configuration.
+    time_limit_s : float
+        Cap on the cumulative wall time of ``policy.act``.
+    lower_bound : bool
+        Compute the oracle DT lower bound from the initial scene.
+    """
+
+    policy: PolicySpec
+    config: Mapping[str, Any]
+    seed: int
+    episode_index: int = 0
+    time_limit_s: float = 120.0
+    lower_bound: bool = True
+    config_key: str = field(default="")
+
+    def __post_init__(self) -> None:
+        if not self.config_key:
+            object.__setattr__(self, "config_key", config_key(self.config))
+
+    @property
+    def key(self) -> tuple[str, str, int]:
+        """``(policy, config_key, seed)``, the identity of the episode's record."""
+        return (self.policy.name, self.config_key, int(self.seed))
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """A suite with its policy tokens resolved to :class:`PolicySpec` objects.
+
+    Attributes
+    ----------
+    suite : Suite
+        What to run.
+    policies : tuple of PolicySpec
+        One per ``suite.policies`` entry, in the same order (labels must be unique).
+    lower_bound : bool
+        Record the oracle DT lower bound per episode.
+    """
+
+    suite: Suite
+    policies: tuple[PolicySpec, ...]
+    lower_bound: bool = True
+
+    def __post_init__(self) -> None:
+        names = [p.name for p in self.policies]
+        if len(set(names)) != len(names):
+            raise ValueError(f"policy labels must be unique, got {names}; use LABEL=... tokens")
+
+    @classmethod
+    def from_suite(cls, suite: Suite, lower_bound: bool = True) -> RunSpec:
+        """Resolve every policy token of ``suite`` with :func:`maner_agents.registry.resolve`."""
+        from maner_agents.registry import resolve
+
+        return cls(suite, tuple(resolve(t) for t in suite.policies), lower_bound)
+
+    @property
+    def policy_names(self) -> list[str]:
+        """Result labels in suite order."""
+        return [p.name for p in self.policies]
+
+    @property
+    def reference(self) -> str:
+        """Reference policy label for paired ratios."""
+        ref = self.suite.reference
+        if ref is not None:
+            return ref
+        names = self.policy_names
+        return "maner" if "maner" in names else names[0]
+
+    def tasks(self) -> list[EpisodeTask]:
+        """All episodes, config-major then seed then policy (so paired episodes finish close)."""
+        out: list[EpisodeTask] = []
+        for config in self.suite.configs():
+            ck = config_key(config)
+            for i, seed in enumerate(self.suite.seeds(config)):
+                for spec in self.policies:
+                    out.append(EpisodeTask(spec, config, seed, i, self.suite.time_limit_s,
+                                           self.lower_bound, ck))
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe run specification (``run.json``)."""
+        suite = self.suite.to_dict()
+        suite["reference"] = self.reference
+        return {
+            "suite": suite,
+            "policies": {p.name: {"entry_point": p.entry_point, "kwargs": p.kwargs_dict}
+                         for p in self.policies},
+            "configs": self.suite.configs(),
+            "lower_bound": self.lower_bound,
+            "version": package_version(),
+        }
+
+
+class _TimeLimitExceeded(BaseException):
+    """Raised inside ``policy.act`` by the alarm (a BaseException so ``except Exception``
+    in policy code does not swallow it)."""
+
+
+@contextlib.contextmanager
+def _alarm(seconds: float) -> Iterator[None]:
+    """Interrupt the block with :class:`_TimeLimitExceeded` after ``seconds`` (main thread,
+    POSIX only; elsewhere a no-op and the caller checks the elapsed time)."""
+    usable = hasattr(signal, "setitimer") and (
+        threading.current_thread() is threading.main_thread())
+    if not usable or not math.isfinite(seconds):
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise _TimeLimitExceeded
+
+    previous = signal.signal(signal.SIGALRM, handler)
+    signal.setitimer(signal.ITIMER_REAL, max(seconds, 1e-3))
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+@contextlib.contextmanager
+def _one_thread() -> Iterator[None]:
+    """Limit BLAS/OpenMP pools (threadpoolctl) and torch (if imported) to one thread."""
+    torch = sys.modules.get("torch")
+    old_torch = torch.get_num_threads() if torch is not None else None
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl ships with scikit-learn
+        limiter: Any = contextlib.nullcontext()
+    else:
+        limiter = threadpool_limits(limits=1)
+    with limiter:
+        if torch is not None:
+            torch.set_num_threads(1)
+        try:
+            yield
+        finally:
+            if torch is not None and old_torch is not None:
+                torch.set_num_threads(old_torch)
+
+
+def _limit_torch() -> None:
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.get_num_threads() != 1:
+        torch.set_num_threads(1)
+
+
+def _describe(exc: BaseException) -> str:
+    text = f"{type(exc).__name__}: {exc}"
+    return text if len(text) <= 500 else text[:497] + "..."
+
+
+def _tb_tail(limit: int = 2000) -> str:
+    tb = traceback.format_exc()
+    return tb[-limit:]
+
+
+def _first_info(infos: Mapping[str, Any] | None) -> dict[str, Any]:
+    if not infos:
+        return {}
+    for value in infos.values():
+        if isinstance(value, Mapping):
+            return dict(value)
+    return {}
+
+
+def _env_tolerance(env: Any, config: Mapping[str, Any]) -> float:
+    cfg = getattr(getattr(env, "unwrapped", env), "config", None)
+    tol = getattr(cfg, "success_tol", None)
+    if tol is None:
+        from maner_env.config import EnvConfig
+
+        tol = EnvConfig.from_kwargs(**dict(config)).success_tol
+    return float(tol)
+
+
+def _env_kwargs(config: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in config.items()}
+
+
+def run_episode(task: EpisodeTask) -> dict[str, Any]:
+    """Run one episode and return its record (see :mod:`maner_agents.bench.results`).
+
+    Never raises for policy or env failures (they become ``failure_reason``); only
+    ``KeyboardInterrupt``/``SystemExit`` propagate.
+    """
+    t_start = time.perf_counter()
+    cfg = dict(task.config)
+    record: dict[str, Any] = {
+        "policy": task.policy.name,
+        "policy_entry_point": task.policy.entry_point,
+        "policy_kwargs": task.policy.kwargs_dict,
+        "n_agents": cfg.get("n_agents"),
+        "n_objects": cfg.get("n_objects"),
+        "task": cfg.get("task", "mixed"),
+        "seed": int(task.seed),
+        "episode_index": int(task.episode_index),
+        "config_key": task.config_key,
+        "config": cfg,
+        "placed": 0,
+        "n_targets": cfg.get("n_objects"),
+        "success": False,
+        "distance_m": None,
+        "completion_time_s": None,
+        "inference_time_s": 0.0,
+        "inference_wall_s": 0.0,
+        "env_step_wall_s": 0.0,
+        "policy_init_s": None,
+        "steps": 0,
+        "act_calls": 0,
+        "dt_lower_bound": None,
+        "failure_reason": None,
+        "version": package_version(),
+    }
+    env = None
+    policy = None
+    try:
+        with _one_thread():
+            env, obs, infos = _reset(task, cfg, record)
+            if env is None:
+                return _finish(record, t_start)
+            policy = _make_policy(task, record)
+            if policy is None:
+                return _finish(record, t_start)
+            _loop(task, env, policy, obs, infos, record)
+    finally:
+        if policy is not None and hasattr(policy, "close"):
+            with contextlib.suppress(Exception):
+                policy.close()
+        if env is not None:
+            with contextlib.suppress(Exception):
+                env.close()
+    return _finish(record, t_start)
+
+
+def _finish(record: dict[str, Any], t_start: float) -> dict[str, Any]:
+    record["wall_s"] = time.perf_counter() - t_start
+    return record
+
+
+def _reset(task: EpisodeTask, cfg: dict[str, Any],
+           record: dict[str, Any]) -> tuple[Any, Any, Any]:
+    try:
+        import maner_env
+
+        env = maner_env.parallel_env(**_env_kwargs(cfg))
+        obs, infos = env.reset(seed=int(task.seed))
+        scene = env.unwrapped.scene
+        record["n_targets"] = int(len(scene.target_positions))
+        record["scene_task"] = getattr(scene, "task", None)
+        env_cfg = getattr(env.unwrapped, "config", None)
+        if env_cfg is not None and hasattr(env_cfg, "to_dict"):
+            record["env_config"] = env_cfg.to_dict()
+    except Exception as exc:
+        record["failure_reason"] = f"reset_error: {_describe(exc)}"
+        record["error_traceback"] = _tb_tail()
+        return None, None, None
+    if task.lower_bound:
+        try:
+            from maner_agents.bench.lower_bound import dt_lower_bound
+
+            lb = dt_lower_bound(scene, _env_tolerance(env, cfg))
+            record["dt_lower_bound"] = lb.value
+        except Exception as exc:  # the bound is informative only; never fail the episode
+            record["dt_lower_bound_error"] = _describe(exc)
+    record["placed_initial"] = _placed_now(env, cfg)
+    return env, obs, infos
+
+
+def _make_policy(task: EpisodeTask, record: dict[str, Any]) -> Any:
+    t0 = time.perf_counter()
+    try:
+        policy = task.policy.make()
+    except Exception as exc:
+        record["failure_reason"] = f"policy_init_error: {_describe(exc)}"
+        record["error_traceback"] = _tb_tail()
+        return None
+    finally:
+        record["policy_init_s"] = time.perf_counter() - t0
+    return policy
+
+
+def _placed_now(env: Any, cfg: Mapping[str, Any]) -> int | None:
+    try:
+        from maner_env.matching import placed_count
+
+        return int(placed_count(env.unwrapped.scene, _env_tolerance(env, cfg)))
+    except Exception:
+        return None
+
+
+def _privileged_scene(env: Any) -> Any:
+    scene = env.unwrapped.scene
+    return scene.copy() if hasattr(scene, "copy") else scene
+
+
+def _loop(task: EpisodeTask, env: Any, policy: Any, obs: Any, infos: Any,
+          record: dict[str, Any]) -> None:
+    from maner_agents.policy import is_privileged
+
+    privileged = is_privileged(policy)
+    cpu = 0.0
+    wall = 0.0
+    step_wall = 0.0
+    steps = 0
+    last_infos: Mapping[str, Any] = infos or {}
+    terminated = truncated = False
+    try:
+        _limit_torch()
+        t0c, t0w = time.process_time(), time.perf_counter()
+        try:
+            with _alarm(task.time_limit_s):
+                policy.reset(infos, seed=int(task.seed))
+                if privileged:
+                    policy.set_scene(_privileged_scene(env))
+        finally:
+            cpu += time.process_time() - t0c
+            wall += time.perf_counter() - t0w
+        if wall > task.time_limit_s:
+            raise _TimeLimitExceeded
+        while env.agents and steps < MAX_STEPS_GUARD:
+            if privileged:
+                policy.set_scene(_privileged_scene(env))
+            _limit_torch()
+            t0c, t0w = time.process_time(), time.perf_counter()
+            try:
+                with _alarm(task.time_limit_s - wall):
+                    actions = policy.act(obs)
+            finally:
+                cpu += time.process_time() - t0c
+                wall += time.perf_counter() - t0w
+                record["act_calls"] += 1
+            if wall > task.time_limit_s:
+                raise _TimeLimitExceeded
+            t0w = time.perf_counter()
+            try:
+                obs, _rew, terms, truncs, last_infos = env.step(actions)
+            except ValueError as exc:
+                record["failure_reason"] = f"invalid_action: {_describe(exc)}"
+                record["error_traceback"] = _tb_tail()
+                return
+            except Exception as exc:
+                record["failure_reason"] = f"env_error: {_describe(exc)}"
+                record["error_traceback"] = _tb_tail()
+                return
+            finally:
+                step_wall += time.perf_counter() - t0w
+            steps += 1
+            terminated = bool(terms) and all(bool(v) for v in terms.values())
+            truncated = bool(truncs) and all(bool(v) for v in truncs.values())
+            if terminated or truncated:
+                break
+    except _TimeLimitExceeded:
+        record["failure_reason"] = "time_limit"
+    except Exception as exc:
+        record["failure_reason"] = f"policy_error: {_describe(exc)}"
+        record["error_traceback"] = _tb_tail()
+    finally:
+        record["inference_time_s"] = cpu
+        record["inference_wall_s"] = wall
+        record["env_step_wall_s"] = step_wall
+        record["steps"] = steps
+        _read_metrics(env, task, last_infos, record, terminated, truncated)
+
+
+#: Episode-end info keys copied into the record when the env provides them.
+_INFO_FIELDS: tuple[str, ...] = (
+    "placed", "n_targets", "success", "distance_m", "completion_time_s", "collisions",
+    "plan_failures", "waits",
+)
+
+
+def _read_metrics(env: Any, task: EpisodeTask, last_infos: Mapping[str, Any],
+                  record: dict[str, Any], terminated: bool, truncated: bool) -> None:
+    info = _first_info(last_infos)
+    metrics = dict(info.get("episode", {})) if isinstance(info.get("episode"), Mapping) else {}
+    metrics.update({k: info[k] for k in _INFO_FIELDS if k in info})
+    if "placed" not in metrics or "distance_m" not in metrics:
+        metrics = {**_live_metrics(env, task), **metrics}
+    for key in _INFO_FIELDS:
+        if key in metrics and metrics[key] is not None:
+            value = metrics[key]
+            record[key] = value if isinstance(value, bool | int | float | str) else _plain(value)
+    placed = record.get("placed")
+    n_targets = record.get("n_targets")
+    ok = placed is not None and n_targets is not None and int(placed) >= int(n_targets)
+    reason = record.get("failure_reason")
+    record["success"] = bool(ok and reason is None)
+    if record["success"]:
+        return
+    if reason is None:
+        if truncated:
+            record["failure_reason"] = "max_cycles"
+        elif terminated:
+            record["failure_reason"] = "terminated"
+        else:
+            record["failure_reason"] = "incomplete"
+
+
+def _live_metrics(env: Any, task: EpisodeTask) -> dict[str, Any]:
+    """Metrics read from the env when the episode ended early (no episode-end infos)."""
+    out: dict[str, Any] = {}
+    placed = _placed_now(env, task.config)
+    if placed is not None:
+        out["placed"] = placed
+    base = getattr(env, "unwrapped", env)
+    for attr in ("episode_metrics", "metrics"):
+        fn = getattr(base, attr, None)
+        try:
+            value = fn() if callable(fn) else fn
+        except Exception:
+            continue
+        if isinstance(value, Mapping):
+            for key in ("distance_m", "completion_time_s"):
+                if key in value:
+                    out[key] = value[key]
+            break
+    return out
+
+
+def _plain(value: Any) -> Any:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
