@@ -1,0 +1,164 @@
+"""Per-robot macro-actions: the action space, helpers to build actions, strict parsing.
+
+A robot's action is either **wait** or **pick-place**: a pick point and a place point in image
+pixel coordinates ``(u, v)`` = (column, row), continuous, in ``[0, S]`` for an ``S x S`` image
+(pixel ``(c, r)`` covers ``[c, c + 1) x [r, r + 1)``; see :mod:`maner_env.camera`).
+
+Accepted forms (:func:`parse_action`):
+
+* the action space's own dict ``{"mode": 0 | 1, "pick": (2,), "place": (2,)}``
+  (``mode`` 0 = wait, 1 = pick-place; with ``mode`` 0 the points are ignored but must still be
+  well-formed);
+* a plain length-4 sequence/array ``(pick_u, pick_v, place_u, place_v)`` = pick-place;
+* ``None`` or :func:`wait_action` ``()`` = wait.
+
+Anything else (wrong type or shape, NaN/inf, points outside ``[0, S]``, an unknown mode) raises a
+``ValueError`` that names the agent and what was wrong.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+MODE_WAIT = 0
+"""``mode`` value of a wait action."""
+MODE_PICK_PLACE = 1
+"""``mode`` value of a pick-place action."""
+
+
+@dataclass(frozen=True)
+class MacroAction:
+    """A validated pick-place action of one robot (waits are represented by ``None``).
+
+    Attributes
+    ----------
+    pick : tuple[float, float]
+        Pick point ``(u, v)`` in pixels.
+    place : tuple[float, float]
+        Place point ``(u, v)`` in pixels.
+    """
+
+    pick: tuple[float, float]
+    place: tuple[float, float]
+
+
+def make_action_space(image_size: int) -> spaces.Dict:
+    """The per-robot action space for ``image_size x image_size`` images.
+
+    Returns
+    -------
+    gymnasium.spaces.Dict
+        ``{"mode": Discrete(2), "pick": Box(0, S, (2,), float32),
+        "place": Box(0, S, (2,), float32)}``.
+    """
+    s = float(image_size)
+    return spaces.Dict(
+        {
+            "mode": spaces.Discrete(2),
+            "pick": spaces.Box(0.0, s, (2,), np.float32),
+            "place": spaces.Box(0.0, s, (2,), np.float32),
+        }
+    )
+
+
+def wait_action() -> dict[str, Any]:
+    """A fresh wait action in the action-space dict form (``mode`` 0, points at the origin)."""
+    return {"mode": MODE_WAIT, "pick": np.zeros(2, np.float32), "place": np.zeros(2, np.float32)}
+
+
+def pick_place_action(pick_uv: Any, place_uv: Any) -> dict[str, Any]:
+    """A pick-place action in the action-space dict form.
+
+    Parameters
+    ----------
+    pick_uv, place_uv : array_like
+        ``(u, v)`` pixel coordinates of the pick and the place point.
+    """
+    return {
+        "mode": MODE_PICK_PLACE,
+        "pick": np.asarray(pick_uv, dtype=np.float32).reshape(2),
+        "place": np.asarray(place_uv, dtype=np.float32).reshape(2),
+    }
+
+
+def _point(agent: str, name: str, value: Any, image_size: int) -> tuple[float, float]:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"action for {agent!r}: {name} must be 2 numbers (u, v), "
+                         f"got {value!r}") from exc
+    if arr.shape != (2,):
+        raise ValueError(f"action for {agent!r}: {name} must have shape (2,), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"action for {agent!r}: {name} must be finite, got {arr.tolist()}")
+    if np.any(arr < 0) or np.any(arr > image_size):
+        raise ValueError(
+            f"action for {agent!r}: {name} must lie in [0, {image_size}] pixels, "
+            f"got {arr.tolist()}"
+        )
+    return float(arr[0]), float(arr[1])
+
+
+def parse_action(agent: str, action: Any, image_size: int) -> MacroAction | None:
+    """Validate one robot's action and return it as a :class:`MacroAction` (``None`` = wait).
+
+    Parameters
+    ----------
+    agent : str
+        Agent name (for error messages).
+    action : dict, array_like or None
+        See the module docstring for the accepted forms.
+    image_size : int
+        Image side ``S`` in pixels.
+
+    Raises
+    ------
+    ValueError
+        If the action is malformed, non-finite or out of range.
+    """
+    if action is None:
+        return None
+    if isinstance(action, Mapping):
+        keys = set(action)
+        if keys != {"mode", "pick", "place"}:
+            raise ValueError(
+                f"action for {agent!r}: a dict action needs exactly the keys "
+                f"['mode', 'pick', 'place'], got {sorted(map(str, keys))}"
+            )
+        mode = action["mode"]
+        try:
+            mode_arr = np.asarray(mode)
+        except (TypeError, ValueError):
+            mode_arr = np.asarray(None)
+        if mode_arr.shape != () or not np.issubdtype(mode_arr.dtype, np.integer) or (
+            isinstance(mode, bool)
+        ) or int(mode_arr) not in (MODE_WAIT, MODE_PICK_PLACE):
+            raise ValueError(
+                f"action for {agent!r}: mode must be the int 0 (wait) or 1 (pick-place), "
+                f"got {mode!r}"
+            )
+        pick = _point(agent, "pick", action["pick"], image_size)
+        place = _point(agent, "place", action["place"], image_size)
+        if int(mode_arr) == MODE_WAIT:
+            return None
+        return MacroAction(pick, place)
+    if isinstance(action, (str, bytes)):
+        raise ValueError(f"action for {agent!r}: expected a dict, a length-4 array or None, "
+                         f"got {action!r}")
+    try:
+        arr = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"action for {agent!r}: expected a dict, a length-4 array or None, "
+                         f"got {type(action).__name__}") from exc
+    if arr.shape != (4,):
+        raise ValueError(
+            f"action for {agent!r}: an array action must have shape (4,) "
+            f"(pick_u, pick_v, place_u, place_v), got shape {arr.shape}"
+        )
+    return MacroAction(_point(agent, "pick", arr[:2], image_size),
+                       _point(agent, "place", arr[2:], image_size))

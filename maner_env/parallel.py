@@ -1,0 +1,634 @@
+"""Multi-robot object rearrangement as a native PettingZoo ``ParallelEnv``.
+
+``M`` disc robots rearrange ``N`` coloured objects in a cluttered square arena seen from above
+(paper MANER, section IV-A). Each macro-step every robot either waits or picks one object and
+places it somewhere; the multi-agent planner σ plans all robots jointly, pymunk executes the
+plans, and the step lasts until the slowest robot is done. The episode is solved when every
+target holds an object of its colour (same-coloured objects are interchangeable).
+
+Agents
+    ``possible_agents = ["robot_0", ..., "robot_{M-1}"]``; all act every step; all leave
+    ``agents`` together when the episode terminates or is truncated.
+
+Observation space (per agent, the same object on every call)
+    ``Dict({"current": Box(0, 255, (S, S, 3), uint8), "target": Box(0, 255, (S, S, 3), uint8),
+    "pose": Box(-inf, inf, (3,), float32)})``: the top-down RGB image of the current scene
+    ``Z_t`` (robots drawn with ID-ring colours, see :mod:`maner_env.render`), the target image
+    ``Z_T`` (objects at their targets, no robots), and the robot's own odometry ``(x, y, theta)``
+    in metres/radians. Every agent gets its own copy of the (shared) images. With the image
+    knobs (``image_noise``, ``blur``, ``lighting``) both images are degraded: the lighting field
+    is drawn once per episode, the target image is noised once at reset, the current image at
+    every step. With ``odometry_drift`` = sigma each robot's pose error is a seeded random walk
+    gaining ``N(0, sigma^2 d)`` per axis (and rad in heading) for ``d`` metres driven.
+
+Action space (per agent, the same object on every call)
+    ``Dict({"mode": Discrete(2), "pick": Box(0, S, (2,), float32),
+    "place": Box(0, S, (2,), float32)})``: ``mode`` 0 = wait, 1 = pick-place; points in image
+    pixels ``(u, v)`` = (column, row). Also accepted: a length-4 array ``(pick_u, pick_v,
+    place_u, place_v)``, ``None`` or :func:`maner_env.actions.wait_action` ``()`` for wait;
+    agents missing from the action dict wait. Malformed actions (wrong type/shape, NaN/inf,
+    out of ``[0, S]``, unknown agent) raise ``ValueError`` before anything changes.
+
+Macro-step semantics (per robot, in robot-index order; the outcome is
+``infos[agent]["action_status"]``, with ``"plan_reason"``, ``"step_distance_m"`` and
+``"step_duration_s"`` beside it)
+    1. ``"wait"``: the robot asked to wait.
+    2. Pixel points are converted to metres with the episode's **true** camera. The pick point
+       selects the floor object whose centre is nearest, if within ``object_radius + 2 px``;
+       otherwise ``"no_object"``. An object already claimed by a lower-index robot:
+       ``"object_taken"``.
+    3. A place point whose object disc would overlap a static obstacle, leave the arena, overlap
+       another floor object (the robot's own object excepted) or another robot's accepted place
+       point: ``"place_blocked"``.
+    4. One σ call (:func:`maner_env.planning.plan`) plans every active robot jointly: goals
+       ``[reach region of the object, reach region of the place point]`` (free cells within
+       ``RobotSpec.reach``), dwell ``[pick_duration, place_duration]``; waiting robots have no
+       goals and are avoided. Planning grid: static occupancy ∪ discs of all floor objects ∪
+       discs of all accepted place points (robots cannot drive over objects), inflated by the
+       robot radius plus :data:`PLAN_MARGIN`. σ runs with the deterministic expansion budget
+       ``planner_budget``, no wall-clock limit, ``partial=True``: a robot it cannot plan waits
+       with ``"plan_failed"`` (``infos[agent]["plan_reason"]`` says why).
+    5. pymunk executes the plans (:mod:`maner_env.physics`): a pick happens at the end of the
+       pick dwell if the robot really is within reach (else ``"pick_missed"``), the place at the
+       end of the place dwell: ``"placed"``, or ``"placed_nearby"`` when the robot ended out of
+       reach of the place point or the spot was taken (the object goes to the nearest free
+       spot within reach).
+    The step lasts until the slowest robot finishes (completion time CT adds this duration);
+    distance driven DT is the robots' physical path length.
+
+Rewards (per agent, Python floats)
+    ``r_i = (placed_after - placed_before) - 0.01 * d_i``: the *team* change in matched targets
+    (+1 per target newly matched, -1 per target that lost its match, one-to-one same-colour
+    matching within ``success_tol``, :mod:`maner_env.matching`) minus :data:`DISTANCE_PENALTY`
+    per metre driven by robot ``i`` in the step.
+
+Termination and truncation
+    Terminated when every target is matched; truncated after ``max_cycles`` macro-steps.
+    Episode-end ``infos[agent]`` (only then, never wall-clock time): ``placed``, ``n_targets``,
+    ``success``, ``distance_m`` (all robots), ``completion_time_s``, ``collisions`` (robot-robot,
+    robot-object and robot-obstacle contacts started; ``collisions_by_kind`` splits them),
+    ``plan_failures`` (robot-steps that
+    ended ``"plan_failed"``), ``steps``.
+
+Reset
+    ``reset(seed, options)``: ``options={"scene": scene}`` starts from a copy of a given
+    :class:`~maner_env.scene.Scene` instead of a generated one. ``infos[agent]`` holds
+    ``"camera"`` (the :class:`~maner_env.camera.Camera`; with ``camera_error`` a seeded
+    perturbed estimate of the true one), ``"agent_index"``, ``"robot"`` (the
+    :class:`~maner_env.robot.RobotSpec`) and ``"config"`` (the config dict).
+
+Privileged ground truth
+    ``env.unwrapped.scene`` is the true :class:`~maner_env.scene.Scene` (robots, objects,
+    targets, obstacles in metres). Policies under evaluation must not read it; only explicit
+    oracles (e.g. ``examples/quickstart.py``) do.
+
+Determinism
+    Same seed + same actions -> identical observations, rewards and infos, in any process and
+    across a pickle round-trip: every random draw comes from ``np.random.Generator`` streams
+    spawned from the reset seed, and the physics world is rebuilt from the scene every step.
+
+Arguments
+    The :class:`~maner_env.config.EnvConfig` keywords (``n_agents``, ``n_objects``,
+    ``n_obstacles``, ``arena_size``, ``task``, ``image_size``, ``max_cycles``, ``render_mode``,
+    the noise knobs, ``planner_budget``, ...), or ``config=EnvConfig(...)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from maner_env.actions import MacroAction, make_action_space, parse_action
+from maner_env.camera import Camera
+from maner_env.config import EnvConfig
+from maner_env.generator import generate_scene
+from maner_env.matching import match_targets
+from maner_env.physics import COLLISION_KINDS, PhysicsWorld, PickPlace
+from maner_env.planning import GridMap
+from maner_env.render import SceneRenderer, apply_image_noise, lighting_field
+from maner_env.scene import Scene
+
+DISTANCE_PENALTY = 0.01
+"""Reward per metre driven by a robot (subtracted)."""
+
+PICK_TOLERANCE_PX = 2.0
+"""Pixels beyond the object radius within which a pick point still selects the object."""
+
+PLAN_MARGIN = 0.02
+"""Metres added to the robot radius for planning (clearance for the controller's tracking)."""
+
+ACTION_STATUSES: tuple[str, ...] = (
+    "wait", "no_object", "object_taken", "place_blocked", "plan_failed", "pick_missed",
+    "placed", "placed_nearby",
+)
+"""Every value ``infos[agent]["action_status"]`` can take."""
+
+_STREAMS = ("scene", "physics", "image", "odometry", "camera", "planner")
+
+
+@dataclass
+class _Claim:
+    """An accepted pick-place request of one robot during a step."""
+
+    robot: int
+    obj: int
+    place_xy: np.ndarray
+
+
+def _disc_window(points: np.ndarray, radius: float, shape: tuple[int, int],
+                 cell_size: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per disc, the cells of a window around it and whether each cell square overlaps it."""
+    h, w = shape
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    span = int(math.ceil(radius / cell_size)) + 1
+    off = np.arange(-span, span + 1)
+    base = np.floor(pts / cell_size).astype(np.int64)  # (K, 2) as (col, row)
+    cols = base[:, 0, None] + off[None, :]  # (K, S)
+    rows = base[:, 1, None] + off[None, :]
+    # Distance from each centre to the nearest point of each cell square, per axis.
+    x, y = pts[:, :1], pts[:, 1:]
+    dx = np.maximum(np.maximum(cols * cell_size - x, x - (cols + 1) * cell_size), 0.0)
+    dy = np.maximum(np.maximum(rows * cell_size - y, y - (rows + 1) * cell_size), 0.0)
+    hit = dy[:, :, None] ** 2 + dx[:, None, :] ** 2 < radius * radius - 1e-12  # (K, S, S)
+    rr = np.broadcast_to(rows[:, :, None], hit.shape)
+    cc = np.broadcast_to(cols[:, None, :], hit.shape)
+    inside = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+    return np.clip(rr, 0, h - 1), np.clip(cc, 0, w - 1), hit & inside
+
+
+def disc_cells(points: np.ndarray, radius: float, shape: tuple[int, int],
+               cell_size: float) -> np.ndarray:
+    """Boolean mask of the grid cells whose square overlaps any of the discs.
+
+    Parameters
+    ----------
+    points : np.ndarray
+        ``(K, 2)`` disc centres in metres (x = column direction).
+    radius : float
+        Disc radius in metres.
+    shape : tuple of int
+        Grid shape ``(H, W)``.
+    cell_size : float
+        Cell side in metres.
+
+    Returns
+    -------
+    np.ndarray
+        ``(H, W)`` bool mask (touching without overlap does not count).
+    """
+    mask = np.zeros(shape, dtype=bool)
+    rr, cc, keep = _disc_window(points, radius, shape, cell_size)
+    mask[rr[keep], cc[keep]] = True
+    return mask
+
+
+def discs_hit_blocked(points: np.ndarray, radius: float, blocked: np.ndarray,
+                      cell_size: float) -> np.ndarray:
+    """``(K,)`` bool: whether each disc overlaps a blocked cell of ``blocked`` (same rule as
+    :func:`disc_cells`)."""
+    blocked = np.asarray(blocked, dtype=bool)
+    rr, cc, keep = _disc_window(points, radius, blocked.shape, cell_size)
+    return np.any(keep & blocked[rr, cc], axis=(1, 2))
+
+
+class RearrangeParallelEnv(ParallelEnv):
+    """Multi-robot rearrangement, PettingZoo parallel API (see the module docstring).
+
+    Parameters
+    ----------
+    config : EnvConfig, optional
+        A ready config; mutually exclusive with keyword arguments.
+    **kwargs
+        :class:`~maner_env.config.EnvConfig` keywords.
+    """
+
+    metadata: dict[str, Any] = {
+        "name": "maner_rearrange_v0",
+        "render_modes": ["rgb_array"],
+        "render_fps": 2,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, config: EnvConfig | None = None, **kwargs: Any) -> None:
+        if config is not None:
+            if kwargs:
+                raise ValueError("pass either config=EnvConfig(...) or keywords, not both")
+            if not isinstance(config, EnvConfig):
+                raise ValueError(f"config must be an EnvConfig, got {type(config).__name__}")
+            self.config = config
+        else:
+            self.config = EnvConfig.from_kwargs(**kwargs)
+        cfg = self.config
+        self.render_mode: str | None = cfg.render_mode
+        self.possible_agents: list[str] = [f"robot_{i}" for i in range(cfg.n_agents)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        s = cfg.image_size
+        self._observation_spaces = {a: make_observation_space(s) for a in self.possible_agents}
+        self._action_spaces = {a: make_action_space(s) for a in self.possible_agents}
+        m, n = cfg.n_agents, cfg.n_objects
+        self.state_space = spaces.Box(-1.0, 1.0, (4 * m + 10 * n,), np.float32)
+        self.scene: Scene | None = None
+        self.camera: Camera | None = None
+        self.estimated_camera: Camera | None = None
+        self.renderer: SceneRenderer | None = None
+        self._master: np.random.Generator | None = None
+        self._rngs: dict[str, np.random.Generator] = {}
+        self.frame_callback: Callable[[np.ndarray, float], None] | None = None
+        """Optional ``f(frame, t)`` receiving side-by-side frames during execution (videos)."""
+        self.frame_interval: float = 0.5
+        """Simulated seconds between frames passed to :attr:`frame_callback`."""
+
+    # ------------------------------------------------------------------ spaces
+    def observation_space(self, agent: str) -> spaces.Dict:
+        """The observation space of ``agent`` (the same object on every call)."""
+        return self._observation_spaces[self._check_agent(agent)]
+
+    def action_space(self, agent: str) -> spaces.Dict:
+        """The action space of ``agent`` (the same object on every call)."""
+        return self._action_spaces[self._check_agent(agent)]
+
+    def _check_agent(self, agent: str) -> str:
+        if agent not in self._index:
+            raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+        return agent
+
+    # ------------------------------------------------------------------ reset
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
+        """Start an episode; see the module docstring for ``options`` and the reset infos."""
+        cfg = self.config
+        scene_option = None
+        if options is not None:
+            if not isinstance(options, dict):
+                raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
+            scene_option = options.get("scene")
+            if scene_option is not None:
+                self._check_scene(scene_option)
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
+            self._master = np.random.default_rng(int(seed))
+        elif self._master is None:
+            self._master = np.random.default_rng()
+        episode_seed = int(self._master.integers(2**63 - 1))
+        children = np.random.SeedSequence(episode_seed).spawn(len(_STREAMS))
+        self._rngs = {k: np.random.default_rng(c) for k, c in zip(_STREAMS, children, strict=True)}
+
+        if scene_option is not None:
+            scene = scene_option.copy()
+        else:
+            scene = generate_scene(cfg, self._rngs["scene"])
+        self.scene = scene
+        self.camera = Camera.for_arena(scene.arena_size, cfg.image_size)
+        self.estimated_camera = self._perturbed_camera(self.camera)
+        self.renderer = SceneRenderer(scene, self.camera)
+        image_rng = self._rngs["image"]
+        self._lighting = (lighting_field((cfg.image_size,) * 2, cfg.lighting, image_rng)
+                          if cfg.lighting > 0 else None)
+        self._target_obs = self._noisy(self.renderer.target())
+        self._odometry = np.zeros((scene.n_robots, 3))
+        self._placed = match_targets(scene, tolerance=cfg.success_tol).placed
+        self._steps = 0
+        self._distance = np.zeros(scene.n_robots)
+        self._time = 0.0
+        self._collisions = dict.fromkeys(COLLISION_KINDS, 0)
+        self._plan_failures = 0
+        self.agents = self.possible_agents[:]
+        base = {"camera": self.estimated_camera, "robot": scene.robot,
+                "config": cfg.to_dict()}
+        infos = {a: {**base, "agent_index": i} for i, a in enumerate(self.agents)}
+        return self._observations(), infos
+
+    def _check_scene(self, scene: Any) -> None:
+        cfg = self.config
+        if not isinstance(scene, Scene):
+            raise ValueError(f"options['scene'] must be a Scene, got {type(scene).__name__}")
+        if scene.n_robots != cfg.n_agents or scene.n_objects != cfg.n_objects:
+            raise ValueError(
+                f"options['scene'] has {scene.n_robots} robots and {scene.n_objects} objects; "
+                f"this env is configured for n_agents={cfg.n_agents}, n_objects={cfg.n_objects}"
+            )
+
+    def _perturbed_camera(self, camera: Camera) -> Camera:
+        e = self.config.camera_error
+        if e == 0:
+            return camera
+        rng = self._rngs["camera"]
+        scale, rot = rng.normal(0.0, e, 2)
+        off = rng.normal(0.0, e * camera.image_size, 2)
+        return Camera(
+            camera.image_size,
+            camera.pixels_per_meter * (1.0 + scale),
+            (camera.offset[0] + float(off[0]), camera.offset[1] + float(off[1])),
+            camera.theta + float(rot),
+        )
+
+    def _noisy(self, image: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        if cfg.image_noise == 0 and cfg.blur == 0 and self._lighting is None:
+            return np.array(image, copy=True)
+        return apply_image_noise(image, rng=self._rngs["image"], noise_std=cfg.image_noise,
+                                 blur=cfg.blur, lighting=0.0, field=self._lighting)
+
+    def _observations(self) -> dict[str, dict[str, np.ndarray]]:
+        assert self.scene is not None and self.renderer is not None
+        current = self._noisy(self.renderer.current(self.scene))
+        poses = self.scene.robot_poses + self._odometry
+        poses[:, 2] = (poses[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        poses = poses.astype(np.float32)
+        return {
+            a: {"current": current.copy(), "target": self._target_obs.copy(),
+                "pose": poses[self._index[a]].copy()}
+            for a in self.agents
+        }
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        """Execute one macro-step (see the module docstring)."""
+        if self.scene is None or not self.agents:
+            raise RuntimeError("call reset() before step() (the episode is over or not started)")
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict agent -> action, got "
+                             f"{type(actions).__name__}")
+        cfg = self.config
+        size = cfg.image_size
+        parsed: dict[int, MacroAction] = {}
+        for agent, action in actions.items():
+            if agent not in self._index:
+                raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+            if agent not in self.agents:
+                if action is None:
+                    continue
+                raise ValueError(f"agent {agent!r} is not active")
+            act = parse_action(agent, action, size)
+            if act is not None:
+                parsed[self._index[agent]] = act
+
+        scene = self.scene
+        m = scene.n_robots
+        status = ["wait"] * m
+        reasons = [""] * m
+        claims = self._claims(parsed, status)
+        before = self._placed
+        report = self._execute(claims, status, reasons)
+        self._steps += 1
+        duration = report.duration if report is not None else 0.0
+        self._time += duration
+        if report is None and self.frame_callback is not None and self.renderer is not None:
+            self.frame_callback(self.renderer.side_by_side(scene), self._time)
+        step_distance = report.distance if report is not None else np.zeros(m)
+        self._distance += step_distance
+        if report is not None:
+            for k in COLLISION_KINDS:
+                self._collisions[k] += report.collisions[k]
+        self._plan_failures += status.count("plan_failed")
+        self._update_odometry(step_distance)
+
+        placed = match_targets(scene, tolerance=cfg.success_tol).placed
+        self._placed = placed
+        terminated = placed == scene.n_objects
+        truncated = (not terminated) and self._steps >= cfg.max_cycles
+        agents = self.agents
+        observations = self._observations()
+        rewards = {a: float(placed - before) - DISTANCE_PENALTY * float(step_distance[i])
+                   for i, a in enumerate(self.possible_agents) if a in agents}
+        terminations = dict.fromkeys(agents, bool(terminated))
+        truncations = dict.fromkeys(agents, bool(truncated))
+        infos: dict[str, dict[str, Any]] = {}
+        for i, a in enumerate(self.possible_agents):
+            if a not in agents:
+                continue
+            infos[a] = {"action_status": status[i], "plan_reason": reasons[i],
+                        "step_distance_m": float(step_distance[i]),
+                        "step_duration_s": float(duration)}
+            if terminated or truncated:
+                infos[a].update(self.episode_metrics())
+        if terminated or truncated:
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+    @property
+    def placed(self) -> int:
+        """Number of targets matched now."""
+        return int(self._placed)
+
+    def episode_metrics(self) -> dict[str, Any]:
+        """The episode-end metrics (also put into the final ``infos``)."""
+        assert self.scene is not None
+        return {
+            "placed": int(self._placed),
+            "n_targets": int(self.scene.n_objects),
+            "success": bool(self._placed == self.scene.n_objects),
+            "distance_m": float(self._distance.sum()),
+            "completion_time_s": float(self._time),
+            "collisions": int(sum(self._collisions.values())),
+            "collisions_by_kind": dict(self._collisions),
+            "plan_failures": int(self._plan_failures),
+            "steps": int(self._steps),
+        }
+
+    def _claims(self, parsed: dict[int, MacroAction], status: list[str]) -> list[_Claim]:
+        """Resolve pick points to objects and check place points (steps 2-3 of the docstring)."""
+        scene, camera = self.scene, self.camera
+        assert scene is not None and camera is not None
+        spec = scene.robot
+        ro = spec.object_radius
+        obj_uv = camera.world_to_pixel(scene.object_positions) if scene.n_objects else None
+        tol_px = ro * camera.pixels_per_meter + PICK_TOLERANCE_PX
+        taken: set[int] = set()
+        claims: list[_Claim] = []
+        grid = scene.static_grid()
+        extent = np.array(grid.extent, dtype=np.float64)  # (width, height) in metres
+        for r in sorted(parsed):
+            act = parsed[r]
+            if obj_uv is None:
+                status[r] = "no_object"
+                continue
+            d = np.hypot(*(obj_uv - np.asarray(act.pick)).T)
+            j = int(np.argmin(d))
+            if d[j] > tol_px:
+                status[r] = "no_object"
+                continue
+            if j in taken:
+                status[r] = "object_taken"
+                continue
+            place = camera.pixel_to_world(np.asarray(act.place, dtype=np.float64))
+            if not self._place_ok(place, j, claims, extent):
+                status[r] = "place_blocked"
+                continue
+            taken.add(j)
+            claims.append(_Claim(r, j, place))
+        return claims
+
+    def _place_ok(self, xy: np.ndarray, obj: int, claims: list[_Claim],
+                  extent: np.ndarray) -> bool:
+        scene = self.scene
+        assert scene is not None
+        ro = scene.robot.object_radius
+        if np.any(xy < ro) or np.any(xy > extent - ro):
+            return False
+        if discs_hit_blocked(xy[None], ro, scene.occupancy, scene.cell_size)[0]:
+            return False
+        others = np.delete(scene.object_positions, obj, axis=0)
+        if others.size and np.min(np.hypot(*(others - xy).T)) < 2 * ro:
+            return False
+        for c in claims:
+            if np.hypot(*(c.place_xy - xy)) < 2 * ro:
+                return False
+        return True
+
+    def _execute(self, claims: list[_Claim], status: list[str], reasons: list[str]):
+        """Plan the claims with σ and run them in physics (steps 4-5 of the docstring)."""
+        scene = self.scene
+        assert scene is not None
+        cfg = self.config
+        spec = scene.robot
+        if not claims:
+            return None
+        occ = np.asarray(scene.occupancy, dtype=bool)
+        places = np.array([c.place_xy for c in claims])
+        discs = np.concatenate([scene.object_positions, places], axis=0)
+        blocked = occ | disc_cells(discs, spec.object_radius, occ.shape, scene.cell_size)
+        grid = GridMap(blocked, scene.cell_size)
+        radius = spec.radius + PLAN_MARGIN
+        m = scene.n_robots
+        goals: list[list[np.ndarray]] = [[] for _ in range(m)]
+        dwell: list[list[float]] = [[] for _ in range(m)]
+        planned: list[_Claim] = []
+        for c in claims:
+            pick_region = grid.reach_region(scene.object_positions[c.obj], spec.reach, radius)
+            place_region = grid.reach_region(c.place_xy, spec.reach, radius)
+            if not pick_region.any() or not place_region.any():
+                status[c.robot] = "plan_failed"
+                which = "object" if not pick_region.any() else "place point"
+                reasons[c.robot] = f"no free cell within reach of the {which}"
+                continue
+            goals[c.robot] = [pick_region, place_region]
+            dwell[c.robot] = [spec.pick_duration, spec.place_duration]
+            planned.append(c)
+        if not planned:
+            return None
+        from maner_env.planning import plan  # σ (imported on first use; keeps import light)
+
+        starts = scene.robot_poses[:, :2].copy()
+        result = plan(
+            grid, starts, goals, radius, spec.max_speed, None,
+            int(self._rngs["planner"].integers(2**31 - 1)),
+            dwell=dwell, max_expansions=cfg.planner_budget, partial=True,
+        )
+        failed = set(int(r) for r in (result.failed_robots or ()))
+        tasks: list[PickPlace] = []
+        paths: list[np.ndarray | None] = [None] * m
+        for c in planned:
+            r = c.robot
+            if r in failed or result.paths is None or result.paths[r] is None:
+                status[r] = "plan_failed"
+                reasons[r] = str(result.reason or "planner failed")
+                continue
+            paths[r] = np.asarray(result.paths[r], dtype=np.float64)
+            arrive_pick, arrive_place = (float(t) for t in result.goal_times[r][:2])
+            tasks.append(PickPlace(r, c.obj, arrive_pick + spec.pick_duration,
+                                   (float(c.place_xy[0]), float(c.place_xy[1])),
+                                   arrive_place + spec.place_duration))
+        if not tasks:
+            return None
+        world = PhysicsWorld(scene, self._rngs["physics"], cfg.execution_noise)
+        duration = max(max(float(p[-1, 0]) for p in paths if p is not None),
+                       max(t.place_time for t in tasks))
+        on_frame = None
+        if self.frame_callback is not None:
+            sink, t0, renderer = self.frame_callback, self._time, self.renderer
+            assert renderer is not None
+
+            def on_frame(t: float) -> None:
+                hidden = np.zeros(scene.n_objects, dtype=bool)
+                carried = world.carried[world.carried >= 0]
+                hidden[carried] = True
+                sink(renderer.side_by_side(scene, hidden), t0 + t)
+
+        report = world.execute(paths, tasks, duration, on_frame=on_frame,
+                               frame_interval=self.frame_interval)
+        for t in tasks:
+            status[t.robot] = report.status.get(t.robot, "placed")
+        return report
+
+    def _update_odometry(self, distance: np.ndarray) -> None:
+        sigma = self.config.odometry_drift
+        if sigma == 0:
+            return
+        std = sigma * np.sqrt(np.maximum(distance, 0.0))
+        noise = self._rngs["odometry"].standard_normal(self._odometry.shape)
+        self._odometry += noise * std[:, None]
+
+    # ------------------------------------------------------------------ state / render
+    def state(self) -> np.ndarray:
+        """Global ground-truth state vector (for centralised critics), in ``state_space``.
+
+        Layout (float32, all in [-1, 1], ``L`` the arena side): per robot
+        ``(x/L, y/L, cos theta, sin theta)``, then per object ``(x/L, y/L, one-hot colour[3])``,
+        then per target ``(x/L, y/L, one-hot colour[3])``: ``4 M + 10 N`` values.
+        """
+        scene = self.scene
+        if scene is None:
+            raise RuntimeError("call reset() before state()")
+        size = scene.arena_size
+        poses = scene.robot_poses
+        robots = np.column_stack([poses[:, :2] / size, np.cos(poses[:, 2]), np.sin(poses[:, 2])])
+        eye = np.eye(3)
+
+        def block(pos: np.ndarray, col: np.ndarray) -> np.ndarray:
+            return np.column_stack([np.clip(pos / size, 0.0, 1.0), eye[col]])
+
+        out = np.concatenate([
+            np.clip(robots, -1.0, 1.0).ravel(),
+            block(scene.object_positions, scene.object_colors).ravel(),
+            block(scene.target_positions, scene.target_colors).ravel(),
+        ])
+        return out.astype(np.float32)
+
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: the clean side-by-side image ``Z_t | Z_T`` (uint8 ``(S, 2S + 4, 3)``)."""
+        if self.scene is None or self.renderer is None:
+            raise RuntimeError("call reset() before render()")
+        if self.render_mode is None:
+            return None
+        frame = self.renderer.side_by_side(self.scene)
+        if self.render_mode == "human":
+            _show(frame)
+            return None
+        return frame
+
+    def close(self) -> None:
+        """Release the episode's resources."""
+        self.renderer = None
+
+
+def make_observation_space(image_size: int) -> spaces.Dict:
+    """The per-robot observation space for ``image_size x image_size`` images."""
+    s = int(image_size)
+    return spaces.Dict(
+        {
+            "current": spaces.Box(0, 255, (s, s, 3), np.uint8),
+            "target": spaces.Box(0, 255, (s, s, 3), np.uint8),
+            "pose": spaces.Box(-np.inf, np.inf, (3,), np.float32),
+        }
+    )
+
+
+def _show(frame: np.ndarray) -> None:
+    """Display a frame with matplotlib (``render_mode="human"``; lazy import)."""
+    import matplotlib.pyplot as plt
+
+    plt.figure("maner_env")
+    plt.clf()
+    plt.imshow(frame)
+    plt.axis("off")
+    plt.pause(0.001)
