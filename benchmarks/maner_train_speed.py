@@ -9,18 +9,25 @@ epochs on ``--samples`` samples (80 % used for training).
 Usage::
 
     python benchmarks/maner_train_speed.py [--threads 2] [--repeats 3] [--iters 3] [--quick]
+    python benchmarks/maner_train_speed.py --e2e-only --e2e 1000 --threads 1
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
+import tempfile
 import time
+from pathlib import Path
 
+import numpy as np
 import torch
 
-from maner_agents.maner.config import NetConfig, in_channels, preset
-from maner_agents.maner.networks import build_network, count_parameters
+from maner_agents.maner.config import NET_CHANNELS, NetConfig, in_channels, preset
+from maner_agents.maner.dataset import ShardWriter
+from maner_agents.maner.networks import build_network, count_parameters, encode_map
+from maner_agents.maner.training import read_log, train
 
 
 def _cand(size: int, p: int, d: int, depth: int, widths: tuple[int, ...]) -> NetConfig:
@@ -74,6 +81,34 @@ def measure(cfg: NetConfig, net: str, batch: int, iters: int, repeats: int) -> t
     return batch / t_train, batch / t_inf
 
 
+def end_to_end(n_samples: int, threads: int) -> None:
+    """Time one real epoch of :func:`train` per network with the cpu preset on random shards."""
+    cfg = preset("cpu")
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, epochs=1,
+                                                             num_threads=threads))
+    size, grid = cfg.net.image_size, cfg.net.grid_size
+    total = 0.0
+    with tempfile.TemporaryDirectory() as tmp:
+        for net, (n_img, n_map) in NET_CHANNELS.items():
+            rng = np.random.default_rng(0)
+            data = Path(tmp) / net
+            with ShardWriter(data, net, size, grid, shard_size=256) as w:
+                for _ in range(n_samples):
+                    w.add(rng.integers(0, 256, (n_img, size, size), dtype=np.uint8),
+                          encode_map(rng.uniform(-1, 1, (n_map, size, size))),
+                          rng.uniform(0, 1, (grid, grid)))
+            t0 = time.perf_counter()
+            train(net, data, Path(tmp) / f"out-{net}", cfg, progress=False)
+            dt = time.perf_counter() - t0
+            total += dt
+            log = read_log(Path(tmp) / f"out-{net}", net)[-1]
+            print(f"e2e {net}: 1 epoch on {n_samples} samples (80% train + val) "
+                  f"{dt:.1f} s ({log['seconds']:.1f} s in the epoch loop)", flush=True)
+    n_epochs = preset("cpu").train.epochs
+    print(f"e2e cpu preset: {n_epochs} epochs x 3 nets on {n_samples} samples ~ "
+          f"{total * n_epochs / 60:.1f} min")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=2)
@@ -81,7 +116,13 @@ def main() -> None:
     parser.add_argument("--iters", type=int, default=3)
     parser.add_argument("--samples", type=int, default=3000)
     parser.add_argument("--quick", action="store_true", help="batch 32 only, skip paper config")
+    parser.add_argument("--e2e", type=int, default=0, metavar="N",
+                        help="also time one real training epoch per net on N random samples")
+    parser.add_argument("--e2e-only", action="store_true", help="skip the micro-benchmarks")
     args = parser.parse_args()
+    if args.e2e_only:
+        end_to_end(args.e2e or 1000, args.threads)
+        return
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, "
           f"median of {args.repeats} x {args.iters} steps")
@@ -111,6 +152,8 @@ def main() -> None:
         print(f"{'paper 480/p20 d512 L6':32s} {'pick':5s} "
               f"{count_parameters(build_network('pick', cfg, seed=0)):8d} {2:5d} "
               f"{tr:9.2f} {inf:9.2f}")
+    if args.e2e:
+        end_to_end(args.e2e, args.threads)
 
 
 if __name__ == "__main__":

@@ -230,6 +230,9 @@ class TrainConfig:
         ``torch.set_num_threads`` value; ``None`` leaves torch's default.
     num_workers : int
         DataLoader worker processes (0 = load in the main process).
+    max_cached_shards : int
+        LRU size of decoded shards per dataset (0 = decode every shard once and keep it; set a
+        small number for datasets larger than memory, e.g. paper-resolution data).
     """
 
     batch_size: int = 120
@@ -247,6 +250,7 @@ class TrainConfig:
     device: str = "auto"
     num_threads: int | None = None
     num_workers: int = 0
+    max_cached_shards: int = 0
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "epochs", "warmup_steps"):
@@ -288,6 +292,11 @@ class TrainConfig:
         if not (isinstance(self.num_workers, int) and self.num_workers >= 0):
             raise ValueError(
                 f"TrainConfig.num_workers must be an int >= 0, got {self.num_workers!r}"
+            )
+
+        if not (isinstance(self.max_cached_shards, int) and self.max_cached_shards >= 0):
+            raise ValueError(
+                f"TrainConfig.max_cached_shards must be an int >= 0, got {self.max_cached_shards!r}"
             )
 
     def to_dict(self) -> dict[str, Any]:

@@ -18,6 +18,7 @@ or dataset raises ``ValueError``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -30,7 +31,16 @@ import torch
 from torch.utils.data import DataLoader
 
 from .checkpoint import save_checkpoint
-from .config import ManerConfig, TrainConfig, check_net_name, config_json, noam_lr, preset
+from .config import (
+    NET_NAMES,
+    PRESET_NAMES,
+    ManerConfig,
+    TrainConfig,
+    check_net_name,
+    config_json,
+    noam_lr,
+    preset,
+)
 from .dataset import ShardDataset, ShardGroupedSampler, manifest_hash
 from .networks import HeatmapNet, build_network, normalize_input
 
@@ -196,7 +206,8 @@ def _train(
     device = resolve_device(tcfg.device)
 
     common = dict(
-        val_fraction=tcfg.val_fraction, split_by=tcfg.split_by, split_seed=tcfg.seed
+        val_fraction=tcfg.val_fraction, split_by=tcfg.split_by, split_seed=tcfg.seed,
+        max_cached_shards=tcfg.max_cached_shards,
     )
     train_ds = ShardDataset(data_dir, "train", augment=tcfg.augment, aug_seed=tcfg.seed, **common)
     val_ds = ShardDataset(data_dir, "val", augment=False, verify=False, **common)
@@ -349,8 +360,36 @@ class _Quiet:
         """No-op."""
 
 
+def main(argv: list[str] | None = None) -> None:
+    """Command line: ``python -m maner_agents.maner NET DATA_DIR OUT_DIR [--preset cpu]``."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description="Train one MANER heatmap network (resumable).")
+    parser.add_argument("net", choices=list(NET_NAMES))
+    parser.add_argument("data_dir")
+    parser.add_argument("out_dir")
+    parser.add_argument("--preset", default="cpu", choices=list(PRESET_NAMES))
+    parser.add_argument("--epochs", type=int, help="override the preset's epochs")
+    parser.add_argument("--threads", type=int, help="torch.set_num_threads")
+    parser.add_argument("--device", help="auto / cpu / cuda")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    cfg = preset(args.preset)
+    overrides: dict[str, Any] = {}
+    if args.epochs is not None:
+        overrides["epochs"] = args.epochs
+    if args.threads is not None:
+        overrides["num_threads"] = args.threads
+    if args.device is not None:
+        overrides["device"] = args.device
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, **overrides))
+    best = train(args.net, args.data_dir, args.out_dir, cfg, progress=not args.no_progress)
+    print(best)
+
+
 __all__ = [
     "evaluate",
+    "main",
     "heatmap_loss",
     "make_optimizer",
     "read_log",

@@ -1,0 +1,5 @@
+"""``python -m maner_agents.maner NET DATA_DIR OUT_DIR``: train one heatmap network."""
+
+from .training import main
+
+main()
