@@ -319,39 +319,41 @@ def _weighted_kmeans(x: np.ndarray, w: np.ndarray, k: int, iters: int) -> np.nda
     return assign
 
 
-@dataclass(frozen=True)
-class _Blob:
-    """One single-class blob: indices into the saturated-pixel arrays and a palette class."""
+def _group_q75(values: np.ndarray, groups: np.ndarray, n_groups: int) -> np.ndarray:
+    """Per-group 75th percentile (lower order statistic) of ``values``; 0 for empty groups."""
+    out = np.zeros(n_groups, dtype=np.float64)
+    if values.size == 0:
+        return out
+    order = np.lexsort((values, groups))
+    counts = np.bincount(groups, minlength=n_groups)
+    starts = np.cumsum(counts) - counts
+    pos = starts + (3 * np.maximum(counts - 1, 0)) // 4
+    nz = counts > 0
+    out[nz] = values[order][pos[nz]]
+    return out
 
-    idx: np.ndarray
-    cls: int  # 0..2 object classes, 3 + i ring of robot i
 
-
-def _split_components(
+def _blobs(
     lab: np.ndarray, pix_cls: np.ndarray, proj: np.ndarray, xs: np.ndarray, ys: np.ndarray,
     n_lab: int, min_split: float,
-) -> list[_Blob]:
-    """Group saturated pixels by component; split components holding several colour classes."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """Single-class blobs from the components: per-pixel blob id and per-blob palette class.
+
+    A component whose pixels hold several significant colour classes (objects of different
+    colours touching) is split: every pixel goes to the best of the significant classes, then
+    each class is split by connectivity. Class ids: 0..2 objects, ``3 + i`` ring of robot i.
+    """
     n_cls = proj.shape[1]
-    order = np.argsort(lab, kind="stable")
-    bounds = np.searchsorted(lab[order], np.arange(1, n_lab + 1))
-    blobs: list[_Blob] = []
-    for comp in range(1, n_lab):
-        idx = order[bounds[comp - 1]:bounds[comp]]
-        if idx.size == 0:
-            continue
-        cls_here = pix_cls[idx]
-        pm = proj[idx, cls_here]
-        scale = _q75(pm)
-        if scale <= 0:
-            continue
-        per_cls = np.bincount(cls_here, weights=pm, minlength=n_cls) / scale
-        significant = np.flatnonzero(per_cls >= min_split)
-        if significant.size <= 1:
-            blobs.append(_Blob(idx, int(np.argmax(per_cls))))
-            continue
-        # Several colours touch: every pixel goes to the best of the significant classes, then
-        # each class is split by connectivity.
+    pm = proj[np.arange(lab.size), pix_cls]
+    scale = np.maximum(_group_q75(pm, lab, n_lab), 1e-6)
+    per = np.bincount(lab * n_cls + pix_cls, weights=pm, minlength=n_lab * n_cls)
+    per = per.reshape(n_lab, n_cls) / scale[:, None]
+    sig = per >= min_split
+    bid = lab.astype(np.int64)
+    bcls = list(np.argmax(per, axis=1))
+    for comp in np.flatnonzero(sig.sum(1) > 1):
+        idx = np.flatnonzero(lab == comp)
+        significant = np.flatnonzero(sig[comp])
         sub_cls = significant[np.argmax(proj[idx][:, significant], axis=1)]
         x0, y0 = int(xs[idx].min()), int(ys[idx].min())
         bw, bh = int(xs[idx].max()) - x0 + 1, int(ys[idx].max()) - y0 + 1
@@ -361,9 +363,21 @@ def _split_components(
             crop[ys[sel] - y0, xs[sel] - x0] = 1
             nl, sl = cv2.connectedComponents(crop, connectivity=8)
             sub_lab = sl[ys[sel] - y0, xs[sel] - x0]
-            for s in range(1, nl):
-                blobs.append(_Blob(sel[sub_lab == s], int(c)))
-    return blobs
+            for sub in range(1, nl):
+                bid[sel[sub_lab == sub]] = len(bcls)
+                bcls.append(int(c))
+    return bid, np.asarray(bcls, dtype=np.int64)
+
+
+def _blob_weights(
+    proj: np.ndarray, bid: np.ndarray, bcls: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-pixel chroma along its blob's class, coverage weight, and per-blob mass."""
+    n = bcls.size
+    pm = proj[np.arange(bid.size), bcls[bid]]
+    scale = np.maximum(_group_q75(pm, bid, n), 1e-6)
+    wgt = np.clip(pm / scale[bid], 0.0, 1.5)
+    return pm, wgt, np.bincount(bid, weights=wgt, minlength=n)
 
 
 def _robot_pose(
@@ -461,108 +475,117 @@ def perceive(
     thr = max(config.chroma_threshold, config.noise_factor * 1.7 * resid)
     sat = (chroma > thr).view(np.uint8)
 
-    # 3. components and per-pixel classes ---------------------------------------------------
+    # 3. components, per-pixel classes, single-class blobs -----------------------------------
     pts = cv2.findNonZero(sat)
+    palette = np.asarray(list(OBJECT_CLASS_RGB) + list(ROBOT_ID_RGB[:n_ring]), np.float32)
+    dirs = _unit(opponent(palette))  # (C, 2)
     if pts is None:
         xs = ys = np.zeros(0, np.int64)
-        n_lab, labels = 1, None
+        proj = np.zeros((0, dirs.shape[0]), np.float32)
+        bid, bcls = np.zeros(0, np.int64), np.zeros(1, np.int64)
     else:
         pts = pts.reshape(-1, 2)
         xs, ys = pts[:, 0].astype(np.int64), pts[:, 1].astype(np.int64)
         n_lab, labels = cv2.connectedComponents(sat, connectivity=8, ltype=cv2.CV_32S)
-    palette = np.asarray(list(OBJECT_CLASS_RGB) + list(ROBOT_ID_RGB[:n_ring]), np.float32)
-    dirs = _unit(opponent(palette))  # (C, 2)
-    if xs.size:
         lab = labels[ys, xs]
         proj = opponent(work[ys, xs]) @ dirs.T  # (P, C) chroma along each class direction
-        pix_cls = np.argmax(proj, axis=1)
-        blobs = _split_components(lab, pix_cls, proj, xs, ys, n_lab,
-                                  config.split_class_mass * m_obj)
-    else:
-        proj = np.zeros((0, dirs.shape[0]), np.float32)
-        blobs = []
+        bid, bcls = _blobs(lab, np.argmax(proj, axis=1), proj, xs, ys, n_lab,
+                           config.split_class_mass * m_obj)
+    n_blob = bcls.size
+    pm, wgt, mass = _blob_weights(proj, bid, bcls)
+    is_ring = bcls >= _N_CLASSES
+    ring_ok = is_ring & (mass >= config.min_ring_mass * m_ring)
+    small = is_ring & ~ring_ok
+    if small.any():
+        # Too small for a ring: an object whose hue drifted towards a ring colour.
+        obj_sum = np.stack([np.bincount(bid, weights=proj[:, c], minlength=n_blob)
+                            for c in range(_N_CLASSES)], axis=1)
+        bcls = bcls.copy()
+        bcls[small] = np.argmax(obj_sum[small], axis=1)
+        pm, wgt, mass = _blob_weights(proj, bid, bcls)
 
-    # 4. robots --------------------------------------------------------------------------------
+    # 4. robots: heaviest blob of each ring colour ---------------------------------------------
     n_out = n_ring
-    ring_cands: dict[int, tuple[float, np.ndarray]] = {}
-    obj_blobs: list[tuple[np.ndarray, int]] = []
-    for blob in blobs:
-        if blob.cls >= _N_CLASSES:
-            pm = proj[blob.idx, blob.cls]
-            mass = float(np.clip(pm / max(_q75(pm), 1e-6), 0, 1.5).sum())
-            if mass >= config.min_ring_mass * m_ring:
-                rid = blob.cls - _N_CLASSES
-                if rid not in ring_cands or ring_cands[rid][0] < mass:
-                    ring_cands[rid] = (mass, blob.idx)
-                continue
-            # Too small for a ring: an object whose hue drifted towards a ring colour.
-            cls = int(np.argmax(proj[blob.idx, :_N_CLASSES].sum(0)))
-            obj_blobs.append((blob.idx, cls))
-        else:
-            obj_blobs.append((blob.idx, blob.cls))
+    ring_blob: dict[int, int] = {}
+    for b in np.flatnonzero(ring_ok):
+        rid = int(bcls[b]) - _N_CLASSES
+        if rid not in ring_blob or mass[ring_blob[rid]] < mass[b]:
+            ring_blob[rid] = int(b)
     if n_robots is None:
-        n_out = max(ring_cands) + 1 if ring_cands else 0
+        n_out = max(ring_blob) + 1 if ring_blob else 0
     r_uv = np.full((n_out, 2), np.nan)
     r_head = np.full(n_out, np.nan)
     found = np.zeros(n_out, bool)
     rot = camera._rotation()
-    for rid, (_, idx) in ring_cands.items():
+    for rid, b in ring_blob.items():
+        idx = np.flatnonzero(bid == b)
         x = np.stack([xs[idx] + 0.5, ys[idx] + 0.5], axis=1).astype(np.float64)
-        pm = proj[idx, _N_CLASSES + rid]
-        wgt = np.clip(pm / max(_q75(pm), 1e-6), 0.0, 1.5)
-        r_uv[rid], r_head[rid] = _robot_pose(x, wgt, r_in, r_tick, rot)
+        r_uv[rid], r_head[rid] = _robot_pose(x, wgt[idx], r_in, r_tick, rot)
         found[rid] = True
     centres = r_uv[found]
 
     # 5. objects: coverage weights, count per blob, k-means split -------------------------------
-    cand: list[tuple[np.ndarray, int, np.ndarray, np.ndarray, float, float]] = []
-    for idx, cls in obj_blobs:
-        if centres.shape[0]:
-            # Objects never lie under robots: drop pixels inside a robot body (noise there).
-            px = np.stack([xs[idx] + 0.5, ys[idx] + 0.5], axis=1)
-            d2 = ((px[:, None, :] - centres[None, :, :]) ** 2).sum(2).min(1)
-            idx = idx[d2 >= (r_rob - 1.0) ** 2]
-            if idx.size == 0:
-                continue
-        pm = proj[idx, cls]
-        scale = _q75(pm)
-        if scale <= 0:
-            continue
-        wgt = np.clip(pm / scale, 0.0, 1.5)
-        mass = float(wgt.sum())
-        if mass < config.min_object_mass * m_obj:
-            continue
-        x = np.stack([xs[idx] + 0.5, ys[idx] + 0.5], axis=1).astype(np.float64)
-        c = (x * wgt[:, None]).sum(0) / mass
-        dx = x - c
-        cov = (dx.T * wgt) @ dx / mass
-        lam = float(np.linalg.eigvalsh(cov)[-1])
-        cand.append((idx, cls, x, wgt, mass, lam))
+    keep = bcls[bid] < _N_CLASSES
+    px = xs + 0.5
+    py = ys + 0.5
+    if centres.shape[0] and keep.any():
+        # Objects never lie under robots: drop pixels inside a robot body.
+        d2 = ((px[:, None] - centres[None, :, 0]) ** 2
+              + (py[:, None] - centres[None, :, 1]) ** 2).min(1)
+        keep &= d2 >= (r_rob - 1.0) ** 2
+    sel_pix = np.flatnonzero(keep)
+    oid = bid[sel_pix]
+    pm_o = pm[sel_pix]
+    scale_o = np.maximum(_group_q75(pm_o, oid, n_blob), 1e-6)
+    w_o = np.clip(pm_o / scale_o[oid], 0.0, 1.5)
+    x_o, y_o = px[sel_pix], py[sel_pix]
+    m = np.bincount(oid, weights=w_o, minlength=n_blob)
+    msafe = np.maximum(m, 1e-12)
+    cx = np.bincount(oid, weights=w_o * x_o, minlength=n_blob) / msafe
+    cy = np.bincount(oid, weights=w_o * y_o, minlength=n_blob) / msafe
+    dx, dy = x_o - cx[oid], y_o - cy[oid]
+    sxx = np.bincount(oid, weights=w_o * dx * dx, minlength=n_blob) / msafe
+    syy = np.bincount(oid, weights=w_o * dy * dy, minlength=n_blob) / msafe
+    sxy = np.bincount(oid, weights=w_o * dx * dy, minlength=n_blob) / msafe
+    lam = 0.5 * (sxx + syy) + np.sqrt(0.25 * (sxx - syy) ** 2 + sxy**2)
+    valid = (bcls < _N_CLASSES) & (m >= config.min_object_mass * m_obj)
     # Unit mass of one object: the median over blobs that are clearly single discs (largest
     # spatial variance below that of two touching discs); absorbs blur, which spreads a disc's
     # chroma so that its interior value (the coverage scale) is underestimated.
-    singles = [m for (*_, m, lam) in cand if lam < 2.5 * r_obj**2 / 4]
-    unit = float(np.median(singles)) if len(singles) >= 3 else m_obj
+    singles = valid & (lam < 2.5 * r_obj**2 / 4)
+    unit = float(np.median(m[singles])) if singles.sum() >= 3 else m_obj
     unit = float(np.clip(unit, 0.8 * m_obj, 2.5 * m_obj))
-    obj_uv: list[np.ndarray] = []
-    obj_cls: list[int] = []
-    obj_mass: list[float] = []
-    obj_pix: list[np.ndarray] = []
-    obj_full: list[np.ndarray] = []
+    k_blob = np.where(valid, np.maximum(np.rint(m / unit), 1), 0).astype(np.int64)
+
+    one = np.flatnonzero(k_blob == 1)
+    obj_uv = [np.stack([cx[one], cy[one]], axis=1)]
+    obj_cls = [bcls[one]]
+    obj_mass = [m[one]]
+    blob_to_obj = np.full(n_blob, -1, np.int64)
+    blob_to_obj[one] = np.arange(one.size)
+    pobj = blob_to_obj[oid]
+    n_obj = one.size
     iters = int(config.kmeans_iters)
-    for idx, cls, x, wgt, mass, _ in cand:
-        k = max(int(round(mass / unit)), 1)
-        assign = np.zeros(idx.size, np.int64) if k == 1 else _weighted_kmeans(x, wgt, k, iters)
-        for j in range(k):
-            sel = assign == j if k > 1 else slice(None)
-            mj = float(wgt[sel].sum())
-            if mj < config.min_object_mass * unit:
-                continue
-            obj_uv.append((x[sel] * wgt[sel, None]).sum(0) / mj)
-            obj_cls.append(cls)
-            obj_mass.append(mj * m_obj / unit)
-            obj_pix.append(idx[sel])
-            obj_full.append(idx[sel][wgt[sel] >= 0.5])
+    for b in np.flatnonzero(k_blob > 1):
+        k = int(k_blob[b])
+        loc = np.flatnonzero(oid == b)
+        x = np.stack([x_o[loc], y_o[loc]], axis=1)
+        wl = w_o[loc]
+        assign = _weighted_kmeans(x, wl, k, iters)
+        mj = np.bincount(assign, weights=wl, minlength=k)
+        sx = np.bincount(assign, weights=wl * x[:, 0], minlength=k)
+        sy = np.bincount(assign, weights=wl * x[:, 1], minlength=k)
+        ok = mj >= config.min_object_mass * unit
+        new_ids = np.full(k, -1, np.int64)
+        new_ids[ok] = n_obj + np.arange(int(ok.sum()))
+        n_obj += int(ok.sum())
+        pobj[loc] = new_ids[assign]
+        obj_uv.append(np.stack([sx[ok] / mj[ok], sy[ok] / mj[ok]], axis=1))
+        obj_cls.append(np.full(int(ok.sum()), bcls[b]))
+        obj_mass.append(mj[ok])
+    uv = np.concatenate(obj_uv).reshape(-1, 2)
+    colors = np.concatenate(obj_cls).astype(np.int64)
+    masses = np.concatenate(obj_mass) * (m_obj / unit)
 
     # 6. obstacles, labels, occupancy ---------------------------------------------------------
     robot_mask = np.zeros((h, w), np.uint8)
@@ -582,18 +605,16 @@ def perceive(
 
     labels_out = np.zeros((h, w), np.int32)
     blocked = obstacle.copy()
-    for i, pix in enumerate(obj_pix):
-        labels_out[ys[pix], xs[pix]] = i + 1
-    if obj_full:
-        full = np.concatenate(obj_full)
-        blocked[ys[full], xs[full]] = True
+    on = pobj >= 0
+    labels_out[ys[sel_pix[on]], xs[sel_pix[on]]] = (pobj[on] + 1).astype(np.int32)
+    full = sel_pix[on & (w_o >= 0.5)]
+    blocked[ys[full], xs[full]] = True
 
-    uv = np.asarray(obj_uv, dtype=np.float64).reshape(-1, 2)
     return SceneEstimate(
         object_positions=camera.pixel_to_world(uv) if uv.size else np.zeros((0, 2)),
-        object_colors=np.asarray(obj_cls, dtype=np.int64),
+        object_colors=colors,
         object_pixels=uv,
-        object_mass=np.asarray(obj_mass, dtype=np.float64),
+        object_mass=masses,
         object_labels=labels_out,
         robot_positions=camera.pixel_to_world(r_uv) if n_out else np.zeros((0, 2)),
         robot_headings=r_head,
