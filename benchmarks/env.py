@@ -1,0 +1,184 @@
+"""Environment speed: reset, rendering and macro-step (σ + physics) timings.
+
+Prints, for the default 480 x 480 images (paper IV-A):
+
+* reset ms (scene generation + renderer + first observations),
+* render ms of the current image ``Z_t`` and of the target image ``Z_T`` (cached per episode),
+* macro-step ms (whole ``env.step``; and its σ and physics parts) for 2/3/4 robots x 8/16/24
+  objects, driven by a privileged scripted policy that gives every robot a valid pick-place
+  (nearest free object to a free same-colour target, else to a free random spot).
+
+Targets on one core: reset <= 20 ms, both renders <= 1 ms, macro-step median <= 50 ms for
+3 robots / 16 objects. Timings are medians over the samples (wall clock, ``perf_counter``).
+
+Usage: ``python benchmarks/env.py [--episodes 4] [--steps 6] [--image-size 480] [--quick]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+from collections import defaultdict
+
+import numpy as np
+
+import maner_env
+import maner_env.parallel as par
+import maner_env.planning as planning
+from maner_env.actions import pick_place_action, wait_action
+from maner_env.matching import match_targets
+
+
+def scripted_actions(env, rng: np.random.Generator) -> dict:
+    """Privileged scripted policy: a valid pick-place for every robot (benchmark only)."""
+    base = env.unwrapped
+    scene, cam = base.scene, base.camera
+    ro = scene.robot.object_radius
+    match = match_targets(scene, tolerance=base.config.success_tol)
+    used_obj: set[int] = set()
+    used_pts: list[np.ndarray] = []
+    actions = {}
+
+    def free(p: np.ndarray, j: int) -> bool:
+        d = np.linalg.norm(np.delete(scene.object_positions, j, axis=0) - p, axis=1)
+        ok = d.size == 0 or d.min() >= 2 * ro + 0.02
+        return ok and all(np.linalg.norm(p - q) >= 2 * ro + 0.02 for q in used_pts)
+
+    for i, agent in enumerate(env.agents):
+        actions[agent] = wait_action()
+        pos = scene.robot_poses[i, :2]
+        for j in np.argsort(np.linalg.norm(scene.object_positions - pos, axis=1)):
+            j = int(j)
+            if match.object_target[j] >= 0 or j in used_obj:
+                continue
+            place = None
+            for t in np.flatnonzero(scene.target_colors == scene.object_colors[j]):
+                if match.target_object[t] < 0 and free(scene.target_positions[t], j):
+                    place = scene.target_positions[t]
+                    break
+            for _ in range(200):
+                if place is not None:
+                    break
+                p = rng.uniform(0.3, scene.arena_size - 0.3, 2)
+                cell = np.floor(p / scene.cell_size).astype(int)
+                if not scene.occupancy[min(cell[1], scene.occupancy.shape[0] - 1),
+                                       min(cell[0], scene.occupancy.shape[1] - 1)] and free(p, j):
+                    place = p
+            if place is None:
+                continue
+            used_obj.add(j)
+            used_pts.append(np.asarray(place))
+            actions[agent] = pick_place_action(cam.world_to_pixel(scene.object_positions[j]),
+                                               cam.world_to_pixel(place))
+            break
+    return actions
+
+
+def median_ms(samples: list[float]) -> float:
+    return 1e3 * statistics.median(samples) if samples else float("nan")
+
+
+def p90_ms(samples: list[float]) -> float:
+    return 1e3 * float(np.percentile(samples, 90)) if samples else float("nan")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=4)
+    ap.add_argument("--steps", type=int, default=6)
+    ap.add_argument("--image-size", type=int, default=480)
+    ap.add_argument("--quick", action="store_true", help="only 3 robots x 16 objects")
+    args = ap.parse_args()
+
+    print(f"# maner_env speed benchmark (image {args.image_size}, "
+          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
+    # ---------------------------------------------------------------- reset / render
+    env = maner_env.parallel_env(n_agents=3, n_objects=16, image_size=args.image_size)
+    env.reset(seed=0)
+    resets, cur, tgt, obs = [], [], [], []
+    for seed in range(1, 21):
+        t0 = time.perf_counter()
+        env.reset(seed=seed)
+        resets.append(time.perf_counter() - t0)
+        base = env.unwrapped
+        for _ in range(5):
+            t0 = time.perf_counter()
+            base.renderer.current(base.scene)
+            t1 = time.perf_counter()
+            base.renderer.target()
+            t2 = time.perf_counter()
+            base._observations()
+            t3 = time.perf_counter()
+            cur.append(t1 - t0)
+            tgt.append(t2 - t1)
+            obs.append(t3 - t2)
+    print(f"reset                 median {median_ms(resets):7.2f} ms  p90 {p90_ms(resets):7.2f} ms"
+          "   (target <= 20)")
+    print(f"render current Z_t    median {median_ms(cur):7.3f} ms")
+    print(f"render target Z_T     median {median_ms(tgt):7.3f} ms   (cached per episode)")
+    print(f"both renders          median {median_ms(cur) + median_ms(tgt):7.3f} ms"
+          "   (target <= 1)")
+    print(f"observations (3 agents, copies) median {median_ms(obs):7.3f} ms")
+
+    # ---------------------------------------------------------------- macro-steps
+    timings: dict[str, list[float]] = defaultdict(list)
+    real_plan = planning.plan
+    real_execute = par.PhysicsWorld.execute
+
+    def timed_plan(*a, **k):
+        t0 = time.perf_counter()
+        try:
+            return real_plan(*a, **k)
+        finally:
+            timings["plan"].append(time.perf_counter() - t0)
+
+    def timed_execute(self, *a, **k):
+        t0 = time.perf_counter()
+        try:
+            return real_execute(self, *a, **k)
+        finally:
+            timings["physics"].append(time.perf_counter() - t0)
+
+    planning.plan = timed_plan
+    par.PhysicsWorld.execute = timed_execute
+    combos = [(3, 16)] if args.quick else [(m, n) for m in (2, 3, 4) for n in (8, 16, 24)]
+    print()
+    print("robots objects | step median  p90 | sigma median | physics median | sim s/step "
+          "| statuses")
+    try:
+        for m, n in combos:
+            env = maner_env.parallel_env(n_agents=m, n_objects=n, image_size=args.image_size,
+                                         task="random")
+            rng = np.random.default_rng(0)
+            steps: list[float] = []
+            sim: list[float] = []
+            timings.clear()
+            statuses: dict[str, int] = defaultdict(int)
+            for ep in range(args.episodes):
+                env.reset(seed=1000 + ep)
+                for _ in range(args.steps):
+                    if not env.agents:
+                        break
+                    actions = scripted_actions(env, rng)
+                    t0 = time.perf_counter()
+                    _, _, _, _, infos = env.step(actions)
+                    dt = time.perf_counter() - t0
+                    for info in infos.values():
+                        statuses[info["action_status"]] += 1
+                    if any(i["step_duration_s"] > 0 for i in infos.values()):
+                        steps.append(dt)
+                        sim.append(next(iter(infos.values()))["step_duration_s"])
+            st = ", ".join(f"{k} {v}" for k, v in sorted(statuses.items()))
+            print(f"{m:6d} {n:7d} | {median_ms(steps):7.1f} {p90_ms(steps):6.1f} | "
+                  f"{median_ms(timings['plan']):10.1f}   | {median_ms(timings['physics']):12.1f}"
+                  f"   | {statistics.median(sim) if sim else float('nan'):8.1f}   | {st}")
+    finally:
+        planning.plan = real_plan
+        par.PhysicsWorld.execute = real_execute
+    print("\n(targets: macro-step median <= 50 ms for 3 robots / 16 objects)")
+
+
+if __name__ == "__main__":
+    main()
