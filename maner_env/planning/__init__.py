@@ -5,10 +5,19 @@ Public API
 :class:`GridMap`
     Occupancy grid with cached per-radius machinery (inflation, CSR grid graph, components,
     distance maps, shortest-path ("A*") distances, region goals, line of sight).
+:func:`plan` -> :class:`PlanResult`
+    AA-SIPP(m): prioritized any-angle safe-interval planning of disc robots through goal
+    sequences (points or regions) with dwell times, under a wall-clock and/or a deterministic
+    expansion budget.
+:func:`validate_paths`
+    Independent sampling-based checker of timed paths (collisions, obstacles, speed, goals,
+    dwell).
 
 Importing this package needs only numpy and scipy.
 """
 
 from maner_env.planning.grid import GridMap
+from maner_env.planning.prioritized import ORDERINGS, PlanResult, plan
+from maner_env.planning.validate import validate_paths
 
-__all__ = ["GridMap"]
+__all__ = ["ORDERINGS", "GridMap", "PlanResult", "plan", "validate_paths"]

@@ -229,6 +229,29 @@ class GridMap:
             self._cache[key] = value
         return value
 
+    def cached(self, name: str, radius: float, build: Any) -> Any:
+        """Per-instance cache for derived per-radius data (for the planner and label code).
+
+        Parameters
+        ----------
+        name : str
+            Name of the product; use a module-qualified name (``"mypkg.thing"``) so that
+            different users never collide. Names without a dot are reserved for ``GridMap``.
+        radius : float
+            Robot radius the product depends on (use ``1.0`` if it does not).
+        build : callable
+            ``build(radius) -> value``, called once on a cache miss. The value should be
+            treated as immutable by everyone who reads it.
+
+        Returns
+        -------
+        Any
+            The cached value.
+        """
+        if "." not in name:
+            raise ValueError(f"name must be module-qualified (contain a '.'), got {name!r}")
+        return self._cached(name, float(radius), build)
+
     def clear_cache(self) -> None:
         """Drop every cached per-radius product (inflation, graph, components)."""
         self._cache.clear()

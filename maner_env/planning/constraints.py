@@ -1,0 +1,321 @@
+"""Dynamic obstacles for SIPP: exact disc-vs-moving-disc contact windows and a spatial hash.
+
+Higher-priority robots are stored as timed straight *segments*: on ``[t0, t1]`` a robot of
+radius ``r`` is at ``p + (t - t0) * v``. A robot that has finished stays at its last point
+forever (a segment with ``t1 = inf`` and ``v = 0``).
+
+Two closed-form queries, both exact (no time discretisation):
+
+* :func:`stand_window` - the open time interval during which a disc standing still at a point
+  is closer than the contact distance ``R`` to a segment (one quadratic).
+* :func:`move_window` - the open interval of *departure times* ``d`` for which a disc leaving
+  a point at time ``d`` with constant velocity for ``tau`` seconds comes closer than ``R`` to
+  a segment. The set of colliding ``(t, d)`` pairs is the intersection of an ellipse-like
+  convex set (``|K + t W - d V| < R``) with a convex polygon (both motions active), so its
+  projection on ``d`` is one interval, whose ends are among: the ellipse's extreme points in
+  ``d``, and the ends of the polygon edges' chords inside the ellipse.
+
+Touching (distance exactly ``R``) is allowed; the planner shrinks ``R`` by
+:data:`CONTACT_SLACK` so that rounding never reports a touching pair as a collision.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+__all__ = [
+    "CONTACT_SLACK",
+    "Segment",
+    "SegmentIndex",
+    "move_window",
+    "stand_window",
+]
+
+INF = math.inf
+CONTACT_SLACK = 1e-7
+"""Metres subtracted from every contact distance (the validator's tolerance is larger)."""
+
+_EPS_T = 1e-9
+
+# (t0, t1, x0, y0, vx, vy, radius, xmin, xmax, ymin, ymax)
+Segment = tuple[float, float, float, float, float, float, float, float, float, float, float]
+
+
+def make_segment(
+    t0: float, t1: float, x0: float, y0: float, x1: float, y1: float, radius: float
+) -> Segment:
+    """Segment from ``(x0, y0)`` at ``t0`` to ``(x1, y1)`` at ``t1`` (``t1 = inf``: standing)."""
+    if t1 == INF or t1 - t0 <= 0.0:
+        vx = vy = 0.0
+    else:
+        vx = (x1 - x0) / (t1 - t0)
+        vy = (y1 - y0) / (t1 - t0)
+    return (
+        t0,
+        t1,
+        x0,
+        y0,
+        vx,
+        vy,
+        radius,
+        min(x0, x1),
+        max(x0, x1),
+        min(y0, y1),
+        max(y0, y1),
+    )
+
+
+def stand_window(cx: float, cy: float, r2: float, seg: Segment) -> tuple[float, float] | None:
+    """Open time interval when a disc standing at ``(cx, cy)`` touches ``seg`` closer than R.
+
+    Parameters
+    ----------
+    cx, cy : float
+        Standing point.
+    r2 : float
+        Squared contact distance ``R**2``.
+    seg : Segment
+
+    Returns
+    -------
+    tuple or None
+        ``(lo, hi)`` with ``lo < hi``, or ``None`` when they never come closer than ``R``.
+    """
+    t0, t1, px, py, vx, vy = seg[0], seg[1], seg[2], seg[3], seg[4], seg[5]
+    dx = px - cx
+    dy = py - cy
+    c = dx * dx + dy * dy - r2
+    a = vx * vx + vy * vy
+    if a == 0.0:
+        return (t0, t1) if c < 0.0 else None
+    b = dx * vx + dy * vy
+    disc = b * b - a * c
+    if disc <= 0.0:
+        return None
+    sq = math.sqrt(disc)
+    lo = t0 + (-b - sq) / a
+    hi = t0 + (-b + sq) / a
+    if lo < t0:
+        lo = t0
+    if hi > t1:
+        hi = t1
+    if hi - lo <= _EPS_T:
+        return None
+    return (lo, hi)
+
+
+def _chord(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    r2: float,
+    dlo: float,
+    dhi: float,
+    out: list[float],
+) -> None:
+    """Append the ends of ``{d in [dlo, dhi] : |A - d B|^2 < R^2}`` to ``out``."""
+    if dhi < dlo:
+        return
+    bb = bx * bx + by * by
+    aa = ax * ax + ay * ay - r2
+    if bb == 0.0:
+        if aa < 0.0:
+            out.append(dlo)
+            out.append(dhi)
+        return
+    ab = ax * bx + ay * by
+    disc = ab * ab - bb * aa
+    if disc <= 0.0:
+        return
+    sq = math.sqrt(disc)
+    lo = (ab - sq) / bb
+    hi = (ab + sq) / bb
+    if lo < dlo:
+        lo = dlo
+    if hi > dhi:
+        hi = dhi
+    if lo < hi:
+        out.append(lo)
+        out.append(hi)
+
+
+def move_window(
+    ux: float,
+    uy: float,
+    vx_: float,
+    vy_: float,
+    tau: float,
+    r2: float,
+    seg: Segment,
+) -> tuple[float, float] | None:
+    """Open interval of departure times that make a straight move collide with ``seg``.
+
+    The moving disc is at ``(ux, uy) + (t - d) * (vx_, vy_)`` for ``t in [d, d + tau]``.
+
+    Parameters
+    ----------
+    ux, uy : float
+        Departure point.
+    vx_, vy_ : float
+        Velocity of the move (m/s).
+    tau : float
+        Duration of the move (s), > 0.
+    r2 : float
+        Squared contact distance.
+    seg : Segment
+
+    Returns
+    -------
+    tuple or None
+        ``(lo, hi)``: every departure ``d`` with ``lo < d < hi`` collides; ``None`` if none do.
+    """
+    t0, t1, px, py, svx, svy = seg[0], seg[1], seg[2], seg[3], seg[4], seg[5]
+    if t1 == INF:
+        # The other robot stands still at p from t0 on: only the geometry of our move matters.
+        ex = ux - px
+        ey = uy - py
+        a = vx_ * vx_ + vy_ * vy_
+        c = ex * ex + ey * ey - r2
+        if a == 0.0:
+            return (t0 - tau, INF) if c < 0.0 else None
+        b = ex * vx_ + ey * vy_
+        disc = b * b - a * c
+        if disc <= 0.0:
+            return None
+        sq = math.sqrt(disc)
+        hi = (-b + sq) / a
+        lo = (-b - sq) / a
+        if hi > tau:
+            hi = tau
+        if lo < 0.0:
+            lo = 0.0
+        if hi - lo <= _EPS_T:
+            return None
+        return (t0 - hi, INF)
+    # General case: relative offset at absolute time t is K + t W - d V.
+    kx = ux - px + t0 * svx
+    ky = uy - py + t0 * svy
+    wx = vx_ - svx
+    wy = vy_ - svy
+    cands: list[float] = []
+    # Edges of the parallelogram {d <= t <= d + tau, t0 <= t <= t1} as lines in d.
+    # t = d:        A = K,            B = V - W = v
+    _chord(kx, ky, svx, svy, r2, t0, t1, cands)
+    # t = d + tau:  A = K + tau W,    B = v
+    _chord(kx + tau * wx, ky + tau * wy, svx, svy, r2, t0 - tau, t1 - tau, cands)
+    # t = t0:       A = K + t0 W,     B = V
+    _chord(kx + t0 * wx, ky + t0 * wy, vx_, vy_, r2, t0 - tau, t0, cands)
+    # t = t1:       A = K + t1 W,     B = V
+    _chord(kx + t1 * wx, ky + t1 * wy, vx_, vy_, r2, t1 - tau, t1, cands)
+    # Extreme points of the ellipse in d (where d/dt of the distance vanishes).
+    ww = wx * wx + wy * wy
+    if ww > 0.0:
+        kw = (kx * wx + ky * wy) / ww
+        vw = (vx_ * wx + vy_ * wy) / ww
+        kpx = kx - kw * wx
+        kpy = ky - kw * wy
+        vpx = vx_ - vw * wx
+        vpy = vy_ - vw * wy
+        aa = vpx * vpx + vpy * vpy
+        if aa > 1e-18:
+            bb = kpx * vpx + kpy * vpy
+            cc = kpx * kpx + kpy * kpy - r2
+            disc = bb * bb - aa * cc
+            if disc > 0.0:
+                sq = math.sqrt(disc)
+                for d in ((bb - sq) / aa, (bb + sq) / aa):
+                    t = d * vw - kw
+                    if t0 <= t <= t1 and d <= t <= d + tau:
+                        cands.append(d)
+    if not cands:
+        return None
+    lo = min(cands)
+    hi = max(cands)
+    if hi - lo <= _EPS_T:
+        return None
+    return (lo, hi)
+
+
+class SegmentIndex:
+    """Spatial hash of timed segments (higher-priority robots), queried by bounding box.
+
+    Parameters
+    ----------
+    bucket : float
+        Side of a hash bucket in metres.
+    pad : float
+        Every segment is registered in all buckets its bounding box, grown by ``pad``, touches
+        (use the largest contact distance so that a query for a point finds every segment that
+        can come within contact of it).
+    """
+
+    def __init__(self, bucket: float, pad: float) -> None:
+        if not (bucket > 0):
+            raise ValueError(f"bucket must be > 0, got {bucket!r}")
+        self.bucket = float(bucket)
+        self.pad = float(pad)
+        self._cells: dict[tuple[int, int], list[Segment]] = {}
+        self.segments: list[Segment] = []
+
+    def copy(self) -> SegmentIndex:
+        """An independent index holding the same segments (segments are shared, immutable)."""
+        out = SegmentIndex(self.bucket, self.pad)
+        out._cells = {k: list(v) for k, v in self._cells.items()}
+        out.segments = list(self.segments)
+        return out
+
+    def add(self, seg: Segment) -> None:
+        """Register one segment."""
+        inv = 1.0 / self.bucket
+        p = self.pad
+        i0 = math.floor((seg[7] - p) * inv)
+        i1 = math.floor((seg[8] + p) * inv)
+        j0 = math.floor((seg[9] - p) * inv)
+        j1 = math.floor((seg[10] + p) * inv)
+        cells = self._cells
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                lst = cells.get((i, j))
+                if lst is None:
+                    cells[(i, j)] = [seg]
+                else:
+                    lst.append(seg)
+        self.segments.append(seg)
+
+    def extend(self, segs: Iterable[Segment]) -> None:
+        """Register several segments."""
+        for s in segs:
+            self.add(s)
+
+    def near_point(self, x: float, y: float) -> Sequence[Segment]:
+        """Segments whose padded bounding box may contain ``(x, y)``."""
+        inv = 1.0 / self.bucket
+        return self._cells.get((math.floor(x * inv), math.floor(y * inv)), _EMPTY)
+
+    def near_box(
+        self, xmin: float, xmax: float, ymin: float, ymax: float
+    ) -> Sequence[Segment]:
+        """Segments whose padded bounding box may meet the box (deduplicated)."""
+        inv = 1.0 / self.bucket
+        i0 = math.floor(xmin * inv)
+        i1 = math.floor(xmax * inv)
+        j0 = math.floor(ymin * inv)
+        j1 = math.floor(ymax * inv)
+        cells = self._cells
+        if i0 == i1 and j0 == j1:
+            return cells.get((i0, j0), _EMPTY)
+        seen: set[int] = set()
+        out: list[Segment] = []
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                for s in cells.get((i, j), _EMPTY):
+                    k = id(s)
+                    if k not in seen:
+                        seen.add(k)
+                        out.append(s)
+        return out
+
+
+_EMPTY: tuple[Segment, ...] = ()

@@ -1,0 +1,481 @@
+"""Single-robot multi-leg (any-angle) Safe Interval Path Planning.
+
+Search space: ``(location, safe interval, leg)``. Locations are the grid's cell centres plus a
+few exact points (a start or goal that is not a cell centre). A location's safe intervals are
+the maximal time intervals in which a disc standing there keeps clear of every higher-priority
+robot (:func:`~maner_env.planning.constraints.stand_window`); a move's earliest collision-free
+departure comes from :func:`~maner_env.planning.constraints.move_window`. The robot visits its
+goal sets in order (leg ``k`` ends in goal set ``k``), stays still for ``dwell[k]`` at each
+goal, and must be able to stay at its last goal forever.
+
+Heuristic: the backward Dijkstra distance map of each goal set (inflated map, 8-connected) plus
+the lower bound of the remaining legs, divided by the speed, optionally weighted. With
+``any_angle`` (Theta*-style parent shortcuts with line of sight widened by the radius) the
+heuristic is scaled by ``cos(pi/8)``, the largest ratio between an octile and a Euclidean path.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from maner_env.planning.constraints import (
+    CONTACT_SLACK,
+    INF,
+    SegmentIndex,
+    move_window,
+    stand_window,
+)
+from maner_env.planning.grid import GridMap
+
+__all__ = ["Budget", "BudgetExceeded", "LegGoal", "SippOutcome", "sipp"]
+
+_ANY_ANGLE_SCALE = math.cos(math.pi / 8.0)
+_EPS = 1e-9
+
+
+class BudgetExceeded(Exception):
+    """Raised inside a search when the wall-clock limit or the expansion budget runs out."""
+
+
+class Budget:
+    """Shared search budget of one :func:`~maner_env.planning.plan` call.
+
+    Parameters
+    ----------
+    max_expansions : int or None
+        Total node expansions allowed across every search of the call (deterministic).
+    time_limit : float or None
+        Wall-clock seconds from construction.
+    """
+
+    def __init__(self, max_expansions: int | None, time_limit: float | None) -> None:
+        self.max_expansions = max_expansions
+        self.time_limit = time_limit
+        self.started = time.perf_counter()
+        self.deadline = INF if time_limit is None else self.started + float(time_limit)
+        self.expansions = 0
+        self.exceeded = ""
+
+    def time_up(self) -> bool:
+        """Whether the wall-clock limit has passed (also records the reason)."""
+        if time.perf_counter() >= self.deadline:
+            self.exceeded = f"time limit of {self.time_limit:g} s reached"
+            return True
+        return False
+
+    def spend(self) -> None:
+        """Count one expansion; raise :class:`BudgetExceeded` when a limit is hit."""
+        self.expansions += 1
+        if self.max_expansions is not None and self.expansions > self.max_expansions:
+            self.expansions = self.max_expansions
+            self.exceeded = f"expansion budget of {self.max_expansions} exhausted"
+            raise BudgetExceeded(self.exceeded)
+        if (self.expansions & 31) == 0 and self.deadline < INF and self.time_up():
+            raise BudgetExceeded(self.exceeded)
+
+
+@dataclass(frozen=True)
+class LegGoal:
+    """One goal of a robot, resolved for the search.
+
+    Attributes
+    ----------
+    cells : np.ndarray
+        Flat indices of the acceptable cells (cell-centre goals).
+    point : tuple of float or None
+        Exact goal point when the goal is a point that is not a cell centre (then ``cells``
+        holds its cell, used only for the heuristic).
+    """
+
+    cells: np.ndarray
+    point: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class SippOutcome:
+    """Result of one single-robot search."""
+
+    path: np.ndarray | None
+    goal_times: tuple[float, ...]
+    reason: str
+
+
+def _csr_lists(grid: GridMap, radius: float) -> tuple[list[int], list[int], list[float]]:
+    g = grid.graph(radius)
+    return (g.indptr.tolist(), g.indices.tolist(), g.data.tolist())
+
+
+def _heuristic_list(grid: GridMap, radius: float, cells: np.ndarray) -> np.ndarray:
+    mask = np.zeros(grid.shape, dtype=bool)
+    mask.flat[cells] = True
+    return grid.distance_map(mask, radius).ravel()
+
+
+def sipp(
+    grid: GridMap,
+    start: tuple[float, float],
+    goals: Sequence[LegGoal],
+    dwell: Sequence[float],
+    radius: float,
+    speed: float,
+    index: SegmentIndex,
+    budget: Budget,
+    any_angle: bool = True,
+    heuristic_weight: float = 1.0,
+    dist_maps: Sequence[np.ndarray] | None = None,
+) -> SippOutcome:
+    """Plan one robot around the higher-priority robots in ``index``.
+
+    Parameters
+    ----------
+    grid : GridMap
+    start : (x, y)
+        Start point (metres); the disc there must be clear of the static map.
+    goals : sequence of LegGoal
+        Goals in visiting order (at least one).
+    dwell : sequence of float
+        Seconds to stay still at each goal (same length as ``goals``).
+    radius, speed : float
+        Robot disc radius (m) and speed (m/s).
+    index : SegmentIndex
+        Higher-priority robots' timed segments.
+    budget : Budget
+        Shared expansion/time budget (raises :class:`BudgetExceeded`).
+    any_angle : bool
+        Theta*-style parent shortcuts.
+    heuristic_weight : float
+        ``f = g + w * h`` (``w >= 1``; 1 = optimal for the fixed priorities, up to any-angle).
+    dist_maps : sequence of np.ndarray, optional
+        Precomputed flat distance maps (metres) to each goal's cells.
+
+    Returns
+    -------
+    SippOutcome
+        ``path`` is a ``(K, 3)`` array of ``t, x, y`` rows or ``None`` with a ``reason``.
+    """
+    h_, w_ = grid.shape
+    ncell = h_ * w_
+    cs = grid.cell_size
+    indptr, indices, weights = grid.cached(
+        "maner_env.planning.csr_lists", radius, lambda r: _csr_lists(grid, r)
+    )
+    free = grid.free_mask(radius).ravel()
+    clear_list: list[float] = grid.cached(
+        "maner_env.planning.clearance_list", 1.0, lambda _r: grid.clearance().ravel().tolist()
+    )
+    n_legs = len(goals)
+    inv_speed = 1.0 / speed
+
+    # ---------------------------------------------------------------- locations
+    sx: list[float] = []  # coordinates of special (non-centre) locations
+    sy: list[float] = []
+    extra: dict[int, list[tuple[int, float]]] = {}
+
+    def centre(loc: int) -> tuple[float, float]:
+        if loc < ncell:
+            r, c = divmod(loc, w_)
+            return ((c + 0.5) * cs, (r + 0.5) * cs)
+        return (sx[loc - ncell], sy[loc - ncell])
+
+    def add_special(x: float, y: float) -> int:
+        """A location at an exact point, linked both ways to nearby free cell centres."""
+        cr = min(max(int(y // cs), 0), h_ - 1)
+        cc = min(max(int(x // cs), 0), w_ - 1)
+        cx, cy = (cc + 0.5) * cs, (cr + 0.5) * cs
+        if abs(cx - x) < 1e-9 and abs(cy - y) < 1e-9 and free[cr * w_ + cc]:
+            return cr * w_ + cc
+        loc = ncell + len(sx)
+        sx.append(x)
+        sy.append(y)
+        links: list[tuple[int, float]] = []
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                r, c = cr + dr, cc + dc
+                if 0 <= r < h_ and 0 <= c < w_ and free[r * w_ + c]:
+                    px, py = (c + 0.5) * cs, (r + 0.5) * cs
+                    if grid.segment_clear((x, y), (px, py), radius):
+                        v = r * w_ + c
+                        d = math.hypot(px - x, py - y)
+                        links.append((v, d))
+                        extra.setdefault(v, []).append((loc, d))
+        extra[loc] = links
+        return loc
+
+    start_loc = add_special(float(start[0]), float(start[1]))
+    goal_sets: list[set[int] | frozenset[int]] = []
+    goal_arrays: list[np.ndarray] = []
+    for goal in goals:
+        if goal.point is not None:
+            gl = add_special(goal.point[0], goal.point[1])
+            goal_sets.append(frozenset((gl,)))
+            goal_arrays.append(np.asarray(goal.cells, dtype=np.int64))
+        else:
+            cells = np.asarray(goal.cells, dtype=np.int64)
+            goal_sets.append(frozenset(cells.tolist()))
+            goal_arrays.append(cells)
+
+    # ---------------------------------------------------------------- heuristic
+    if dist_maps is None:
+        dist_maps = [_heuristic_list(grid, radius, c) for c in goal_arrays]
+    scale = (_ANY_ANGLE_SCALE if any_angle else 1.0) * inv_speed
+    # Lower bound of the time from goal k's set to the end (next legs + their dwells).
+    tail = [0.0] * n_legs
+    for k in range(n_legs - 2, -1, -1):
+        nxt = dist_maps[k + 1][goal_arrays[k]]
+        hop = float(nxt.min()) if nxt.size else INF
+        tail[k] = tail[k + 1] + dwell[k] + hop * scale
+    h_lists = [
+        ((np.asarray(dm, dtype=np.float64) * scale) + tail[k]).tolist()
+        for k, dm in enumerate(dist_maps)
+    ]
+    wgt = float(heuristic_weight)
+
+    def heur(loc: int, leg: int) -> float:
+        if loc < ncell:
+            return h_lists[leg][loc]
+        x, y = sx[loc - ncell], sy[loc - ncell]
+        cr = min(max(int(y // cs), 0), h_ - 1)
+        cc = min(max(int(x // cs), 0), w_ - 1)
+        if loc in goal_sets[leg]:
+            return tail[leg]
+        base = h_lists[leg][cr * w_ + cc]
+        return max(tail[leg], base - cs * scale)
+
+    # ---------------------------------------------------------------- safe intervals
+    rel = radius - CONTACT_SLACK
+    iv_cache: dict[int, list[tuple[float, float]]] = {}
+    near_point = index.near_point
+    near_box = index.near_box
+
+    def intervals(loc: int) -> list[tuple[float, float]]:
+        ivs = iv_cache.get(loc)
+        if ivs is not None:
+            return ivs
+        x, y = centre(loc)
+        wins = []
+        for seg in near_point(x, y):
+            rr = rel + seg[6]
+            win = stand_window(x, y, rr * rr, seg)
+            if win is not None:
+                wins.append(win)
+        if not wins:
+            ivs = [(0.0, INF)]
+        else:
+            wins.sort()
+            ivs = []
+            cur = 0.0
+            for lo, hi in wins:
+                if lo > cur + _EPS:
+                    ivs.append((cur, lo))
+                if hi > cur:
+                    cur = hi
+            if cur < INF:
+                ivs.append((cur, INF))
+        iv_cache[loc] = ivs
+        return ivs
+
+    def forbidden(
+        ux: float, uy: float, vx: float, vy: float, tau: float, dlo: float, dhi: float
+    ) -> list[tuple[float, float]]:
+        """Sorted open windows of departure times in ``[dlo, dhi]`` that collide."""
+        ex, ey = ux + vx * tau, uy + vy * tau
+        xmin, xmax = (ux, ex) if ux <= ex else (ex, ux)
+        ymin, ymax = (uy, ey) if uy <= ey else (ey, uy)
+        out = []
+        tend = dhi + tau
+        for seg in near_box(xmin, xmax, ymin, ymax):
+            if seg[1] <= dlo or seg[0] >= tend:
+                continue
+            rr = rel + seg[6]
+            if seg[7] - rr > xmax or seg[8] + rr < xmin:
+                continue
+            if seg[9] - rr > ymax or seg[10] + rr < ymin:
+                continue
+            win = move_window(ux, uy, vx, vy, tau, rr * rr, seg)
+            if win is not None and win[1] > dlo and win[0] < dhi:
+                out.append(win)
+        if len(out) > 1:
+            out.sort()
+        return out
+
+    los_cache: dict[tuple[int, int], bool] = {}
+
+    def line_of_sight(a: int, b: int) -> bool:
+        key = (a, b) if a < b else (b, a)
+        res = los_cache.get(key)
+        if res is None:
+            ax, ay = centre(a)
+            bx, by = centre(b)
+            length = math.hypot(bx - ax, by - ay)
+            ca = clear_list[a] if a < ncell else 0.0
+            cb = clear_list[b] if b < ncell else 0.0
+            if min(ca, cb) - 0.5 * length >= radius:
+                res = True
+            else:
+                res = grid.segment_clear((ax, ay), (bx, by), radius)
+            los_cache[key] = res
+        return res
+
+    # ---------------------------------------------------------------- search
+    ivs0 = intervals(start_loc)
+    if not ivs0 or ivs0[0][0] > 0.0:
+        return SippOutcome(None, (), "start is in collision with a higher-priority robot at t=0")
+    n_loc: list[int] = [start_loc]
+    n_iv: list[int] = [0]
+    n_leg: list[int] = [0]
+    n_g: list[float] = [0.0]
+    n_par: list[int] = [-1]
+    n_kind: list[int] = [2]  # 0 move, 1 goal (dwell) transition, 2 root
+    best: dict[tuple[int, int, int], float] = {(start_loc, 0, 0): 0.0}
+    closed: set[tuple[int, int, int]] = set()
+    h0 = heur(start_loc, 0)
+    if h0 == INF:
+        return SippOutcome(None, (), "goal unreachable from the start")
+    heap: list[tuple[float, float, int]] = [(wgt * h0, 0.0, 0)]
+    push = heapq.heappush
+    pop = heapq.heappop
+
+    def arrivals(
+        src: int, t_src: float, e_src: float, v: int, dist: float
+    ) -> list[tuple[int, float]]:
+        """Earliest arrival in each safe interval of ``v`` moving straight from ``src``."""
+        tau = dist * inv_speed
+        ux, uy = centre(src)
+        vxp, vyp = centre(v)
+        vx = (vxp - ux) / tau
+        vy = (vyp - uy) / tau
+        t_first = t_src + tau
+        res = []
+        wins = None
+        for j, (js, je) in enumerate(intervals(v)):
+            if je < t_first:
+                continue
+            if js > e_src + tau:
+                break
+            dlo = t_src if js - tau < t_src else js - tau
+            dhi = e_src if e_src < je - tau else je - tau
+            if dhi < dlo:
+                continue
+            if wins is None:
+                wins = forbidden(ux, uy, vx, vy, tau, t_src, e_src)
+            d = dlo
+            for lo, hi in wins:
+                if lo >= d:
+                    break
+                if hi > d:
+                    d = hi
+            if d <= dhi:
+                res.append((j, d + tau))
+        return res
+
+    while heap:
+        _f, _ng, nid = pop(heap)
+        loc = n_loc[nid]
+        iv = n_iv[nid]
+        leg = n_leg[nid]
+        key = (loc, iv, leg)
+        if key in closed:
+            continue
+        closed.add(key)
+        budget.spend()
+        g = n_g[nid]
+        e = iv_cache[loc][iv][1]
+        if loc in goal_sets[leg]:
+            if leg == n_legs - 1:
+                if e == INF:
+                    return _reconstruct(nid, n_loc, n_g, n_par, n_kind, centre, inv_speed)
+            else:
+                gt = g + dwell[leg]
+                if gt <= e:
+                    k2 = (loc, iv, leg + 1)
+                    if gt < best.get(k2, INF):
+                        hv = heur(loc, leg + 1)
+                        if hv < INF:
+                            best[k2] = gt
+                            n_loc.append(loc)
+                            n_iv.append(iv)
+                            n_leg.append(leg + 1)
+                            n_g.append(gt)
+                            n_par.append(nid)
+                            n_kind.append(1)
+                            push(heap, (gt + wgt * hv, -gt, len(n_g) - 1))
+        # neighbours
+        if loc < ncell:
+            nb = [(indices[i], weights[i]) for i in range(indptr[loc], indptr[loc + 1])]
+            more = extra.get(loc)
+            if more:
+                nb.extend(more)
+        else:
+            nb = extra[loc]
+        par = n_par[nid] if (any_angle and n_kind[nid] == 0) else -1
+        if par >= 0:
+            ploc = n_loc[par]
+            pg = n_g[par]
+            pe = iv_cache[ploc][n_iv[par]][1]
+            pxy = centre(ploc)
+        for v, dist in nb:
+            hv = heur(v, leg)
+            if hv == INF:
+                continue
+            cand = {j: (ta, nid) for j, ta in arrivals(loc, g, e, v, dist)}
+            if par >= 0 and v != ploc and line_of_sight(ploc, v):
+                vxy = centre(v)
+                d2 = math.hypot(vxy[0] - pxy[0], vxy[1] - pxy[1])
+                for j, ta in arrivals(ploc, pg, pe, v, d2):
+                    old = cand.get(j)
+                    if old is None or ta <= old[0] + _EPS:
+                        cand[j] = (ta, par)
+            for j, (ta, parent) in cand.items():
+                k2 = (v, j, leg)
+                if k2 in closed or ta >= best.get(k2, INF):
+                    continue
+                best[k2] = ta
+                n_loc.append(v)
+                n_iv.append(j)
+                n_leg.append(leg)
+                n_g.append(ta)
+                n_par.append(parent)
+                n_kind.append(0)
+                push(heap, (ta + wgt * hv, -ta, len(n_g) - 1))
+    return SippOutcome(None, (), "no collision-free path given the higher-priority robots")
+
+
+def _reconstruct(
+    nid: int,
+    n_loc: list[int],
+    n_g: list[float],
+    n_par: list[int],
+    n_kind: list[int],
+    centre: Callable[[int], tuple[float, float]],
+    inv_speed: float,
+) -> SippOutcome:
+    chain = []
+    while nid >= 0:
+        chain.append(nid)
+        nid = n_par[nid]
+    chain.reverse()
+    rows: list[tuple[float, float, float]] = []
+    goal_times: list[float] = []
+    x0, y0 = centre(n_loc[chain[0]])
+    rows.append((0.0, x0, y0))
+    for a, b in zip(chain[:-1], chain[1:], strict=True):
+        xa, ya = centre(n_loc[a])
+        xb, yb = centre(n_loc[b])
+        gb = n_g[b]
+        if n_kind[b] == 1:
+            goal_times.append(n_g[a])
+            if gb > rows[-1][0] + _EPS:
+                rows.append((gb, xb, yb))
+            continue
+        dep = gb - math.hypot(xb - xa, yb - ya) * inv_speed
+        if dep > rows[-1][0] + _EPS:
+            rows.append((dep, xa, ya))
+        rows.append((gb, xb, yb))
+    goal_times.append(n_g[chain[-1]])
+    return SippOutcome(np.asarray(rows, dtype=np.float64), tuple(goal_times), "")
