@@ -123,6 +123,9 @@ PICK_TOLERANCE_PX = 2.0
 PLAN_MARGIN = 0.02
 """Metres added to the robot radius for planning (clearance for the controller's tracking)."""
 
+START_SHRINK_MAX = 0.05
+"""A robot whose start clearance is below ``radius - START_SHRINK_MAX`` cannot be planned."""
+
 ACTION_STATUSES: tuple[str, ...] = (
     "wait", "no_object", "object_taken", "place_blocked", "plan_failed", "pick_missed",
     "placed", "placed_nearby",
@@ -195,6 +198,32 @@ def discs_hit_blocked(points: np.ndarray, radius: float, blocked: np.ndarray,
     blocked = np.asarray(blocked, dtype=bool)
     rr, cc, keep = _disc_window(points, radius, blocked.shape, cell_size)
     return np.any(keep & blocked[rr, cc], axis=(1, 2))
+
+
+def start_clearance(blocked: np.ndarray, cell_size: float, points: np.ndarray,
+                    max_dist: float) -> np.ndarray:
+    """``(K,)`` distance from each point to the nearest blocked cell square or the grid border,
+    capped at ``max_dist``."""
+    blocked = np.asarray(blocked, dtype=bool)
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    h, w = blocked.shape
+    border = np.minimum.reduce([pts[:, 0], pts[:, 1], w * cell_size - pts[:, 0],
+                                h * cell_size - pts[:, 1]])
+    span = int(math.ceil(max_dist / cell_size)) + 1
+    off = np.arange(-span, span + 1)
+    base = np.floor(pts / cell_size).astype(np.int64)
+    cols = base[:, 0, None] + off[None, :]
+    rows = base[:, 1, None] + off[None, :]
+    x, y = pts[:, :1], pts[:, 1:]
+    dx = np.maximum(np.maximum(cols * cell_size - x, x - (cols + 1) * cell_size), 0.0)
+    dy = np.maximum(np.maximum(rows * cell_size - y, y - (rows + 1) * cell_size), 0.0)
+    dist = np.sqrt(dy[:, :, None] ** 2 + dx[:, None, :] ** 2)
+    rr = np.clip(rows, 0, h - 1)[:, :, None]
+    cc = np.clip(cols, 0, w - 1)[:, None, :]
+    inside = ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
+    hit = inside & blocked[rr, cc]
+    nearest = np.where(hit, dist, np.inf).min(axis=(1, 2))
+    return np.minimum(np.minimum(nearest, border), max_dist)
 
 
 class RearrangeParallelEnv(ParallelEnv):
@@ -493,37 +522,53 @@ class RearrangeParallelEnv(ParallelEnv):
         spec = scene.robot
         if not claims:
             return None
-        occ = np.asarray(scene.occupancy, dtype=bool)
+        starts = scene.robot_poses[:, :2].copy()
         places = np.array([c.place_xy for c in claims])
-        discs = np.concatenate([scene.object_positions, places], axis=0)
-        blocked = occ | disc_cells(discs, spec.object_radius, occ.shape, scene.cell_size)
-        grid = GridMap(blocked, scene.cell_size)
-        radius = spec.radius + PLAN_MARGIN
+        grid, radii = self._planning_grid(starts, places)
         m = scene.n_robots
         goals: list[list[np.ndarray]] = [[] for _ in range(m)]
         dwell: list[list[float]] = [[] for _ in range(m)]
         planned: list[_Claim] = []
         for c in claims:
-            pick_region = grid.reach_region(scene.object_positions[c.obj], spec.reach, radius)
-            place_region = grid.reach_region(c.place_xy, spec.reach, radius)
-            if not pick_region.any() or not place_region.any():
-                status[c.robot] = "plan_failed"
-                which = "object" if not pick_region.any() else "place point"
-                reasons[c.robot] = f"no free cell within reach of the {which}"
+            r = c.robot
+            if radii[r] < spec.radius - START_SHRINK_MAX:
+                status[r] = "plan_failed"
+                reasons[r] = "start pinned against an obstacle"
                 continue
-            goals[c.robot] = [pick_region, place_region]
-            dwell[c.robot] = [spec.pick_duration, spec.place_duration]
+            pick_region = grid.reach_region(scene.object_positions[c.obj], spec.reach, radii[r])
+            place_region = grid.reach_region(c.place_xy, spec.reach, radii[r])
+            if (not pick_region.any() or not place_region.any()) and radii[r] > spec.radius:
+                # The margin must not make a goal unreachable that the robot itself can reach.
+                radii[r] = spec.radius
+                pick_region = grid.reach_region(scene.object_positions[c.obj], spec.reach,
+                                                radii[r])
+                place_region = grid.reach_region(c.place_xy, spec.reach, radii[r])
+            if not pick_region.any() or not place_region.any():
+                status[r] = "plan_failed"
+                which = "object" if not pick_region.any() else "place point"
+                reasons[r] = f"no free cell within reach of the {which}"
+                continue
+            goals[r] = [pick_region, place_region]
+            dwell[r] = [spec.pick_duration, spec.place_duration]
             planned.append(c)
         if not planned:
             return None
         from maner_env.planning import plan  # σ (imported on first use; keeps import light)
 
-        starts = scene.robot_poses[:, :2].copy()
-        result = plan(
-            grid, starts, goals, radius, spec.max_speed, None,
-            int(self._rngs["planner"].integers(2**31 - 1)),
-            dwell=dwell, max_expansions=cfg.planner_budget, partial=True,
-        )
+        dwell_arr = np.empty(m, dtype=object)  # ragged per-robot lists, one entry per goal
+        for i in range(m):
+            dwell_arr[i] = dwell[i]
+        try:
+            result = plan(
+                grid, starts, goals, [float(v) for v in radii], spec.max_speed, None,
+                int(self._rngs["planner"].integers(2**31 - 1)),
+                dwell=dwell_arr, max_expansions=cfg.planner_budget, partial=True,
+            )
+        except ValueError as exc:  # an input σ rejects: every robot of this step waits
+            for c in planned:
+                status[c.robot] = "plan_failed"
+                reasons[c.robot] = f"planner rejected the query: {exc}"
+            return None
         failed = set(int(r) for r in (result.failed_robots or ()))
         tasks: list[PickPlace] = []
         paths: list[np.ndarray | None] = [None] * m
@@ -531,7 +576,7 @@ class RearrangeParallelEnv(ParallelEnv):
             r = c.robot
             if r in failed or result.paths is None or result.paths[r] is None:
                 status[r] = "plan_failed"
-                reasons[r] = str(result.reason or "planner failed")
+                reasons[r] = _robot_reason(str(result.reason or "planner failed"), r)
                 continue
             paths[r] = np.asarray(result.paths[r], dtype=np.float64)
             arrive_pick, arrive_place = (float(t) for t in result.goal_times[r][:2])
@@ -559,6 +604,42 @@ class RearrangeParallelEnv(ParallelEnv):
         for t in tasks:
             status[t.robot] = report.status.get(t.robot, "placed")
         return report
+
+    def _planning_grid(self, starts: np.ndarray,
+                       places: np.ndarray) -> tuple[GridMap, np.ndarray]:
+        """Occupancy for σ this step and a planning radius per robot.
+
+        Blocked: static occupancy ∪ discs of the floor objects ∪ discs of the accepted place
+        points, except discs that a robot's own planning disc already overlaps (a robot
+        touching an object, e.g. after a push: the planner could not start it otherwise).
+        Radius: ``radius + PLAN_MARGIN``, shrunk where a start has less clearance (a robot
+        pressed against an obstacle) or two robots stand closer than twice that.
+        """
+        scene = self.scene
+        assert scene is not None
+        spec = scene.robot
+        cs = scene.cell_size
+        occ = np.asarray(scene.occupancy, dtype=bool)
+        nominal = spec.radius + PLAN_MARGIN
+        discs = np.concatenate([scene.object_positions.reshape(-1, 2), places.reshape(-1, 2)])
+        if discs.size:
+            d = np.linalg.norm(discs[:, None, :] - starts[None, :, :], axis=-1).min(axis=1)
+            # Blocked squares of a disc reach at most one cell diagonal beyond it.
+            near = d < nominal + spec.object_radius + cs * math.sqrt(2.0)
+            blocked = occ | disc_cells(discs[~near], spec.object_radius, occ.shape, cs)
+            rr, cc, keep = _disc_window(starts, nominal, occ.shape, cs)
+            for k in np.flatnonzero(near):
+                one = disc_cells(discs[k:k + 1], spec.object_radius, occ.shape, cs)
+                if not np.any(keep & one[rr, cc]):
+                    blocked |= one  # near but not overlapping any robot: keep it
+        else:
+            blocked = occ
+        grid = GridMap(blocked, cs)
+        radii = np.minimum(nominal, start_clearance(blocked, cs, starts, nominal) - 1e-6)
+        gap = np.linalg.norm(starts[:, None, :] - starts[None, :, :], axis=-1)
+        np.fill_diagonal(gap, np.inf)
+        radii = np.minimum(radii, gap.min(axis=1) / 2 - 1e-6)
+        return grid, radii
 
     def _update_odometry(self, distance: np.ndarray) -> None:
         sigma = self.config.odometry_drift
@@ -609,6 +690,12 @@ class RearrangeParallelEnv(ParallelEnv):
     def close(self) -> None:
         """Release the episode's resources."""
         self.renderer = None
+
+
+def _robot_reason(reason: str, robot: int) -> str:
+    """The part of σ's ``reason`` (``"...; ..."`` per robot) that concerns ``robot``."""
+    parts = [p.strip() for p in reason.split(";") if f"robot {robot}" in p]
+    return "; ".join(parts) if parts else reason
 
 
 def make_observation_space(image_size: int) -> spaces.Dict:
