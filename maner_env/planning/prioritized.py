@@ -441,7 +441,7 @@ def plan(
     ]
     r_max = max(r.radius for r in robots)
     bucket = max(4.0 * grid.cell_size, 2.0 * r_max)
-    pad = 2.0 * r_max
+    pad = 2.0 * r_max + math.sqrt(2.0) * grid.cell_size  # + one grid move (sipp queries)
 
     def initial_order(active: list[int]) -> list[int]:
         if ordering == "fifo":

@@ -21,9 +21,11 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from maner_env.planning._kernels import line_of_sight_kernel
 from maner_env.planning.constraints import (
     CONTACT_SLACK,
     INF,
@@ -166,9 +168,6 @@ def sipp(
         "maner_env.planning.csr_lists", radius, lambda r: _csr_lists(grid, r)
     )
     free = grid.free_mask(radius).ravel()
-    clear_list: list[float] = grid.cached(
-        "maner_env.planning.clearance_list", 1.0, lambda _r: grid.clearance().ravel().tolist()
-    )
     n_legs = len(goals)
     inv_speed = 1.0 / speed
 
@@ -280,47 +279,57 @@ def sipp(
         iv_cache[loc] = ivs
         return ivs
 
-    def forbidden(
-        ux: float, uy: float, vx: float, vy: float, tau: float, dlo: float, dhi: float
-    ) -> list[tuple[float, float]]:
-        """Sorted open windows of departure times in ``[dlo, dhi]`` that collide."""
+    step_max = math.sqrt(2.0) * cs + 1e-9
+
+    def earliest(
+        ux: float, uy: float, vx: float, vy: float, tau: float, d: float, dhi: float, segs: Any
+    ) -> float:
+        """Earliest collision-free departure ``>= d`` and ``<= dhi`` (``INF`` if none).
+
+        Only segments overlapping ``[d, d + tau]`` in time can forbid departing at ``d``; when
+        some do, jump to the end of their forbidden windows and look again.
+        """
         ex, ey = ux + vx * tau, uy + vy * tau
         xmin, xmax = (ux, ex) if ux <= ex else (ex, ux)
         ymin, ymax = (uy, ey) if uy <= ey else (ey, uy)
-        out = []
-        tend = dhi + tau
-        for seg in near_box(xmin, xmax, ymin, ymax):
-            if seg[1] <= dlo or seg[0] >= tend:
-                continue
-            rr = rel + seg[6]
-            if seg[7] - rr > xmax or seg[8] + rr < xmin:
-                continue
-            if seg[9] - rr > ymax or seg[10] + rr < ymin:
-                continue
-            win = move_window(ux, uy, vx, vy, tau, rr * rr, seg)
-            if win is not None and win[1] > dlo and win[0] < dhi:
-                out.append(win)
-        if len(out) > 1:
-            out.sort()
-        return out
+        while d <= dhi:
+            tend = d + tau
+            nd = d
+            for seg in segs:
+                if seg[1] <= d or seg[0] >= tend:
+                    continue
+                rr = rel + seg[6]
+                if seg[7] - rr > xmax or seg[8] + rr < xmin:
+                    continue
+                if seg[9] - rr > ymax or seg[10] + rr < ymin:
+                    continue
+                win = move_window(ux, uy, vx, vy, tau, rr * rr, seg)
+                if win is not None and win[0] < d < win[1] and win[1] > nd:
+                    nd = win[1]
+            if nd == d:
+                return d
+            d = nd
+        return INF
 
-    los_cache: dict[tuple[int, int], bool] = {}
+    los_kernel = line_of_sight_kernel()
+    clear_arr = grid.cached(
+        "maner_env.planning.clearance_flat", 1.0, lambda _r: np.ascontiguousarray(
+            grid.clearance().ravel()
+        )
+    )
 
     def line_of_sight(a: int, b: int) -> bool:
+        """Swept-disc line of sight between two locations (conservative, cached)."""
         key = (a, b) if a < b else (b, a)
         res = los_cache.get(key)
         if res is None:
             ax, ay = centre(a)
             bx, by = centre(b)
-            length = math.hypot(bx - ax, by - ay)
-            ca = clear_list[a] if a < ncell else 0.0
-            cb = clear_list[b] if b < ncell else 0.0
-            if min(ca, cb) - 0.5 * length >= radius:
-                res = True
-            else:
-                res = grid.segment_clear((ax, ay), (bx, by), radius)
+            res = bool(los_kernel(clear_arr, w_, h_, cs, ax, ay, bx, by, radius))
             los_cache[key] = res
         return res
+
+    los_cache: dict[tuple[int, int], bool] = {}
 
     # ---------------------------------------------------------------- search
     ivs0 = intervals(start_loc)
@@ -352,7 +361,7 @@ def sipp(
         vy = (vyp - uy) / tau
         t_first = t_src + tau
         res = []
-        wins = None
+        segs = None
         for j, (js, je) in enumerate(intervals(v)):
             if je < t_first:
                 continue
@@ -362,14 +371,12 @@ def sipp(
             dhi = e_src if e_src < je - tau else je - tau
             if dhi < dlo:
                 continue
-            if wins is None:
-                wins = forbidden(ux, uy, vx, vy, tau, t_src, e_src)
-            d = dlo
-            for lo, hi in wins:
-                if lo >= d:
-                    break
-                if hi > d:
-                    d = hi
+            if segs is None:
+                if dist <= step_max:
+                    segs = near_point(ux, uy)
+                else:
+                    segs = near_box(min(ux, vxp), max(ux, vxp), min(uy, vyp), max(uy, vyp))
+            d = earliest(ux, uy, vx, vy, tau, dlo, dhi, segs)
             if d <= dhi:
                 res.append((j, d + tau))
         return res
