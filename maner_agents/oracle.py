@@ -100,38 +100,72 @@ class OraclePolicy(BasePolicy):
         self._scene = scene
 
     # ------------------------------------------------------------------ planning helpers
-    def _reachable(self, grid: Any, comp: np.ndarray, label: int, points: np.ndarray,
-                   reach: float, radius: float) -> np.ndarray:
-        """Whether some free cell of component ``label`` lies within ``reach`` of each point."""
+    @staticmethod
+    def _planning_grid(scene: Any) -> tuple[Any, float]:
+        """The grid the env's planner sees now (static map plus floor-object discs) and the
+        radius it inflates by (see :mod:`maner_env.parallel`, macro-step semantics 4)."""
+        from maner_env.planning import GridMap
+
+        try:
+            from maner_env.parallel import PLAN_MARGIN, disc_cells
+        except ImportError:  # pragma: no cover - part of this distribution
+            return scene.static_grid(), float(scene.robot.radius)
+        occ = np.asarray(scene.occupancy, dtype=bool)
+        blocked = occ | disc_cells(np.asarray(scene.object_positions), scene.robot.object_radius,
+                                   occ.shape, scene.cell_size)
+        return GridMap(blocked, scene.cell_size), float(scene.robot.radius) + float(PLAN_MARGIN)
+
+    def _comp_distance(self, grid: Any, comp: np.ndarray, label: int, key: Any) -> np.ndarray:
+        """Distance (m) from every cell to the nearest free cell of component ``label``."""
         from scipy.ndimage import distance_transform_edt
 
-        key = int(label)
-        cache = self._edt_cache
-        if key not in cache:
-            cache[key] = distance_transform_edt(comp != key) * float(grid.cell_size)
-        dist = cache[key]
-        cells = grid.point_to_cell(np.clip(points, 0.0, np.array(grid.extent) - 1e-9))
-        cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
-        # point_to_cell returns (row, col); a cell centre may be half a diagonal off the point.
+        if key not in self._edt_cache:
+            self._edt_cache[key] = distance_transform_edt(comp != label) * float(grid.cell_size)
+        return self._edt_cache[key]
+
+    def _reachable(self, grid: Any, comp: np.ndarray, label: int, points: np.ndarray,
+                   reach: float, key: Any = None) -> np.ndarray:
+        """Whether a free cell of component ``label`` lies within ``reach`` of each point."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        if label <= 0 or len(points) == 0:
+            return np.zeros(len(points), dtype=bool)
+        dist = self._comp_distance(grid, comp, label, label if key is None else key)
+        pts = np.clip(np.asarray(points, dtype=np.float64).reshape(-1, 2), 0.0,
+                      np.array(grid.extent) - 1e-9)
+        cells = grid.point_to_cell(pts)
+        # the reach test of the env uses cell centres: allow for half a cell diagonal
         slack = float(grid.cell_size) * 0.7072
         return dist[cells[:, 0], cells[:, 1]] <= reach - slack
 
+    def _robot_label(self, grid: Any, comp: np.ndarray, xy: np.ndarray,
+                     key: str = "nearest") -> int:
+        """Component of the robot's cell (the nearest free cell's if the robot's is blocked)."""
+        from scipy.ndimage import distance_transform_edt
+
+        cell = grid.point_to_cell(np.clip(xy, 0.0, np.array(grid.extent) - 1e-9))[0]
+        label = int(comp[cell[0], cell[1]])
+        if label > 0:
+            return label
+        if key not in self._edt_cache:
+            _, idx = distance_transform_edt(comp == 0, return_indices=True)
+            self._edt_cache[key] = idx
+        idx = self._edt_cache[key]
+        return int(comp[idx[0][cell[0], cell[1]], idx[1][cell[0], cell[1]]])
+
     def _parking_spots(self, scene: Any, grid: Any, comp: np.ndarray, label: int,
-                       radius: float, reach: float) -> np.ndarray:
-        """Candidate free points far from targets and objects, reachable in ``label``."""
-        free = grid.free_mask(float(scene.robot.object_radius) + 0.02)
+                       reach: float) -> np.ndarray:
+        """Free points away from every target, object and robot, reachable in ``label``."""
+        static = scene.static_grid()
+        free = static.free_mask(float(scene.robot.object_radius) + 0.02)
         rows, cols = np.nonzero(free)
-        pts = np.stack([grid.cell_centers_x[cols], grid.cell_centers_y[rows]], axis=1)
-        step = max(1, len(pts) // 4000)
-        pts = pts[::step]
+        pts = np.stack([static.cell_centers_x[cols], static.cell_centers_y[rows]], axis=1)
+        pts = pts[:: max(1, len(pts) // 3000)]
         others = np.concatenate([scene.target_positions, scene.object_positions,
                                  scene.robot_poses[:, :2]], axis=0)
-        if len(others):
+        if len(others) and len(pts):
             d = np.linalg.norm(pts[:, None, :] - others[None, :, :], axis=-1).min(axis=1)
             pts = pts[d >= self.park_clearance]
-        if len(pts) == 0:
-            return pts
-        return pts[self._reachable(grid, comp, label, pts, reach, radius)]
+        return pts[self._reachable(grid, comp, label, pts, reach)] if len(pts) else pts
 
     # ------------------------------------------------------------------ act
     def act(self, observations: dict[str, Any]) -> dict[str, Any]:
@@ -148,10 +182,10 @@ class OraclePolicy(BasePolicy):
         agents = list(observations)
         image_size = int(np.asarray(observations[agents[0]]["current"]).shape[0])
         camera = Camera.for_arena(float(scene.arena_size), image_size)
-        grid = scene.static_grid()
-        radius, reach = float(scene.robot.radius), float(scene.robot.reach)
+        grid, radius = self._planning_grid(scene)
+        reach = float(scene.robot.reach)
         comp = grid.components(radius)
-        self._edt_cache: dict[int, np.ndarray] = {}
+        self._edt_cache: dict[Any, Any] = {}
         obj_p = np.asarray(scene.object_positions, dtype=np.float64)
         tgt_p = np.asarray(scene.target_positions, dtype=np.float64)
         obj_c = np.asarray(scene.object_colors)
@@ -162,81 +196,97 @@ class OraclePolicy(BasePolicy):
         match = match_targets(scene, tolerance=self._tol)
         misplaced = np.flatnonzero(match.object_target < 0)
         open_t = np.flatnonzero(match.target_object < 0)
-        blocker_r = 2.0 * float(scene.robot.object_radius) + 0.01
+        block_r = 2.0 * float(scene.robot.object_radius) + 0.01
         d_ot = np.linalg.norm(obj_p[:, None, :] - tgt_p[None, :, :], axis=-1)
-        occupied = (d_ot[misplaced][:, open_t] < blocker_r).any(axis=0) if misplaced.size else \
-            np.zeros(open_t.size, bool)
-        free_t = open_t[~occupied]
-        blockers = misplaced[(d_ot[misplaced][:, open_t] < blocker_r).any(axis=1)] \
-            if misplaced.size and open_t.size else np.zeros(0, np.int64)
-
-        labels = []
-        for r in robots:
-            cell = np.asarray(grid.point_to_cell(np.clip(r, 0, np.array(grid.extent) - 1e-9)))
-            labels.append(int(comp[int(cell.reshape(-1)[0]), int(cell.reshape(-1)[1])]))
-
+        on_open = d_ot[np.ix_(misplaced, open_t)] < block_r
+        free_t = open_t[~on_open.any(axis=0)] if misplaced.size else open_t
+        blockers = misplaced[on_open.any(axis=1)] if misplaced.size else misplaced
         m = len(agents)
+        labels = [self._robot_label(grid, comp, robots[i]) for i in range(m)]
+
         big = 1e6
         actions: dict[str, Any] = {a: wait_action() for a in agents}
-        busy_objects: set[int] = set()
+        busy: set[int] = set()
         assigned: set[int] = set()
-        # (2) direct moves: robots x (object, free target) pairs.
-        pairs = [(o, t) for o in misplaced for t in free_t if obj_c[o] == tgt_c[t]]
+        directly_movable: set[int] = set()
+        pairs = [(int(o), int(t)) for o in misplaced for t in free_t if obj_c[o] == tgt_c[t]]
+        pair_ok = np.zeros(len(pairs), dtype=bool)
         if pairs:
             po = np.array([p[0] for p in pairs])
             pt = np.array([p[1] for p in pairs])
             cost = np.full((m, len(pairs)), big)
-            for i in range(min(m, len(robots))):
-                if labels[i] == 0:
-                    continue
-                ok = (self._reachable(grid, comp, labels[i], obj_p[po], reach, radius)
-                      & self._reachable(grid, comp, labels[i], tgt_p[pt], reach, radius))
+            for i in range(m):
+                ok = (self._reachable(grid, comp, labels[i], obj_p[po], reach)
+                      & self._reachable(grid, comp, labels[i], tgt_p[pt], reach))
+                stuck = np.array([self._stuck.get((i, o), 0) for o in po])
                 c = (np.linalg.norm(obj_p[po] - robots[i], axis=1) + d_ot[po, pt]
-                     + self.retry_penalty * np.array([self._stuck.get((i, int(o)), 0)
-                                                      for o in po]))
-                c += self._rng.uniform(0.0, 1e-3, size=c.shape)
-                cost[i] = np.where(ok, c, big)
+                     + self.retry_penalty * stuck + self._rng.uniform(0.0, 1e-3, size=len(po)))
+                cost[i] = np.where(ok & (stuck < 3), c, big)
+                directly_movable.update(int(o) for o in po[ok])
+                pair_ok |= ok
             rows, cols = linear_sum_assignment(cost)
             used_t: set[int] = set()
             for i, j in zip(rows, cols, strict=True):
                 o, t = int(po[j]), int(pt[j])
-                if cost[i, j] >= big or o in busy_objects or t in used_t:
+                if cost[i, j] >= big or o in busy or t in used_t:
                     continue
-                busy_objects.add(o)
+                busy.add(o)
                 used_t.add(t)
                 assigned.add(int(i))
                 actions[agents[i]] = pick_place_action(camera.world_to_pixel(obj_p[o]),
                                                        camera.world_to_pixel(tgt_p[t]))
                 self._last[int(i)] = (o, obj_p[o].copy())
-        # (3) clear blockers with the remaining robots.
+        # Robots without a direct move relocate a blocker (an object on an open target) or an
+        # object nobody can take to its target now, to a parking spot towards its targets.
+        # Only objects whose target is reachable once clutter moves (static map) are worth it.
+        static = scene.static_grid()
+        static_comp = static.components(radius)
+        # Free targets nobody can reach now are walled off by clutter: objects near them move.
+        reached_t = {int(t) for (o, t), ok in zip(pairs, pair_ok, strict=True) if ok}
+        walled = [int(t) for t in free_t if int(t) not in reached_t]
+        near_walled = set()
+        if walled:
+            d_w = np.linalg.norm(obj_p[misplaced, None, :] - tgt_p[None, walled, :], axis=-1)
+            near_walled = {int(o) for o in misplaced[(d_w < 2.0 * reach).any(axis=1)]}
+        relocatable = [int(o) for o in blockers] + sorted(
+            o for o in near_walled if o not in directly_movable and o not in set(blockers))
         for i in range(m):
-            if i in assigned or labels[i] == 0:
+            if i in assigned:
                 continue
-            cand = [int(o) for o in blockers if int(o) not in busy_objects]
+            s_label = self._robot_label(static, static_comp, robots[i], key="static_nearest")
+            useful = [o for o in relocatable if o in blockers or bool(np.any(self._reachable(
+                static, static_comp, s_label, tgt_p[open_t[tgt_c[open_t] == obj_c[o]]], reach,
+                key=("static", s_label))))]
+            cand = [o for o in useful if o not in busy]
             if not cand:
                 break
-            cand_p = obj_p[cand]
-            ok = self._reachable(grid, comp, labels[i], cand_p, reach, radius)
+            ok = self._reachable(grid, comp, labels[i], obj_p[cand], reach)
             if not ok.any():
                 continue
-            c = np.linalg.norm(cand_p - robots[i], axis=1) + self.retry_penalty * np.array(
-                [self._stuck.get((i, o), 0) for o in cand])
-            c = np.where(ok, c + self._rng.uniform(0, 1e-3, size=c.shape), np.inf)
+            stuck = np.array([self._stuck.get((i, o), 0) for o in cand])
+            c = (np.linalg.norm(obj_p[cand] - robots[i], axis=1) + self.retry_penalty * stuck
+                 + self._rng.uniform(0.0, 1e-3, size=len(cand)))
+            c = np.where(ok, c, np.inf)
             o = cand[int(np.argmin(c))]
-            spots = self._parking_spots(scene, grid, comp, labels[i], radius, reach)
+            spots = self._parking_spots(scene, grid, comp, labels[i], reach)
             if len(spots) == 0:
                 continue
-            spot = spots[int(np.argmin(np.linalg.norm(spots - obj_p[o], axis=1)))]
-            busy_objects.add(o)
+            same = open_t[tgt_c[open_t] == obj_c[o]]
+            toward = (np.linalg.norm(spots[:, None, :] - tgt_p[None, same, :], axis=-1).min(axis=1)
+                      if same.size else 0.0)
+            score = np.linalg.norm(spots - obj_p[o], axis=1) + toward
+            score = score + self._rng.uniform(0.0, 0.5 * self.park_clearance, size=len(spots)) * (
+                self._stuck.get((i, o), 0) > 0)
+            spot = spots[int(np.argmin(score))]
+            busy.add(o)
             assigned.add(i)
             actions[agents[i]] = pick_place_action(camera.world_to_pixel(obj_p[o]),
                                                    camera.world_to_pixel(spot))
             self._last[i] = (o, obj_p[o].copy())
         limit = float(image_size)
-        for a, act in actions.items():
+        for act in actions.values():
             for key in ("pick", "place"):
                 act[key] = np.clip(act[key], 0.0, limit).astype(np.float32)
-            actions[a] = act
         return actions
 
     def _update_progress(self, obj_p: np.ndarray) -> None:

@@ -19,7 +19,8 @@ Failure reasons
 ---------------
 ``None`` (success), ``"time_limit"``, ``"max_cycles"`` (the env truncated the episode),
 ``"terminated"`` (the env ended it without success), ``"policy_error: <exception>"``,
-``"invalid_action: <exception>"`` (``env.step`` rejected the action), ``"env_error: ..."``,
+``"invalid_action: <why>"`` (the joint action fails :func:`maner_env.actions.parse_action`;
+checked before ``env.step``), ``"env_error: ..."`` (``env.step`` raised on a valid action),
 ``"policy_init_error: ..."``, ``"reset_error: ..."``.
 """
 
@@ -374,6 +375,31 @@ def _placed_now(env: Any, cfg: Mapping[str, Any]) -> int | None:
         return None
 
 
+def _check_actions(env: Any, actions: Any) -> str | None:
+    """Why ``actions`` is not a valid joint action (``None`` if valid), without stepping.
+
+    Separates policy bugs (``invalid_action``) from env failures (``env_error``): the env raises
+    ``ValueError`` for both malformed actions and internal problems.
+    """
+    if not isinstance(actions, Mapping):
+        return f"actions must be a dict agent -> action, got {type(actions).__name__}"
+    try:
+        from maner_env.actions import parse_action
+    except ImportError:  # pragma: no cover - part of this distribution
+        return None
+    agents = set(getattr(env, "possible_agents", actions))
+    size = int(getattr(getattr(env.unwrapped, "config", None), "image_size", 0) or 0)
+    for agent, action in actions.items():
+        if agent not in agents:
+            return f"unknown agent {agent!r}; agents are {sorted(agents)}"
+        if size:
+            try:
+                parse_action(agent, action, size)
+            except (ValueError, TypeError) as exc:
+                return _describe(exc)
+    return None
+
+
 def _privileged_scene(env: Any) -> Any:
     scene = env.unwrapped.scene
     return scene.copy() if hasattr(scene, "copy") else scene
@@ -417,13 +443,13 @@ def _loop(task: EpisodeTask, env: Any, policy: Any, obs: Any, infos: Any,
                 record["act_calls"] += 1
             if wall > task.time_limit_s:
                 raise _TimeLimitExceeded
+            problem = _check_actions(env, actions)
+            if problem is not None:
+                record["failure_reason"] = f"invalid_action: {problem}"
+                return
             t0w = time.perf_counter()
             try:
                 obs, _rew, terms, truncs, last_infos = env.step(actions)
-            except ValueError as exc:
-                record["failure_reason"] = f"invalid_action: {_describe(exc)}"
-                record["error_traceback"] = _tb_tail()
-                return
             except Exception as exc:
                 record["failure_reason"] = f"env_error: {_describe(exc)}"
                 record["error_traceback"] = _tb_tail()

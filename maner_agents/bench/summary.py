@@ -128,7 +128,7 @@ def bootstrap_mean_ci(values: Sequence[float] | np.ndarray, rng: np.random.Gener
         raise ValueError(f"n_boot must be >= 1, got {n_boot}")
     if not (0.0 < level < 1.0):
         raise ValueError(f"level must be in (0, 1), got {level}")
-    x = _finite(values)
+    x = np.sort(_finite(values))  # sorted: the interval does not depend on sample order
     n = int(x.size)
     if n == 0:
         return {"mean": None, "ci_low": None, "ci_high": None, "std": None, "n": 0}
@@ -202,6 +202,7 @@ def group_stats(records: Sequence[Mapping[str, Any]], identity: Any = (),
     ``identity`` seeds the bootstrap (any JSON-able value naming the group), so the same group
     always gets the same intervals.
     """
+    records = sorted(records, key=lambda r: (int(r.get("seed", 0)), str(r.get("config_key"))))
     n = len(records)
     solved = [r for r in records if r.get("success")]
     out: dict[str, Any] = {
