@@ -38,8 +38,9 @@ def _cand(size: int, p: int, d: int, depth: int, widths: tuple[int, ...]) -> Net
 
 
 CANDIDATES: dict[str, NetConfig] = {
-    "96/p4 d64 L2 w(16,32)": _cand(96, 4, 64, 2, (16, 32)),
-    "96/p4 d96 L3 w(32,64) [cpu]": preset("cpu").net,
+    "96/p4 d64 L2 w(16,32) [cpu]": preset("cpu").net,
+    "96/p4 d64 L3 w(16,32)": _cand(96, 4, 64, 3, (16, 32)),
+    "96/p4 d96 L3 w(32,64)": _cand(96, 4, 96, 3, (32, 64)),
     "96/p4 d128 L4 w(32,64)": _cand(96, 4, 128, 4, (32, 64)),
     "120/p5 d96 L3 w(32,)": _cand(120, 5, 96, 3, (32,)),
     "120/p5 d128 L3 w(48,)": _cand(120, 5, 128, 3, (48,)),
@@ -128,7 +129,7 @@ def main() -> None:
           f"median of {args.repeats} x {args.iters} steps")
     batches = (32,) if args.quick else (32, 64)
     print(f"{'config':32s} {'net':5s} {'params':>8s} {'batch':>5s} {'train/s':>9s} {'infer/s':>9s}")
-    cpu_pick_rate = None
+    sec_train = sec_infer = 0.0  # seconds per sample summed over the cpu preset's three nets
     for name, cfg in CANDIDATES.items():
         for net in ("pick", "feas", "qual") if "[cpu]" in name else ("pick",):
             for batch in batches:
@@ -137,13 +138,12 @@ def main() -> None:
                 print(f"{name:32s} {net:5s} {n_par:8d} {batch:5d} {tr:9.1f} {inf:9.1f}",
                       flush=True)
                 if "[cpu]" in name and batch == 32:
-                    cpu_pick_rate = (cpu_pick_rate or 0.0) + 1.0 / tr
-    if cpu_pick_rate is not None:
+                    sec_train += 1.0 / tr
+                    sec_infer += 1.0 / inf
+    if sec_train > 0:
         p = preset("cpu")
-        n_train = int(args.samples * (1 - p.train.val_fraction))
-        # seconds per training sample summed over the three nets, times samples and epochs,
-        # plus validation forward passes (~1/3 of a training step each)
-        est = cpu_pick_rate * n_train * p.train.epochs * (1 + 0.25 / 3 * 1)
+        n_val = int(round(args.samples * p.train.val_fraction))
+        est = (sec_train * (args.samples - n_val) + sec_infer * n_val) * p.train.epochs
         print(f"cpu preset: est. {est / 60:.1f} min to train pick+feas+qual for "
               f"{p.train.epochs} epochs on {args.samples} samples (batch 32)")
     if not args.quick:

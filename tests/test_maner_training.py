@@ -216,6 +216,13 @@ def test_augmentation_moves_input_and_label_consistently(op: str) -> None:
         augment_sample({"y": y}, "shear")
 
 
+def test_augmented_feas_items_have_empty_image_and_collate(tmp_path) -> None:
+    _write(tmp_path, 10, net="feas")
+    ds = ShardDataset(tmp_path, augment=True)
+    batch = torch.utils.data.default_collate([ds[i] for i in range(len(ds))])
+    assert batch["img"].shape == (10, 0, SIZE, SIZE) and batch["map"].shape == (10, 2, SIZE, SIZE)
+
+
 def test_dataset_augmentation_is_seeded_and_consistent(tmp_path) -> None:
     _write(tmp_path, 40, shard_size=10)
     a = ShardDataset(tmp_path, augment=True, aug_seed=5)

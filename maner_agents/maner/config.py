@@ -11,8 +11,8 @@ Three frozen dataclasses:
 Two presets are provided: ``"paper"`` (480×480 input, p = 20, d = 512, batch 120, 100 epochs,
 warm-up 3,200 steps; depth 6 / 8 heads / MLP ratio 4 follow the base Transformer [18] that the
 paper cites, since the paper does not state them) and ``"cpu"`` (96×96 input, p = 4, so the same
-24×24 token grid, chosen from ``benchmarks/maner_train_speed.py`` so that all three networks train
-on 2 CPU cores within an hour on a few thousand samples).
+24×24 token grid, d = 64, 2 blocks, 20 epochs; chosen from ``benchmarks/maner_train_speed.py`` so
+that all three networks train on 2 CPU cores within an hour on a few thousand samples).
 
 The input channels of each network are fixed by the paper (see :data:`NET_CHANNELS`).
 """
@@ -361,20 +361,24 @@ _PRESETS: dict[str, ManerConfig] = {
         ),
         train=TrainConfig(batch_size=120, epochs=100, warmup_steps=3200),
     ),
-    # Chosen from benchmarks/maner_train_speed.py (see that script and the report): same 24×24
-    # token grid as the paper at 1/5 of the resolution, d = 96, 3 blocks.
+    # Chosen from benchmarks/maner_train_speed.py: the paper's 24×24 token grid at 1/5 of the
+    # resolution (96×96, p = 4), d = 64, 2 blocks: ~60-80 samples/s forward+backward on 2 CPU
+    # cores, so pick+feas+qual x 20 epochs on 3,000 samples take ~45 min. The Noam warm-up is
+    # shortened to the shorter run (~1,500 steps) and scaled so the peak lr is ~1.4e-3.
     "cpu": ManerConfig(
         net=NetConfig(
             image_size=96,
             patch_size=4,
-            d_model=96,
-            depth=3,
+            d_model=64,
+            depth=2,
             heads=4,
             mlp_ratio=2.0,
             dropout=0.1,
-            conv_widths=(32, 64),
+            conv_widths=(16, 32),
         ),
-        train=TrainConfig(batch_size=32, epochs=30, warmup_steps=400, num_threads=2),
+        train=TrainConfig(
+            batch_size=32, epochs=20, warmup_steps=300, lr_scale=0.2, num_threads=2
+        ),
     ),
 }
 

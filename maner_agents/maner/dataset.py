@@ -362,17 +362,19 @@ def augment_sample(
     """
     if op == "identity":
         return arrays
+    out: dict[str, np.ndarray]
     if op == "hflip":
-        return {k: np.ascontiguousarray(v[..., ::-1]) for k, v in arrays.items()}
-    if op == "vflip":
-        return {k: np.ascontiguousarray(v[..., ::-1, :]) for k, v in arrays.items()}
-    if op == "rot90cw":
-        return {k: np.ascontiguousarray(np.rot90(v, k=-1, axes=(-2, -1))) for k, v in
-                arrays.items()}
-    if op == "rot90ccw":
-        return {k: np.ascontiguousarray(np.rot90(v, k=1, axes=(-2, -1))) for k, v in
-                arrays.items()}
-    raise ValueError(f"augmentation op must be one of {list(AUGMENTATIONS)}, got {op!r}")
+        out = {k: v[..., ::-1] for k, v in arrays.items()}
+    elif op == "vflip":
+        out = {k: v[..., ::-1, :] for k, v in arrays.items()}
+    elif op == "rot90cw":
+        out = {k: np.rot90(v, k=-1, axes=(-2, -1)) for k, v in arrays.items()}
+    elif op == "rot90ccw":
+        out = {k: np.rot90(v, k=1, axes=(-2, -1)) for k, v in arrays.items()}
+    else:
+        raise ValueError(f"augmentation op must be one of {list(AUGMENTATIONS)}, got {op!r}")
+    # .copy() (not ascontiguousarray, which keeps negative strides on empty arrays)
+    return {k: v.copy() for k, v in out.items()}
 
 
 class ShardDataset(Dataset):
