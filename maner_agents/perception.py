@@ -261,7 +261,7 @@ def _floor_level(v: np.ndarray, chroma: np.ndarray) -> tuple[np.ndarray | float,
     z = vs[keep]
     if z.size < 12:
         return med, med
-    lo, hi = np.percentile(z, [2, 98])
+    lo, hi = np.percentile(z, [5, 95])
     if hi - lo <= 6 + 0.03 * med:
         return float(np.median(z)), float(np.median(z))
     rr, cc = np.divmod(np.flatnonzero(keep), (w + step - 1) // step)
@@ -279,32 +279,32 @@ def _floor_level(v: np.ndarray, chroma: np.ndarray) -> tuple[np.ndarray | float,
     gy, gx = (np.mgrid[0:n, 0:n] + 0.5) / n - 0.5
     small = (coef[0] + coef[1] * gx + coef[2] * gy + coef[3] * gx * gx + coef[4] * gx * gy
              + coef[5] * gy * gy).astype(np.float32)
+    if float(np.ptp(small)) <= 4 + 0.03 * med:
+        # The spread came from edges (e.g. blurred obstacle borders), not from the lighting.
+        return float(np.median(z)), float(np.median(z))
     return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR), float(np.median(z))
 
 
-def _q75(v: np.ndarray) -> float:
-    """75th percentile (lower order statistic; cheaper than ``np.percentile``)."""
-    k = (3 * (v.size - 1)) // 4
-    return float(np.partition(v, k)[k])
-
-
-def _farthest_points(x: np.ndarray, w: np.ndarray, k: int) -> np.ndarray:
-    """Deterministic k-means initialisation: farthest-point sampling from the blob's centroid."""
-    c0 = (x * w[:, None]).sum(0) / w.sum()
+def _farthest_points(x: np.ndarray, w: np.ndarray, k: int, seeds: np.ndarray) -> np.ndarray:
+    """k-means initialisation: the given seed points, completed by farthest-point sampling."""
     heavy = w > 0.5
-    d = ((x - c0) ** 2).sum(1) * heavy
-    idx = [int(np.argmax(d))]
-    dmin = ((x - x[idx[0]]) ** 2).sum(1)
-    for _ in range(1, k):
+    chosen = [np.asarray(p, dtype=np.float64) for p in seeds[:k]]
+    if not chosen:
+        c0 = (x * w[:, None]).sum(0) / w.sum()
+        chosen.append(x[int(np.argmax(((x - c0) ** 2).sum(1) * heavy))])
+    dmin = np.min([((x - c) ** 2).sum(1) for c in chosen], axis=0)
+    while len(chosen) < k:
         j = int(np.argmax(dmin * heavy))
-        idx.append(j)
+        chosen.append(x[j])
         dmin = np.minimum(dmin, ((x - x[j]) ** 2).sum(1))
-    return x[idx].copy()
+    return np.array(chosen, dtype=np.float64)
 
 
-def _weighted_kmeans(x: np.ndarray, w: np.ndarray, k: int, iters: int) -> np.ndarray:
+def _weighted_kmeans(
+    x: np.ndarray, w: np.ndarray, k: int, iters: int, seeds: np.ndarray | None = None
+) -> np.ndarray:
     """Weighted Lloyd iterations on pixel coordinates; returns each pixel's cluster index."""
-    centres = _farthest_points(x, w, k)
+    centres = _farthest_points(x, w, k, np.zeros((0, 2)) if seeds is None else seeds)
     assign = np.full(x.shape[0], -1, dtype=np.int64)
     for _ in range(iters):
         d = ((x[:, None, :] - centres[None, :, :]) ** 2).sum(2)
@@ -319,23 +319,110 @@ def _weighted_kmeans(x: np.ndarray, w: np.ndarray, k: int, iters: int) -> np.nda
     return assign
 
 
-def _group_q75(values: np.ndarray, groups: np.ndarray, n_groups: int) -> np.ndarray:
-    """Per-group 75th percentile (lower order statistic) of ``values``; 0 for empty groups."""
-    out = np.zeros(n_groups, dtype=np.float64)
+def _dt_peaks(x: np.ndarray, w: np.ndarray, r_obj: float) -> np.ndarray:
+    """Disc-centre candidates of a blob: maxima of the distance transform of its core mask.
+
+    ``x`` are pixel centres ``(P, 2)``; the core is the pixels of coverage >= 1/2. Maxima at
+    least ``r_obj / 2`` deep, non-maximum-suppressed within ``1.3 r_obj``, deepest first.
+    """
+    core = x[w >= 0.5]
+    if core.shape[0] == 0:
+        return np.zeros((0, 2))
+    ij = np.floor(core).astype(np.int64)
+    lo = ij.min(0) - 2
+    size = ij.max(0) - lo + 3
+    mask = np.zeros((int(size[1]), int(size[0])), np.uint8)
+    mask[ij[:, 1] - lo[1], ij[:, 0] - lo[0]] = 1
+    dt = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    ksz = max(3, int(r_obj) | 1)
+    dil = cv2.dilate(dt, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (ksz, ksz)))
+    py, px = np.nonzero((dt >= dil - 1e-4) & (dt >= 0.5 * r_obj))
+    order = np.argsort(-dt[py, px], kind="stable")
+    pts = np.stack([px[order] + lo[0] + 0.5, py[order] + lo[1] + 0.5], axis=1)
+    kept: list[np.ndarray] = []
+    for p in pts:
+        if all(((p - q) ** 2).sum() > (1.3 * r_obj) ** 2 for q in kept):
+            kept.append(p)
+    return np.array(kept).reshape(-1, 2)
+
+
+def _disc_model(
+    centres: np.ndarray, r_obj: float, blur_var: float, origin: np.ndarray, shape: tuple[int, int]
+) -> np.ndarray:
+    """Coverage image of equal discs (as the renderer draws them), blurred by ``blur_var``."""
+    canvas = np.zeros(shape, np.uint8)
+    r = max(int(round((r_obj - 0.5) * 16)), 1)
+    for c in centres:
+        u, v = np.rint((c - origin - 0.5) * 16).astype(int)
+        cv2.circle(canvas, (int(u), int(v)), r, 255, -1, cv2.LINE_AA, 4)
+    model = canvas.astype(np.float32) / 255.0
+    if blur_var > 0.04:
+        sig = float(np.sqrt(blur_var))
+        model = cv2.GaussianBlur(model, (0, 0), sigmaX=sig, sigmaY=sig)
+    return model
+
+
+def _split_blob(
+    x: np.ndarray, w: np.ndarray, pm: np.ndarray, k_mass: int, r_obj: float, blur_var: float,
+    iters: int,
+) -> np.ndarray:
+    """Split a same-colour blob of touching discs; returns each pixel's cluster index.
+
+    Candidate counts are the mass estimate +-1 (widened downwards under blur) and the number
+    of distance-transform peaks;
+    each is fitted with a weighted k-means seeded at the peaks, and the count whose rendering
+    (k discs of the object radius at the cluster centroids, blurred like the image, with a
+    least-squares intensity) best explains the blob's chroma ``pm`` wins.
+    """
+    peaks = _dt_peaks(x, w, r_obj)
+    # Blur spreads a disc's chroma, so the interior value that normalises the mass is low and
+    # the mass overestimates the count: widen the candidate range downwards with the blur.
+    k_lo = k_mass - 1
+    if blur_var > 0.5:
+        k_lo = min(k_lo, int(np.floor(k_mass / (1.0 + 2.0 * blur_var / r_obj**2))))
+    cands = sorted({k for k in (*range(k_lo, k_mass + 2), peaks.shape[0]) if k >= 1})
+    pad = int(np.ceil(3 * np.sqrt(blur_var) + 2))
+    ij = np.floor(x).astype(np.int64)
+    lo = ij.min(0) - pad
+    shape = (int(ij[:, 1].max() - lo[1] + pad + 1), int(ij[:, 0].max() - lo[0] + pad + 1))
+    obs = np.zeros(shape, np.float32)
+    obs[ij[:, 1] - lo[1], ij[:, 0] - lo[0]] = np.maximum(pm, 0.0)
+    best, best_score = np.zeros(x.shape[0], np.int64), np.inf
+    for k in cands:
+        assign = np.zeros(x.shape[0], np.int64) if k == 1 else _weighted_kmeans(
+            x, w, k, iters, peaks)
+        m = np.maximum(np.bincount(assign, weights=w, minlength=k), 1e-12)
+        centres = np.stack([np.bincount(assign, weights=w * x[:, 0], minlength=k) / m,
+                            np.bincount(assign, weights=w * x[:, 1], minlength=k) / m], axis=1)
+        model = _disc_model(centres, r_obj, blur_var, lo.astype(np.float64), shape)
+        mm = float((model * model).sum())
+        if mm <= 0:
+            continue
+        gain = float((obs * model).sum()) / mm
+        score = float(((obs - gain * model) ** 2).sum())
+        if score < best_score:
+            best, best_score = assign, score
+    return best
+
+
+def _group_scale(values: np.ndarray, groups: np.ndarray, n_groups: int) -> np.ndarray:
+    """Per-group interior value: the mean of the values at or above the group's mean.
+
+    For an anti-aliased disc (or ring) the fully covered pixels outnumber the fringe, so this
+    is the full-coverage chroma; two ``bincount`` passes, no sorting. 0 for empty groups.
+    """
     if values.size == 0:
-        return out
-    order = np.lexsort((values, groups))
-    counts = np.bincount(groups, minlength=n_groups)
-    starts = np.cumsum(counts) - counts
-    pos = starts + (3 * np.maximum(counts - 1, 0)) // 4
-    nz = counts > 0
-    out[nz] = values[order][pos[nz]]
-    return out
+        return np.zeros(n_groups, dtype=np.float64)
+    cnt = np.bincount(groups, minlength=n_groups)
+    mean = np.bincount(groups, weights=values, minlength=n_groups) / np.maximum(cnt, 1)
+    up = values >= mean[groups]
+    cnt_up = np.bincount(groups[up], minlength=n_groups)
+    return np.bincount(groups[up], weights=values[up], minlength=n_groups) / np.maximum(cnt_up, 1)
 
 
 def _blobs(
     lab: np.ndarray, pix_cls: np.ndarray, proj: np.ndarray, xs: np.ndarray, ys: np.ndarray,
-    n_lab: int, min_split: float,
+    n_lab: int, min_split: float, min_ring: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Single-class blobs from the components: per-pixel blob id and per-blob palette class.
 
@@ -345,10 +432,13 @@ def _blobs(
     """
     n_cls = proj.shape[1]
     pm = proj[np.arange(lab.size), pix_cls]
-    scale = np.maximum(_group_q75(pm, lab, n_lab), 1e-6)
+    scale = np.maximum(_group_scale(pm, lab, n_lab), 1e-6)
     per = np.bincount(lab * n_cls + pix_cls, weights=pm, minlength=n_lab * n_cls)
     per = per.reshape(n_lab, n_cls) / scale[:, None]
-    sig = per >= min_split
+    # A ring colour is significant only with a ring's mass: mixtures of two touching object
+    # colours (red+green ~ amber, green+blue ~ cyan, blue+red ~ magenta) stay with the objects.
+    need = np.where(np.arange(n_cls) < _N_CLASSES, min_split, max(min_split, min_ring))
+    sig = per >= need[None, :]
     bid = lab.astype(np.int64)
     bcls = list(np.argmax(per, axis=1))
     for comp in np.flatnonzero(sig.sum(1) > 1):
@@ -375,15 +465,16 @@ def _blob_weights(
     """Per-pixel chroma along its blob's class, coverage weight, and per-blob mass."""
     n = bcls.size
     pm = proj[np.arange(bid.size), bcls[bid]]
-    scale = np.maximum(_group_q75(pm, bid, n), 1e-6)
+    scale = np.maximum(_group_scale(pm, bid, n), 1e-6)
     wgt = np.clip(pm / scale[bid], 0.0, 1.5)
     return pm, wgt, np.bincount(bid, weights=wgt, minlength=n)
 
 
 def _robot_pose(
     x: np.ndarray, wgt: np.ndarray, r_in: float, r_tick: float, rot: np.ndarray
-) -> tuple[np.ndarray, float]:
-    """Ring centre (coverage-weighted annulus centroid, tick excluded) and world heading."""
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """Ring centre (coverage-weighted annulus centroid, tick excluded), world heading, and
+    the unit tick direction in the image (zeros when no tick is visible)."""
     c = (x * wgt[:, None]).sum(0) / wgt.sum()
     for _ in range(3):
         ann = ((x - c) ** 2).sum(1) >= r_in * r_in
@@ -393,11 +484,36 @@ def _robot_pose(
         c = (x[ann] * wgt[ann, None]).sum(0) / m
     tick = ((x - c) ** 2).sum(1) < r_tick * r_tick
     heading = float("nan")
+    d_unit = np.zeros(2)
     if wgt[tick].sum() > 0:
         d_img = ((x[tick] - c) * wgt[tick, None]).sum(0)
-        d_world = d_img @ rot  # inverse of the camera rotation (orthonormal)
-        heading = float(np.arctan2(d_world[1], d_world[0]))
-    return c, heading
+        norm = float(np.hypot(*d_img))
+        if norm > 0:
+            d_unit = d_img / norm
+            d_world = d_img @ rot  # inverse of the camera rotation (orthonormal)
+            heading = float(np.arctan2(d_world[1], d_world[0]))
+    return c, heading, d_unit
+
+
+def _ring_blur_var(
+    x: np.ndarray, wgt: np.ndarray, c: np.ndarray, d_unit: np.ndarray, r_in: float,
+    r_out: float, half_width: float,
+) -> float:
+    """Blur variance (px^2) of the image measured on one ID ring: the radial variance of the
+    ring's coverage minus that of the sharp annulus (the tick's strip is left out)."""
+    dx = x - c
+    along = dx @ d_unit
+    across = np.abs(dx @ np.array([-d_unit[1], d_unit[0]]))
+    keep = ~((along > 0) & (across < half_width + 2.5)) if d_unit.any() else np.ones(len(x), bool)
+    rho = np.hypot(dx[keep, 0], dx[keep, 1])
+    wk = wgt[keep]
+    if wk.sum() <= 0:
+        return float("nan")
+    mean = (rho * wk).sum() / wk.sum()
+    var = ((rho - mean) ** 2 * wk).sum() / wk.sum()
+    e1 = 2 * (r_out**3 - r_in**3) / (3 * (r_out**2 - r_in**2))
+    e2 = (r_out**2 + r_in**2) / 2
+    return float(var - (e2 - e1 * e1) - 1.0 / 12.0)
 
 
 # ============================================================================ main entry
@@ -490,7 +606,7 @@ def perceive(
         lab = labels[ys, xs]
         proj = opponent(work[ys, xs]) @ dirs.T  # (P, C) chroma along each class direction
         bid, bcls = _blobs(lab, np.argmax(proj, axis=1), proj, xs, ys, n_lab,
-                           config.split_class_mass * m_obj)
+                           config.split_class_mass * m_obj, config.min_ring_mass * m_ring)
     n_blob = bcls.size
     pm, wgt, mass = _blob_weights(proj, bid, bcls)
     is_ring = bcls >= _N_CLASSES
@@ -517,11 +633,14 @@ def perceive(
     r_head = np.full(n_out, np.nan)
     found = np.zeros(n_out, bool)
     rot = camera._rotation()
+    blur_vars: list[float] = []
     for rid, b in ring_blob.items():
         idx = np.flatnonzero(bid == b)
         x = np.stack([xs[idx] + 0.5, ys[idx] + 0.5], axis=1).astype(np.float64)
-        r_uv[rid], r_head[rid] = _robot_pose(x, wgt[idx], r_in, r_tick, rot)
+        r_uv[rid], r_head[rid], d_unit = _robot_pose(x, wgt[idx], r_in, r_tick, rot)
         found[rid] = True
+        blur_vars.append(_ring_blur_var(x, wgt[idx], r_uv[rid], d_unit, r_in, r_out,
+                                        ROBOT_TICK_HALF_WIDTH_FRAC * r_rob))
     centres = r_uv[found]
 
     # 5. objects: coverage weights, count per blob, k-means split -------------------------------
@@ -536,7 +655,7 @@ def perceive(
     sel_pix = np.flatnonzero(keep)
     oid = bid[sel_pix]
     pm_o = pm[sel_pix]
-    scale_o = np.maximum(_group_q75(pm_o, oid, n_blob), 1e-6)
+    scale_o = np.maximum(_group_scale(pm_o, oid, n_blob), 1e-6)
     w_o = np.clip(pm_o / scale_o[oid], 0.0, 1.5)
     x_o, y_o = px[sel_pix], py[sel_pix]
     m = np.bincount(oid, weights=w_o, minlength=n_blob)
@@ -566,12 +685,18 @@ def perceive(
     pobj = blob_to_obj[oid]
     n_obj = one.size
     iters = int(config.kmeans_iters)
-    for b in np.flatnonzero(k_blob > 1):
-        k = int(k_blob[b])
+    # Image blur (px^2) from the rings and the single discs (trace = r^2/2 + 1/6 when sharp).
+    blur_vars.extend(((sxx + syy)[singles] - r_obj**2 / 2 - 1.0 / 6.0) / 2)
+    bv = np.asarray(blur_vars, dtype=np.float64)
+    bv = bv[np.isfinite(bv)]
+    blur_var = float(np.clip(np.median(bv), 0.0, 4.0 * r_obj**2)) if bv.size else 0.0
+    lam1 = r_obj**2 / 4 + blur_var
+    for b in np.flatnonzero((k_blob > 1) | ((k_blob == 1) & (lam > 2.0 * lam1))):
         loc = np.flatnonzero(oid == b)
         x = np.stack([x_o[loc], y_o[loc]], axis=1)
         wl = w_o[loc]
-        assign = _weighted_kmeans(x, wl, k, iters)
+        assign = _split_blob(x, wl, pm_o[loc], int(k_blob[b]), r_obj, blur_var, iters)
+        k = int(assign.max()) + 1
         mj = np.bincount(assign, weights=wl, minlength=k)
         sx = np.bincount(assign, weights=wl * x[:, 0], minlength=k)
         sy = np.bincount(assign, weights=wl * x[:, 1], minlength=k)
