@@ -123,6 +123,12 @@ PICK_TOLERANCE_PX = 2.0
 PLAN_MARGIN = 0.02
 """Metres added to the robot radius for planning (clearance for the controller's tracking)."""
 
+OBJECT_FOOTPRINT_PAD = 0.25
+"""Objects and place points block, for σ, the cells whose centre lies within
+``object_radius + OBJECT_FOOTPRINT_PAD * cell_size`` of them (close to the true disc on
+average; the worst-case sliver it leaves uncovered, ~0.46 cell diagonal, is below
+:data:`PLAN_MARGIN` for 5 cm cells)."""
+
 START_SHRINK_MAX = 0.05
 """A robot whose start clearance is below ``radius - START_SHRINK_MAX`` cannot be planned."""
 
@@ -187,6 +193,29 @@ def disc_cells(points: np.ndarray, radius: float, shape: tuple[int, int],
     """
     mask = np.zeros(shape, dtype=bool)
     rr, cc, keep = _disc_window(points, radius, shape, cell_size)
+    mask[rr[keep], cc[keep]] = True
+    return mask
+
+
+def disc_centre_cells(points: np.ndarray, radius: float, shape: tuple[int, int],
+                      cell_size: float) -> np.ndarray:
+    """Boolean mask of the grid cells whose *centre* lies within ``radius`` of a disc centre."""
+    h, w = shape
+    mask = np.zeros((h, w), dtype=bool)
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if pts.shape[0] == 0:
+        return mask
+    span = int(math.ceil(radius / cell_size)) + 1
+    off = np.arange(-span, span + 1)
+    base = np.floor(pts / cell_size).astype(np.int64)
+    cols = base[:, 0, None] + off[None, :]
+    rows = base[:, 1, None] + off[None, :]
+    dx = (cols + 0.5) * cell_size - pts[:, :1]
+    dy = (rows + 0.5) * cell_size - pts[:, 1:]
+    hit = dy[:, :, None] ** 2 + dx[:, None, :] ** 2 <= radius * radius
+    rr = np.broadcast_to(rows[:, :, None], hit.shape)
+    cc = np.broadcast_to(cols[:, None, :], hit.shape)
+    keep = hit & (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
     mask[rr[keep], cc[keep]] = True
     return mask
 
@@ -537,8 +566,10 @@ class RearrangeParallelEnv(ParallelEnv):
                 continue
             pick_region = grid.reach_region(scene.object_positions[c.obj], spec.reach, radii[r])
             place_region = grid.reach_region(c.place_xy, spec.reach, radii[r])
-            if (not pick_region.any() or not place_region.any()) and radii[r] > spec.radius:
-                # The margin must not make a goal unreachable that the robot itself can reach.
+            if radii[r] > spec.radius and not _connected(
+                grid, radii[r], starts[r], (pick_region, place_region)
+            ):
+                # The margin must not wall off a goal that the robot itself can reach.
                 radii[r] = spec.radius
                 pick_region = grid.reach_region(scene.object_positions[c.obj], spec.reach,
                                                 radii[r])
@@ -609,9 +640,10 @@ class RearrangeParallelEnv(ParallelEnv):
                        places: np.ndarray) -> tuple[GridMap, np.ndarray]:
         """Occupancy for σ this step and a planning radius per robot.
 
-        Blocked: static occupancy ∪ discs of the floor objects ∪ discs of the accepted place
-        points, except discs that a robot's own planning disc already overlaps (a robot
-        touching an object, e.g. after a push: the planner could not start it otherwise).
+        Blocked: static occupancy ∪ footprints of the floor objects and of the accepted place
+        points (:data:`OBJECT_FOOTPRINT_PAD`), except footprints that a robot's own planning
+        disc already overlaps (a robot touching an object, e.g. after a push: the planner could
+        not start it otherwise).
         Radius: ``radius + PLAN_MARGIN``, shrunk where a start has less clearance (a robot
         pressed against an obstacle) or two robots stand closer than twice that.
         """
@@ -621,24 +653,27 @@ class RearrangeParallelEnv(ParallelEnv):
         cs = scene.cell_size
         occ = np.asarray(scene.occupancy, dtype=bool)
         nominal = spec.radius + PLAN_MARGIN
+        foot = spec.object_radius + OBJECT_FOOTPRINT_PAD * cs
         discs = np.concatenate([scene.object_positions.reshape(-1, 2), places.reshape(-1, 2)])
         if discs.size:
             d = np.linalg.norm(discs[:, None, :] - starts[None, :, :], axis=-1).min(axis=1)
             # Blocked squares of a disc reach at most one cell diagonal beyond it.
             near = d < nominal + spec.object_radius + cs * math.sqrt(2.0)
-            blocked = occ | disc_cells(discs[~near], spec.object_radius, occ.shape, cs)
+            blocked = occ | disc_centre_cells(discs[~near], foot, occ.shape, cs)
             rr, cc, keep = _disc_window(starts, nominal, occ.shape, cs)
             for k in np.flatnonzero(near):
-                one = disc_cells(discs[k:k + 1], spec.object_radius, occ.shape, cs)
+                one = disc_centre_cells(discs[k:k + 1], foot, occ.shape, cs)
                 if not np.any(keep & one[rr, cc]):
                     blocked |= one  # near but not overlapping any robot: keep it
         else:
             blocked = occ
         grid = GridMap(blocked, cs)
-        radii = np.minimum(nominal, start_clearance(blocked, cs, starts, nominal) - 1e-6)
+        clear = start_clearance(blocked, cs, starts, nominal)
+        radii = np.where(clear < nominal, clear - 1e-6, nominal)
         gap = np.linalg.norm(starts[:, None, :] - starts[None, :, :], axis=-1)
         np.fill_diagonal(gap, np.inf)
-        radii = np.minimum(radii, gap.min(axis=1) / 2 - 1e-6)
+        half_gap = gap.min(axis=1) / 2
+        radii = np.where(half_gap < radii, half_gap - 1e-6, radii)
         return grid, radii
 
     def _update_odometry(self, distance: np.ndarray) -> None:
@@ -690,6 +725,22 @@ class RearrangeParallelEnv(ParallelEnv):
     def close(self) -> None:
         """Release the episode's resources."""
         self.renderer = None
+
+
+def _connected(grid: GridMap, radius: float, start: np.ndarray,
+               regions: tuple[np.ndarray, ...]) -> bool:
+    """Whether every region meets the free component(s) next to ``start`` at ``radius``."""
+    comps = grid.components(radius)
+    h, w = grid.shape
+    cs = grid.cell_size
+    r0 = min(max(int(start[1] // cs), 0), h - 1)
+    c0 = min(max(int(start[0] // cs), 0), w - 1)
+    window = comps[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2]
+    labels = set(np.unique(window[window > 0]).tolist())
+    if not labels:
+        return False
+    return all(region.any() and bool(labels & set(np.unique(comps[region]).tolist()) - {0})
+               for region in regions)
 
 
 def _robot_reason(reason: str, robot: int) -> str:
