@@ -12,12 +12,24 @@ Public API
 :func:`validate_paths`
     Independent sampling-based checker of timed paths (collisions, obstacles, speed, goals,
     dwell).
+:func:`read_movingai_map`, :func:`read_movingai_scen`, :func:`write_movingai_map`
+    MovingAI benchmark files.
 
 Importing this package needs only numpy and scipy.
 """
 
 from maner_env.planning.grid import GridMap
+from maner_env.planning.movingai import read_movingai_map, read_movingai_scen, write_movingai_map
 from maner_env.planning.prioritized import ORDERINGS, PlanResult, plan
 from maner_env.planning.validate import validate_paths
 
-__all__ = ["ORDERINGS", "GridMap", "PlanResult", "plan", "validate_paths"]
+__all__ = [
+    "ORDERINGS",
+    "GridMap",
+    "PlanResult",
+    "plan",
+    "read_movingai_map",
+    "read_movingai_scen",
+    "validate_paths",
+    "write_movingai_map",
+]

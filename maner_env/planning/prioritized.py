@@ -92,10 +92,14 @@ def _per_robot(value: Any, m: int, name: str, allow_zero: bool = False) -> list[
     return arr.tolist()
 
 
+def _is_scalar(x: Any) -> bool:
+    return bool(np.isscalar(x) or (isinstance(x, np.ndarray) and x.ndim == 0))
+
+
 def _parse_dwell(dwell: Any, goals: Sequence[Sequence[Any]]) -> list[list[float]]:
     m = len(goals)
     out: list[list[float]] = []
-    if np.ndim(dwell) == 0:
+    if _is_scalar(dwell):
         per = [dwell] * m
     else:
         per = list(dwell)
@@ -290,6 +294,29 @@ def _reachability(grid: GridMap, rob: _Robot) -> None:
     rob.lower_bound = lb / rob.speed + sum(rob.dwell[:-1])
 
 
+def _final_conflicts(robots: list[_Robot]) -> None:
+    """Mark robots whose last goal is a point overlapping another robot's resting place."""
+    rest: list[tuple[int, float, float, float]] = []
+    for rob in robots:
+        if not rob.goals:
+            rest.append((rob.index, rob.start[0], rob.start[1], rob.radius))
+        elif rob.goals[-1].point is not None:
+            px, py = rob.goals[-1].point
+            rest.append((rob.index, px, py, rob.radius))
+    for a in range(len(rest)):
+        for b in range(a + 1, len(rest)):
+            i, xi, yi, ri = rest[a]
+            j, xj, yj, rj = rest[b]
+            if math.hypot(xi - xj, yi - yj) < ri + rj - 1e-9:
+                for k, other in ((i, j), (j, i)):
+                    rob = robots[k]
+                    if rob.goals and not rob.unreachable:
+                        rob.unreachable = (
+                            f"no path for robot {k}: its last goal overlaps where robot {other} "
+                            "must end"
+                        )
+
+
 def _walled_off(i: int, k: int) -> str:
     return f"no path for robot {i}: goal {k} is unreachable from its start (walled off)"
 
@@ -424,6 +451,7 @@ def plan(
     rng = np.random.default_rng(seed)
     for rob in robots:
         _reachability(grid, rob)
+    _final_conflicts(robots)
     unreachable = [r.index for r in robots if r.unreachable]
     if unreachable and not partial:
         return PlanResult(

@@ -78,7 +78,7 @@ class Budget:
             self.expansions = self.max_expansions
             self.exceeded = f"expansion budget of {self.max_expansions} exhausted"
             raise BudgetExceeded(self.exceeded)
-        if (self.expansions & 31) == 0 and self.deadline < INF and self.time_up():
+        if (self.expansions & 3) == 0 and self.deadline < INF and self.time_up():
             raise BudgetExceeded(self.exceeded)
 
 

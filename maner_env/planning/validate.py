@@ -27,9 +27,13 @@ def _broadcast(value: Any, m: int, name: str) -> np.ndarray:
     return arr
 
 
+def _is_scalar(x: Any) -> bool:
+    return bool(np.isscalar(x) or (isinstance(x, np.ndarray) and x.ndim == 0))
+
+
 def _dwell_table(dwell: Any, goals: Sequence[Sequence[Any]]) -> list[np.ndarray]:
     m = len(goals)
-    per = [dwell] * m if np.ndim(dwell) == 0 else list(dwell)
+    per = [dwell] * m if _is_scalar(dwell) else list(dwell)
     if len(per) != m:
         raise ValueError(f"dwell must be a float or one entry per path ({m}), got {dwell!r}")
     out = []
