@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 
-from maner_env.planning._kernels import line_of_sight_kernel
 from maner_env.planning.constraints import (
     CONTACT_SLACK,
     INF,
@@ -311,22 +310,55 @@ def sipp(
             d = nd
         return INF
 
-    los_kernel = line_of_sight_kernel()
-    clear_arr = grid.cached(
-        "maner_env.planning.clearance_flat", 1.0, lambda _r: np.ascontiguousarray(
-            grid.clearance().ravel()
-        )
+    clear_list: list[float] = grid.cached(
+        "maner_env.planning.clearance_list", 1.0, lambda _r: grid.clearance().ravel().tolist()
     )
+    min_step = 0.25 * cs
 
     def line_of_sight(a: int, b: int) -> bool:
-        """Swept-disc line of sight between two locations (conservative, cached)."""
+        """Swept-disc line of sight between two locations by sphere tracing (cached).
+
+        At a point ``p`` of the segment in cell ``c``, ``clear(c) - |p - centre(c)|`` is a lower
+        bound of p's distance to the obstacles (triangle inequality), so the disc is safe
+        anywhere within ``bound - radius`` further along the line: jump there. The answer is
+        conservative: a line that would pass closer than about ``min_step`` to touching an
+        obstacle is refused (a few valid shortcuts along walls are lost, none is unsafe).
+        """
         key = (a, b) if a < b else (b, a)
         res = los_cache.get(key)
-        if res is None:
-            ax, ay = centre(a)
-            bx, by = centre(b)
-            res = bool(los_kernel(clear_arr, w_, h_, cs, ax, ay, bx, by, radius))
-            los_cache[key] = res
+        if res is not None:
+            return res
+        ax, ay = centre(a)
+        bx, by = centre(b)
+        length = math.hypot(bx - ax, by - ay)
+        res = True
+        if length > 0.0:
+            ux = (bx - ax) / length
+            uy = (by - ay) / length
+            s_ = 0.0
+            while True:
+                px = ax + ux * s_
+                py = ay + uy * s_
+                r = int(py // cs)
+                c = int(px // cs)
+                if r < 0 or c < 0 or r >= h_ or c >= w_:
+                    res = False
+                    break
+                bound = clear_list[r * w_ + c] - math.hypot(
+                    px - (c + 0.5) * cs, py - (r + 0.5) * cs
+                )
+                step = bound - radius
+                if step < min_step:
+                    # Not provably clear here; the endpoint itself is a free location, so
+                    # accept only if we are at it.
+                    if s_ >= length:
+                        break
+                    res = False
+                    break
+                if s_ >= length:
+                    break
+                s_ = min(s_ + step, length)
+        los_cache[key] = res
         return res
 
     los_cache: dict[tuple[int, int], bool] = {}
