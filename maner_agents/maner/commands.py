@@ -1,0 +1,122 @@
+"""``maner train`` and ``maner datagen`` subcommands (the CLI's pluggable-subcommand contract).
+
+``maner datagen --preset cpu --out DATA`` writes ``DATA/pick``, ``DATA/feas``, ``DATA/qual``
+(:mod:`.datagen`); ``maner train --preset cpu --data DATA --out RUN`` trains the three networks on
+them (:func:`.training.train`, resumable), one after the other or, with ``--parallel``, in one
+process per network. Each network's best checkpoint lands in ``RUN/{net}_best.safetensors``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import multiprocessing as mp
+from pathlib import Path
+from typing import Any
+
+from .config import NET_NAMES, PRESET_NAMES
+
+__all__ = ["configure_datagen", "configure_train", "main_train", "train_all"]
+
+
+def configure_datagen(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``maner datagen`` (see :func:`.datagen.configure`)."""
+    from .datagen import configure
+
+    configure(parser)
+
+
+def configure_train(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``maner train``."""
+    parser.description = (
+        "Train MANER's heatmap networks on a dataset from `maner datagen` (DATA/pick, "
+        "DATA/feas, DATA/qual). Resumable: re-running continues after the last epoch."
+    )
+    parser.add_argument("--preset", default="cpu", choices=list(PRESET_NAMES))
+    parser.add_argument("--data", required=True, metavar="DIR", help="dataset directory")
+    parser.add_argument("--out", required=True, metavar="DIR", help="checkpoint directory")
+    parser.add_argument("--nets", nargs="+", choices=list(NET_NAMES), default=list(NET_NAMES))
+    parser.add_argument("--epochs", type=int, metavar="N", help="override the preset's epochs")
+    parser.add_argument("--threads", type=int, metavar="N", help="torch threads per network")
+    parser.add_argument("--device", help="auto / cpu / cuda[:N]")
+    parser.add_argument("--parallel", action="store_true",
+                        help="train the networks at the same time, one process each")
+    parser.add_argument("--no-progress", action="store_true")
+    parser.set_defaults(run=_run_train)
+
+
+def _config(preset_name: str, epochs: int | None, threads: int | None,
+            device: str | None) -> Any:
+    from .config import preset
+
+    cfg = preset(preset_name)
+    over: dict[str, Any] = {}
+    if epochs is not None:
+        over["epochs"] = epochs
+    if threads is not None:
+        over["num_threads"] = threads
+    if device is not None:
+        over["device"] = device
+    return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, **over))
+
+
+def _train_one(job: tuple[str, str, str, Any, bool]) -> str:
+    from .training import train
+
+    net, data, out, cfg, progress = job
+    return str(train(net, Path(data) / net, out, cfg, progress=progress))
+
+
+def train_all(
+    data_dir: str | Path,
+    out_dir: str | Path,
+    preset_name: str = "cpu",
+    nets: tuple[str, ...] | list[str] = NET_NAMES,
+    epochs: int | None = None,
+    threads: int | None = None,
+    device: str | None = None,
+    parallel: bool = False,
+    progress: bool = True,
+) -> dict[str, Path]:
+    """Train several networks on ``data_dir/{net}``; returns net -> best checkpoint path.
+
+    Raises
+    ------
+    ValueError
+        Unknown net names, a missing dataset, or the errors of :func:`.training.train`.
+    """
+    nets = list(nets)
+    bad = [n for n in nets if n not in NET_NAMES]
+    if bad or not nets:
+        raise ValueError(f"nets must be a non-empty subset of {list(NET_NAMES)}, got {nets}")
+    for n in nets:
+        if not (Path(data_dir) / n).is_dir():
+            raise ValueError(f"dataset {Path(data_dir) / n} not found (run `maner datagen`)")
+    cfg = _config(preset_name, epochs, threads, device)
+    jobs = [(n, str(data_dir), str(out_dir), cfg, progress and not parallel) for n in nets]
+    if parallel and len(jobs) > 1:
+        with mp.get_context("spawn").Pool(len(jobs)) as pool:
+            paths = pool.map(_train_one, jobs)
+    else:
+        paths = [_train_one(j) for j in jobs]
+    return {n: Path(p) for n, p in zip(nets, paths, strict=True)}
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    try:
+        best = train_all(args.data, args.out, args.preset, args.nets, args.epochs, args.threads,
+                         args.device, args.parallel, not args.no_progress)
+    except ValueError as exc:
+        print(f"maner train: error: {exc}")
+        return 2
+    for net, path in best.items():
+        print(f"{net}: {path}")
+    return 0
+
+
+def main_train(argv: list[str] | None = None) -> int:
+    """``maner train`` as a function: ``main_train(["--data", D, "--out", O])``."""
+    parser = argparse.ArgumentParser(prog="maner train")
+    configure_train(parser)
+    args = parser.parse_args(argv)
+    return int(args.run(args) or 0)

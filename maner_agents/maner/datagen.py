@@ -1,0 +1,638 @@
+"""Training data for Φ_pick, Φ_feas and Φ_qual (paper IV-B): scenes -> inputs + labels -> shards.
+
+Recipe (:class:`DatagenConfig`; the paper uses 600 environments x 20 configurations):
+
+1. **Environment** ``e``: a domain-randomized static arena from
+   :func:`maner_env.generator.generate_scene` (arena 4.5-5.5 m, 5-14 obstacles of diverse
+   shapes, floor grey 128-255), with ``n_agents`` drawn from :attr:`DatagenConfig.n_agents`.
+2. **Configuration** ``k`` of the environment: objects, targets and robots redrawn on the same
+   obstacles (the generator's own samplers and feasibility rules), ``n_objects`` drawn from
+   :attr:`DatagenConfig.n_objects`, task shuffle / sort / random drawn 40 / 30 / 30.
+3. **State**: with probability :attr:`~DatagenConfig.intermediate_prob` the configuration is
+   turned into a *mid-episode* state: a random fraction (up to
+   :attr:`~DatagenConfig.max_placed_fraction`) of the objects is moved onto same-coloured targets
+   (where the spot is free), a few others to random free spots (intermediate placements), and
+   the robots to random free poses; else the freshly generated start state is used.
+4. **Images**: ``Z_t`` / ``Z_T`` rendered by :class:`~maner_env.render.SceneRenderer` at
+   :attr:`~DatagenConfig.image_size` (the env's resolution), then area-downsampled to the net
+   resolution by :mod:`.encoding` -- the same code the policy runs on perception output.
+5. **Samples** (inputs from the ground truth via :func:`.encoding.scene_view`, labels from
+   :mod:`.labels`): one Φ_pick sample per robot; then each robot picks an object (the label's
+   best unclaimed object with probability :attr:`~DatagenConfig.argmax_pick_prob`, else a random
+   reachable unclaimed one, misplaced objects first) and contributes one Φ_feas and one Φ_qual
+   sample for it (the other robots' picks are the ``-1`` discs of ``M_f``).
+
+Output: one :class:`~.dataset.ShardWriter` directory per network (``OUT/pick``, ``OUT/feas``,
+``OUT/qual``). Shard ``s`` holds environments ``[s * envs_per_shard, (s + 1) * envs_per_shard)``,
+drawn from ``np.random.default_rng(writer.shard_seed(s))`` -- so a shard is a deterministic
+function of the config and its index, whichever process computes it. Shards are computed in
+parallel (local processes or Ray) and written in order by the main process; re-running the same
+command continues after the last complete shard of each network.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from maner_env.camera import Camera
+from maner_env.config import MIXED_TASK_PROBS, TASKS, EnvConfig
+from maner_env.generator import OBJECT_GAP, ROBOT_CLEARANCE, generate_scene
+from maner_env.palette import OBJECT_CLASS_RGB, OBJECT_COLOR_NOISE_STD
+from maner_env.render import SceneRenderer
+from maner_env.scene import Scene
+
+from .config import NET_NAMES, PRESET_NAMES, NetConfig, preset
+from .dataset import ShardWriter
+from .encoding import NetGeometry, feas_input, pick_input, qual_input, scene_view
+from .labels import (
+    LabelConfig,
+    feas_label,
+    pick_label,
+    pick_scores,
+    planning_grid,
+    qual_label,
+)
+
+__all__ = [
+    "DATAGEN_VERSION",
+    "DatagenConfig",
+    "configure",
+    "datagen_preset",
+    "generate_dataset",
+    "generate_shard",
+    "main_datagen",
+    "make_state",
+    "state_samples",
+]
+
+#: Version of the recipe, stored in every manifest's ``generator_config``.
+DATAGEN_VERSION = 1
+
+#: Configuration redraws on one environment before a fresh environment is drawn instead.
+MAX_CONFIG_ATTEMPTS = 20
+
+
+@dataclass(frozen=True)
+class DatagenConfig:
+    """Sizes and knobs of one dataset (all networks share the states).
+
+    Attributes
+    ----------
+    n_envs : int
+        Number of environments (static arenas) ``N`` (paper: 600).
+    configs_per_env : int
+        Configurations per environment ``K`` (paper: 20).
+    envs_per_shard : int
+        Environments per shard (the unit of parallel work and of resume).
+    n_agents : tuple of int
+        Robot counts, one drawn per environment (paper training: 2, 3).
+    n_objects : tuple of int
+        Object counts, one drawn per configuration (paper: 8, 12, 16).
+    task : str
+        ``"mixed"`` (shuffle / sort / random 40 / 30 / 30) or one task.
+    image_size : int
+        Render resolution of ``Z_t`` / ``Z_T`` (the env's ``image_size``).
+    net_size, patch_size : int
+        Network input side and patch side (from the preset's :class:`NetConfig`).
+    intermediate_prob : float
+        Probability that a configuration becomes a mid-episode state.
+    max_placed_fraction : float
+        Largest fraction of objects already at targets in a mid-episode state.
+    displaced_prob : float
+        Probability that a misplaced object of a mid-episode state sits at a random spot.
+    argmax_pick_prob : float
+        Probability that a robot's pick for the feas/qual samples is its label's best object.
+    labels : LabelConfig
+        Distance -> score constants.
+    seed : int
+        Base seed of the shard seeds.
+    """
+
+    n_envs: int = 600
+    configs_per_env: int = 20
+    envs_per_shard: int = 2
+    n_agents: tuple[int, ...] = (2, 3)
+    n_objects: tuple[int, ...] = (8, 12, 16)
+    task: str = "mixed"
+    image_size: int = 480
+    net_size: int = 480
+    patch_size: int = 20
+    intermediate_prob: float = 0.7
+    max_placed_fraction: float = 0.9
+    displaced_prob: float = 0.2
+    argmax_pick_prob: float = 0.5
+    labels: LabelConfig = field(default_factory=LabelConfig)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("n_envs", "configs_per_env", "envs_per_shard"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"DatagenConfig.{name} must be an int >= 1, got {v!r}")
+        for name, lo, hi in (("n_agents", 1, 6), ("n_objects", 1, 32)):
+            v = tuple(getattr(self, name))
+            object.__setattr__(self, name, v)
+            if not v or any(isinstance(x, bool) or not isinstance(x, int) or not lo <= x <= hi
+                            for x in v):
+                raise ValueError(
+                    f"DatagenConfig.{name} must be a non-empty tuple of ints in [{lo}, {hi}], "
+                    f"got {v!r}"
+                )
+        if self.task not in ("mixed", *TASKS):
+            raise ValueError(f"DatagenConfig.task must be 'mixed' or one of {TASKS}, "
+                             f"got {self.task!r}")
+        EnvConfig(image_size=self.image_size)  # validates the range
+        NetConfig(image_size=self.net_size, patch_size=self.patch_size, d_model=8, heads=1)
+        for name in ("intermediate_prob", "max_placed_fraction", "displaced_prob",
+                     "argmax_pick_prob"):
+            v = getattr(self, name)
+            if not (0.0 <= v <= 1.0):
+                raise ValueError(f"DatagenConfig.{name} must be in [0, 1], got {v!r}")
+        if not isinstance(self.labels, LabelConfig):
+            raise ValueError(f"DatagenConfig.labels must be a LabelConfig, got {self.labels!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"DatagenConfig.seed must be an int >= 0, got {self.seed!r}")
+
+    @property
+    def n_shards(self) -> int:
+        """Number of shards per network."""
+        return math.ceil(self.n_envs / self.envs_per_shard)
+
+    @property
+    def grid_size(self) -> int:
+        """Label side ``H_l``."""
+        return self.net_size // self.patch_size
+
+    @property
+    def shard_capacity(self) -> int:
+        """Upper bound of samples per shard (the writers' ``shard_size``)."""
+        return self.envs_per_shard * self.configs_per_env * max(self.n_agents)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe form (stored in the manifests; inverse of :meth:`from_dict`)."""
+        out = dataclasses.asdict(self)
+        out["n_agents"] = list(self.n_agents)
+        out["n_objects"] = list(self.n_objects)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DatagenConfig:
+        """Inverse of :meth:`to_dict` (ignores ``datagen_version``); unknown keys raise."""
+        data = {k: v for k, v in data.items() if k != "datagen_version"}
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - names
+        if unknown:
+            raise ValueError(f"unknown DatagenConfig keys {sorted(unknown)}")
+        kw = dict(data)
+        if isinstance(kw.get("labels"), dict):
+            kw["labels"] = LabelConfig(**kw["labels"])
+        for k in ("n_agents", "n_objects"):
+            if k in kw:
+                kw[k] = tuple(kw[k])
+        return cls(**kw)
+
+
+def datagen_preset(name: str, **overrides: Any) -> DatagenConfig:
+    """Dataset recipe matching a network preset.
+
+    ``"paper"``: 600 x 20 at 480 x 480 (p = 20). ``"cpu"``: 100 x 20 configurations at 96 x 96
+    (p = 4), about 5,000 samples per network, sized so generation plus training of the three
+    networks fits about an hour on 2 CPU cores. ``overrides`` replace fields.
+    """
+    net = preset(name).net  # validates the name
+    if name == "paper":
+        base = DatagenConfig(net_size=net.image_size, patch_size=net.patch_size)
+    else:
+        base = DatagenConfig(n_envs=100, configs_per_env=20, net_size=net.image_size,
+                             patch_size=net.patch_size)
+    return dataclasses.replace(base, **overrides)
+
+
+# ============================================================================ scenes
+def _configuration(env_scene: Scene, n_objects: int, task: str,
+                   rng: np.random.Generator) -> Scene | None:
+    """Objects, targets and robots redrawn on ``env_scene``'s obstacles (None if it fails).
+
+    Uses the generator's own samplers, so every rule of :mod:`maner_env.generator` (clearances,
+    reachability, balanced noisy colours, task semantics) holds.
+    """
+    from maner_env import generator as gen
+
+    robot = env_scene.robot
+    grid = env_scene.static_grid()
+    try:
+        sampler = gen._Sampler(env_scene.obstacles, grid, robot)
+        ext = grid.width * grid.cell_size
+        empty = np.zeros((0, 2))
+        m = env_scene.n_robots
+        robots_xy = gen._sample_points(rng, m, sampler.robot_ok, ext,
+                                       2 * robot.radius + ROBOT_CLEARANCE, empty, 0.0, "robots")
+        obj_sep = 2 * robot.object_radius + OBJECT_GAP
+        robot_obj = robot.radius + robot.object_radius + ROBOT_CLEARANCE
+        objects_xy = gen._sample_points(rng, n_objects, sampler.object_ok, ext, obj_sep,
+                                        robots_xy, robot_obj, "objects")
+        colors = gen._balanced_colors(n_objects, rng)
+        noise = rng.normal(0.0, OBJECT_COLOR_NOISE_STD, size=(n_objects, 3))
+        rgb = np.clip(np.rint(np.asarray(OBJECT_CLASS_RGB, dtype=np.float64)[colors] + noise),
+                      0, 255).astype(np.uint8)
+        if task == "shuffle" and n_objects >= 2:
+            tpos, tcol = gen._shuffle_targets(rng, objects_xy, colors)
+        elif task == "sort":
+            tpos, tcol = gen._sort_targets(rng, colors, sampler, 0.0, ext)
+        else:
+            tpos = gen._sample_points(rng, n_objects, sampler.object_ok, ext, obj_sep, empty,
+                                      0.0, "targets")
+            tcol = rng.permutation(colors)
+    except gen._Retry:
+        return None
+    heading = rng.uniform(-np.pi, np.pi, size=(m, 1))
+    scene = env_scene.copy()
+    scene.robot_poses = np.hstack([robots_xy, heading])
+    scene.object_positions = objects_xy
+    scene.object_colors = colors
+    scene.object_rgb = rgb
+    scene.target_positions = np.ascontiguousarray(tpos, dtype=np.float64)
+    scene.target_colors = np.ascontiguousarray(tcol, dtype=np.int64)
+    scene.task = task
+    return scene
+
+
+def _assignment(scene: Scene) -> np.ndarray:
+    """Object -> same-coloured target assignment (min total distance), ``(N,)`` target index."""
+    from scipy.optimize import linear_sum_assignment
+
+    d = np.linalg.norm(scene.object_positions[:, None] - scene.target_positions[None], axis=-1)
+    d = d + 1e6 * (scene.object_colors[:, None] != scene.target_colors[None, :])
+    rows, cols = linear_sum_assignment(d)
+    out = np.full(scene.n_objects, -1, dtype=np.int64)
+    out[rows] = cols
+    return out
+
+
+def make_state(scene: Scene, config: DatagenConfig, rng: np.random.Generator) -> Scene:
+    """A mid-episode state of configuration ``scene`` (see the module docstring, step 3).
+
+    Objects are moved onto their assigned same-coloured targets in random order when the spot
+    is clear (``2 * object_radius + OBJECT_GAP`` from every other object), some misplaced ones
+    to random valid spots, then the robots are redrawn at random free poses clear of the
+    objects. Returns a new scene; ``scene`` is unchanged.
+    """
+    from maner_env import generator as gen
+
+    out = scene.copy()
+    robot = out.robot
+    n = out.n_objects
+    sep = 2 * robot.object_radius + OBJECT_GAP
+    frac = rng.uniform(0.0, config.max_placed_fraction)
+    assign = _assignment(out)
+    moved = np.zeros(n, dtype=bool)
+    for i in rng.permutation(n)[: int(round(frac * n))]:
+        t = out.target_positions[assign[i]]
+        others = np.delete(out.object_positions, i, axis=0)
+        if len(others) == 0 or np.min(np.linalg.norm(others - t, axis=1)) >= sep:
+            out.object_positions[i] = t
+            moved[i] = True
+    grid = out.static_grid()
+    sampler = gen._Sampler(out.obstacles, grid, robot)
+    ext = grid.width * grid.cell_size
+    for i in np.flatnonzero(~moved):
+        if rng.random() >= config.displaced_prob:
+            continue
+        others = np.delete(out.object_positions, i, axis=0)
+        try:
+            p = gen._sample_points(rng, 1, sampler.object_ok, ext, sep, others, sep, "object",
+                                   batches=2)
+        except gen._Retry:
+            continue
+        out.object_positions[i] = p[0]
+    robot_obj = robot.radius + robot.object_radius + ROBOT_CLEARANCE
+    try:
+        xy = gen._sample_points(rng, out.n_robots, sampler.robot_ok, ext,
+                                2 * robot.radius + ROBOT_CLEARANCE, out.object_positions,
+                                robot_obj, "robots")
+        heading = rng.uniform(-np.pi, np.pi, size=(out.n_robots, 1))
+        out.robot_poses = np.hstack([xy, heading])
+    except gen._Retry:
+        pass  # keep the configuration's robots (they are clear of the original objects)
+    return out
+
+
+# ============================================================================ samples
+Sample = tuple[np.ndarray | None, np.ndarray, np.ndarray]
+
+
+def _choose_picks(scores: list[np.ndarray], placed: np.ndarray, config: DatagenConfig,
+                  rng: np.random.Generator) -> list[int]:
+    """One object per robot (``-1`` = none), distinct, in a random robot order."""
+    m = len(scores)
+    picks = [-1] * m
+    taken: set[int] = set()
+    for r in rng.permutation(m):
+        s = scores[r]
+        avail = np.array([i for i in range(len(s)) if i not in taken and s[i] > 0], dtype=int)
+        if avail.size == 0:
+            continue
+        if rng.random() < config.argmax_pick_prob:
+            j = int(avail[np.argmax(s[avail])])
+        else:
+            pool = avail[~placed[avail]]
+            pool = pool if pool.size else avail
+            j = int(rng.choice(pool))
+        picks[r] = j
+        taken.add(j)
+    return picks
+
+
+def state_samples(scene: Scene, config: DatagenConfig,
+                  rng: np.random.Generator) -> dict[str, list[Sample]]:
+    """Render one state and build its Φ_pick, Φ_feas and Φ_qual samples.
+
+    Returns
+    -------
+    dict
+        ``{"pick": [...], "feas": [...], "qual": [...]}``, each a list of ``(img, map, y)``
+        in storage form (``img`` None for feas).
+    """
+    from maner_env.matching import match_targets
+
+    camera = Camera.for_arena(scene.arena_size, config.image_size)
+    geometry = NetGeometry(camera, config.net_size, config.patch_size)
+    renderer = SceneRenderer(scene, camera)
+    current, target = renderer.current(scene), renderer.target()
+    view = scene_view(scene, camera)
+    grid = planning_grid(scene)
+    out: dict[str, list[Sample]] = {k: [] for k in NET_NAMES}
+    pos = view.robot_positions
+    scores = []
+    for r in range(scene.n_robots):
+        x = pick_input(current, target, pos[r], np.delete(pos, r, axis=0), geometry, scene.robot)
+        y = pick_label(scene, r, geometry, config.labels, grid)
+        out["pick"].append((x.img, x.map, y))
+        scores.append(pick_scores(scene, r, config.labels, grid))
+    placed = match_targets(scene, tolerance=config.labels.success_tol).object_target >= 0
+    picks = _choose_picks(scores, placed, config, rng)
+    chosen = [p for p in picks if p >= 0]
+    for p in chosen:
+        others = [q for q in chosen if q != p]
+        f = feas_input(view.blocked, scene.object_positions[p], scene.object_positions[others],
+                       geometry, scene.robot)
+        out["feas"].append((None, f.map, feas_label(scene, p, others, geometry, config.labels)))
+        q = qual_input(current, target, view.object_mask(p), int(scene.object_colors[p]),
+                       geometry)
+        out["qual"].append((q.img, q.map, qual_label(scene, p, geometry, config.labels)))
+    return out
+
+
+def _draw_task(config: DatagenConfig, rng: np.random.Generator) -> str:
+    if config.task != "mixed":
+        return config.task
+    return TASKS[int(rng.choice(len(TASKS), p=MIXED_TASK_PROBS))]
+
+
+def _environment_states(config: DatagenConfig, rng: np.random.Generator) -> Iterator[Scene]:
+    """The ``configs_per_env`` states of one environment."""
+    n_agents = int(rng.choice(config.n_agents))
+    env_cfg = EnvConfig(n_agents=n_agents, n_objects=int(max(config.n_objects)),
+                        task="random", image_size=config.image_size)
+    env_scene = generate_scene(env_cfg, rng)
+    done = 0
+    failures = 0
+    while done < config.configs_per_env:
+        n_obj = int(rng.choice(config.n_objects))
+        scene = _configuration(env_scene, n_obj, _draw_task(config, rng), rng)
+        if scene is None:
+            failures += 1
+            if failures >= MAX_CONFIG_ATTEMPTS:  # this arena is too tight: draw another one
+                env_scene = generate_scene(env_cfg, rng)
+                failures = 0
+            continue
+        if rng.random() < config.intermediate_prob:
+            scene = make_state(scene, config, rng)
+        done += 1
+        yield scene
+
+
+def generate_shard(config: DatagenConfig, shard_index: int, seed: int) -> dict[str, list[Sample]]:
+    """All samples of shard ``shard_index`` (its environments), drawn from ``seed``.
+
+    Deterministic: the same ``(config, shard_index, seed)`` gives identical arrays.
+    """
+    if not (0 <= shard_index < config.n_shards):
+        raise ValueError(f"shard_index must be in [0, {config.n_shards - 1}], got {shard_index}")
+    rng = np.random.default_rng(seed)
+    lo = shard_index * config.envs_per_shard
+    hi = min(lo + config.envs_per_shard, config.n_envs)
+    out: dict[str, list[Sample]] = {k: [] for k in NET_NAMES}
+    for _ in range(lo, hi):
+        for scene in _environment_states(config, rng):
+            for k, v in state_samples(scene, config, rng).items():
+                out[k].extend(v)
+    return out
+
+
+def _shard_job(args: tuple[dict[str, Any], int, int]) -> tuple[int, dict[str, list[Sample]]]:
+    cfg_dict, index, seed = args
+    return index, generate_shard(DatagenConfig.from_dict(cfg_dict), index, seed)
+
+
+# ============================================================================ driver
+def _writers(out_dir: Path, config: DatagenConfig) -> dict[str, ShardWriter]:
+    gen_cfg = {**config.to_dict(), "datagen_version": DATAGEN_VERSION}
+    return {
+        net: ShardWriter(out_dir / net, net, image_size=config.net_size,
+                         grid_size=config.grid_size, shard_size=config.shard_capacity,
+                         generator_config=gen_cfg, base_seed=config.seed)
+        for net in NET_NAMES
+    }
+
+
+def _local_results(jobs: list[tuple[dict[str, Any], int, int]], workers: int
+                   ) -> Iterator[tuple[int, dict[str, list[Sample]]]]:
+    """Yield job results in order, keeping at most ``2 * workers`` shards in flight."""
+    if workers <= 1:
+        for job in jobs:
+            yield _shard_job(job)
+        return
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        pending: list[Future] = []
+        it = iter(jobs)
+        for job in it:
+            pending.append(pool.submit(_shard_job, job))
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            result = pending.pop(0).result()
+            nxt = next(it, None)
+            if nxt is not None:
+                pending.append(pool.submit(_shard_job, nxt))
+            yield result
+
+
+def _ray_results(jobs: list[tuple[dict[str, Any], int, int]], address: str | None
+                 ) -> Iterator[tuple[int, dict[str, list[Sample]]]]:
+    import ray  # optional extra, imported only when asked
+
+    if not ray.is_initialized():
+        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    remote = ray.remote(_shard_job)
+    refs = [remote.remote(job) for job in jobs]
+    for ref in refs:
+        yield ray.get(ref)
+
+
+def generate_dataset(
+    out_dir: str | os.PathLike[str],
+    config: DatagenConfig | str = "cpu",
+    workers: int = 1,
+    backend: str = "local",
+    ray_address: str | None = None,
+    progress: bool = True,
+    max_shards: int | None = None,
+) -> dict[str, Path]:
+    """Generate (or continue) a dataset: ``OUT/pick``, ``OUT/feas``, ``OUT/qual`` shard dirs.
+
+    Parameters
+    ----------
+    out_dir : path
+        Output directory (created if missing).
+    config : DatagenConfig or str
+        Recipe, or a preset name (:func:`datagen_preset`).
+    workers : int
+        Local worker processes (``backend="local"``; 1 = in-process).
+    backend : {"local", "ray"}
+        ``"ray"`` submits shards as Ray tasks (needs the ``ray`` extra).
+    ray_address : str, optional
+        Address of an existing Ray cluster (default: start a local one).
+    progress : bool
+        tqdm progress bar over shards.
+    max_shards : int, optional
+        Stop after this many new shards in this call (resumable).
+
+    Returns
+    -------
+    dict
+        Net name -> shard directory.
+
+    Raises
+    ------
+    ValueError
+        Bad arguments, or an existing directory written with another config.
+    """
+    if isinstance(config, str):
+        config = datagen_preset(config)
+    if not isinstance(config, DatagenConfig):
+        raise ValueError(f"config must be a DatagenConfig or preset name, got {type(config)}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an int >= 1, got {workers!r}")
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
+    if max_shards is not None and not (isinstance(max_shards, int) and max_shards >= 1):
+        raise ValueError(f"max_shards must be an int >= 1 or None, got {max_shards!r}")
+    out = Path(out_dir)
+    writers = _writers(out, config)
+    start = min(w.num_shards for w in writers.values())
+    stop = config.n_shards if max_shards is None else min(config.n_shards, start + max_shards)
+    any_writer = writers["pick"]
+    cfg_dict = config.to_dict()
+    jobs = [(cfg_dict, s, any_writer.shard_seed(s)) for s in range(start, stop)]
+    results: Iterator[tuple[int, dict[str, list[Sample]]]]
+    if backend == "ray":
+        results = _ray_results(jobs, ray_address)
+    else:
+        results = _local_results(jobs, workers)
+    bar = _progress(progress, total=config.n_shards, initial=start)
+    t0 = time.perf_counter()
+    for index, samples in results:
+        for net, writer in writers.items():
+            if writer.num_shards != index:  # this net already has the shard (earlier run)
+                continue
+            for img, map_, y in samples[net]:
+                writer.add(img, map_, y)
+            writer.flush()
+        bar.update(1)
+        bar.set_postfix(samples=writers["pick"].num_samples,
+                        s_per_shard=f"{(time.perf_counter() - t0) / (index - start + 1):.1f}")
+    bar.close()
+    return {net: w.directory for net, w in writers.items()}
+
+
+def _progress(enabled: bool, total: int, initial: int) -> Any:
+    if enabled:
+        from tqdm.auto import tqdm
+
+        return tqdm(total=total, initial=initial, desc="datagen shards", unit="shard")
+
+    class _Null:
+        def update(self, n: int) -> None:
+            """No-op."""
+
+        def set_postfix(self, **_: Any) -> None:
+            """No-op."""
+
+        def close(self) -> None:
+            """No-op."""
+
+    return _Null()
+
+
+# ============================================================================ CLI
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``maner datagen`` (the CLI's pluggable-subcommand contract)."""
+    parser.description = (
+        "Generate MANER training data (paper IV-B) for the pick, feas and qual networks into "
+        "OUT/pick, OUT/feas, OUT/qual. Re-running the same command resumes."
+    )
+    parser.add_argument("--preset", default="cpu", choices=list(PRESET_NAMES),
+                        help="network preset fixing the resolution and default sizes")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    parser.add_argument("--envs", type=int, metavar="N", help="environments (N)")
+    parser.add_argument("--configs", type=int, metavar="K", help="configurations per env (K)")
+    parser.add_argument("--envs-per-shard", type=int, metavar="E")
+    parser.add_argument("--seed", type=int, metavar="S", help="base seed")
+    parser.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)),
+                        metavar="N", help="local worker processes (default: cores)")
+    parser.add_argument("--backend", choices=("local", "ray"), default="local")
+    parser.add_argument("--ray-address", metavar="ADDR")
+    parser.add_argument("--max-shards", type=int, metavar="N",
+                        help="stop after N new shards (resumable)")
+    parser.add_argument("--no-progress", action="store_true")
+    parser.set_defaults(run=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    overrides = {k: v for k, v in (("n_envs", args.envs), ("configs_per_env", args.configs),
+                                   ("envs_per_shard", args.envs_per_shard),
+                                   ("seed", args.seed)) if v is not None}
+    try:
+        config = datagen_preset(args.preset, **overrides)
+        dirs = generate_dataset(args.out, config, workers=args.workers, backend=args.backend,
+                                ray_address=args.ray_address, progress=not args.no_progress,
+                                max_shards=args.max_shards)
+    except ValueError as exc:
+        print(f"maner datagen: error: {exc}")
+        return 2
+    for net, d in dirs.items():
+        print(f"{net}: {d}")
+    return 0
+
+
+def main_datagen(argv: list[str] | None = None) -> int:
+    """``maner datagen`` as a function: ``main_datagen(["--preset", "cpu", "--out", DIR])``."""
+    parser = argparse.ArgumentParser(prog="maner datagen")
+    configure(parser)
+    args = parser.parse_args(argv)
+    return int(args.run(args) or 0)
+

@@ -1,0 +1,259 @@
+"""MANER labels (paper IV-B) on hand-made scenes, and the network-input encodings."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from maner_agents.maner import encoding as E
+from maner_agents.maner import labels as L
+from maner_agents.maner.config import preset
+from maner_env.camera import Camera
+from maner_env.scene import Obstacle, Scene
+
+ARENA = 4.0
+CS = 0.05
+
+
+def _box(x0: float, y0: float, x1: float, y1: float) -> Obstacle:
+    return Obstacle("box", (np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float),))
+
+
+def make_scene(
+    objects: list[tuple[float, float]],
+    colors: list[int],
+    robots: list[tuple[float, float]],
+    targets: list[tuple[float, float]] | None = None,
+    target_colors: list[int] | None = None,
+    walls: tuple[Obstacle, ...] = (),
+) -> Scene:
+    """A square ARENA-metre scene with box obstacles rasterised like the generator (centres)."""
+    n = int(round(ARENA / CS))
+    c = (np.arange(n) + 0.5) * CS
+    occ = np.zeros((n, n), dtype=bool)
+    for w in walls:
+        (x0, y0), (x1, y1) = w.parts[0][0], w.parts[0][2]
+        occ |= ((c[:, None] >= y0) & (c[:, None] <= y1)) & ((c[None, :] >= x0) & (c[None, :] <= x1))
+    obj = np.array(objects, dtype=float).reshape(-1, 2)
+    tgt = np.array(targets if targets is not None else [(3.8, 0.2 + 0.3 * i)
+                                                         for i in range(len(obj))], dtype=float)
+    tcol = np.array(target_colors if target_colors is not None else colors, dtype=np.int64)
+    poses = np.array([(x, y, 0.0) for x, y in robots], dtype=float)
+    return Scene(
+        arena_size=ARENA, robot_poses=poses, object_positions=obj,
+        object_colors=np.array(colors, dtype=np.int64),
+        object_rgb=np.array([[210, 40, 40], [40, 180, 60], [40, 70, 210]], dtype=np.uint8)[
+            np.array(colors, dtype=int)],
+        target_positions=tgt.reshape(-1, 2), target_colors=tcol, obstacles=tuple(walls),
+        occupancy=occ, cell_size=CS, floor_gray=200, task="random",
+    )
+
+
+@pytest.fixture
+def geometry() -> E.NetGeometry:
+    return E.NetGeometry.from_config(Camera.for_arena(ARENA, 480), preset("cpu").net)
+
+
+# ================================================================================ pick
+def test_pick_nearest_reachable_object_scores_highest(geometry: E.NetGeometry) -> None:
+    sc = make_scene([(1.2, 1.0), (2.8, 1.0), (1.0, 3.0)], [0, 1, 2], [(0.5, 1.0)])
+    lab = L.pick_label(sc, 0, geometry)
+    ij = geometry.patch_of_world(sc.object_positions)
+    vals = lab[ij[:, 0], ij[:, 1]]
+    assert vals[0] > vals[2] > vals[1] > 0
+    assert lab.max() == pytest.approx(vals[0])
+    assert np.count_nonzero(lab) == 3  # only the objects' patches
+    assert lab.dtype == np.float32 and lab.shape == (geometry.grid_size,) * 2
+
+
+def test_pick_placed_object_scaled_by_tenth(geometry: E.NetGeometry) -> None:
+    objs = [(1.2, 1.0), (2.8, 1.0)]
+    away = make_scene(objs, [0, 1], [(0.5, 1.0)])
+    placed = make_scene(objs, [0, 1], [(0.5, 1.0)], targets=[(1.2, 1.0), (3.6, 3.6)])
+    s_away = L.pick_scores(away, 0)
+    s_placed = L.pick_scores(placed, 0)
+    assert s_placed[0] == pytest.approx(0.1 * s_away[0])
+    assert s_placed[1] == pytest.approx(s_away[1])
+    assert s_placed[1] > s_placed[0]  # the misplaced object is now preferred
+
+
+def test_pick_object_behind_wall_is_farther_than_euclid(geometry: E.NetGeometry) -> None:
+    wall = _box(1.4, 0.0, 1.6, 3.0)  # gap of 1 m at the top
+    robot = (0.6, 1.0)
+    behind, open_ = (2.2, 1.0), (0.6, 2.9)  # Euclidean 1.6 m vs 1.9 m
+    sc = make_scene([behind, open_], [0, 1], [robot], walls=(wall,))
+    s = L.pick_scores(sc, 0)
+    cfg = L.LabelConfig()
+    d_behind = -cfg.pick_scale * np.log(s[0])
+    assert s[1] > s[0]
+    assert d_behind > np.hypot(2.2 - 0.6, 0) + 2.0  # the detour over the wall's end
+    no_wall = make_scene([behind, open_], [0, 1], [robot])
+    assert L.pick_scores(no_wall, 0)[0] > L.pick_scores(no_wall, 0)[1]
+
+
+def test_pick_unreachable_object_scores_zero(geometry: E.NetGeometry) -> None:
+    walls = (_box(2.5, 2.5, 4.0, 2.6), _box(2.5, 2.5, 2.6, 4.0))  # closed corner pocket
+    sc = make_scene([(3.3, 3.3), (1.0, 1.0)], [0, 1], [(0.5, 0.5)], walls=walls)
+    s = L.pick_scores(sc, 0)
+    assert s[0] == 0.0 and s[1] > 0
+
+
+def test_pick_bad_robot_index(geometry: E.NetGeometry) -> None:
+    sc = make_scene([(1.0, 1.0)], [0], [(0.5, 0.5)])
+    with pytest.raises(ValueError, match="robot_index"):
+        L.pick_label(sc, 1, geometry)
+
+
+# ================================================================================ feas
+def test_feas_blocked_patches_are_zero(geometry: E.NetGeometry) -> None:
+    wall = _box(1.4, 0.0, 1.6, 3.0)
+    sc = make_scene([(0.6, 1.5), (0.6, 2.5)], [0, 1], [(0.5, 0.5)], walls=(wall,))
+    lab = L.feas_label(sc, 0, [], geometry)
+    centers = geometry.patch_centers_world()
+    in_wall = (centers[..., 0] > 1.4) & (centers[..., 0] < 1.6) & (centers[..., 1] < 3.0)
+    assert in_wall.any() and np.all(lab[in_wall] == 0)
+    i, j = geometry.patch_of_world(np.array([0.6, 2.5]))
+    assert lab[i, j] == 0  # another object lies there
+    assert lab.max() > 0.5 and np.all((lab >= 0) & (lab <= 1))
+
+
+def test_feas_near_beats_far(geometry: E.NetGeometry) -> None:
+    sc = make_scene([(0.6, 1.0)], [0], [(0.5, 3.5)])
+    lab = L.feas_label(sc, 0, [], geometry)
+    near = geometry.patch_of_world(np.array([1.2, 1.0]))
+    far = geometry.patch_of_world(np.array([3.5, 3.5]))
+    assert lab[near[0], near[1]] > lab[far[0], far[1]] > 0
+
+
+def test_feas_dense_area_is_halved(geometry: E.NetGeometry) -> None:
+    cluster = [(2.8, 2.8), (3.0, 2.8), (2.9, 3.0), (3.1, 3.05)]
+    sc = make_scene([(0.8, 0.8), *cluster], [0, 1, 2, 0, 1], [(0.5, 3.5)])
+    dense = L.feas_label(sc, 0, [], geometry)
+    plain = L.feas_label(sc, 0, [], geometry, dataclasses.replace(L.LabelConfig(),
+                                                                  dense_factor=1.0))
+    ok = plain > 0
+    ratio = dense[ok] / plain[ok]
+    assert np.all(np.isclose(ratio, 0.5) | np.isclose(ratio, 1.0))
+    centers = geometry.patch_centers_world()[ok]
+    near = np.linalg.norm(centers[:, None] - np.array(cluster)[None], axis=-1)
+    expect_dense = (near <= 0.5).sum(axis=1) >= 3
+    assert expect_dense.any()
+    np.testing.assert_allclose(ratio, np.where(expect_dense, 0.5, 1.0), rtol=1e-5)
+
+
+def test_feas_other_picked_area_is_halved(geometry: E.NetGeometry) -> None:
+    sc = make_scene([(0.8, 0.8), (3.0, 3.0)], [0, 1], [(0.5, 3.5), (3.5, 0.5)])
+    alone = L.feas_label(sc, 0, [], geometry)
+    shared = L.feas_label(sc, 0, [1], geometry)
+    i, j = geometry.patch_of_world(np.array([3.25, 3.0]))
+    assert alone[i, j] > 0 and shared[i, j] == pytest.approx(0.5 * alone[i, j])
+
+
+# ================================================================================ qual
+def test_qual_peak_at_target_of_own_colour(geometry: E.NetGeometry) -> None:
+    sc = make_scene([(1.0, 1.0), (2.0, 2.0)], [0, 1], [(0.5, 3.5)],
+                    targets=[(3.05, 1.05), (1.05, 3.05)], target_colors=[1, 0])
+    lab = L.qual_label(sc, 0, geometry)  # red object -> red target at (1.05, 3.05)
+    peak = np.unravel_index(np.argmax(lab), lab.shape)
+    assert tuple(peak) == tuple(geometry.patch_of_world(np.array([1.05, 3.05])))
+    assert lab.max() > 0.9 and lab.min() > 0
+
+
+def test_qual_skips_targets_already_filled(geometry: E.NetGeometry) -> None:
+    # two red targets: the near one is already filled by the other red object
+    sc = make_scene([(1.0, 1.0), (1.5, 1.0)], [0, 0], [(0.5, 3.5)],
+                    targets=[(1.5, 1.0), (3.55, 3.55)], target_colors=[0, 0])
+    assert L.qual_target(sc, 0) == 1
+    lab = L.qual_label(sc, 0, geometry)
+    assert tuple(np.unravel_index(np.argmax(lab), lab.shape)) == tuple(
+        geometry.patch_of_world(np.array([3.55, 3.55])))
+
+
+def test_label_config_validation() -> None:
+    with pytest.raises(ValueError, match="pick_scale"):
+        L.LabelConfig(pick_scale=0.0)
+    with pytest.raises(ValueError, match="dense_factor"):
+        L.LabelConfig(dense_factor=1.5)
+
+
+# ================================================================================ encodings
+def test_geometry_round_trips(geometry: E.NetGeometry) -> None:
+    g = geometry.grid_size
+    ii, jj = np.meshgrid(np.arange(g), np.arange(g), indexing="ij")
+    ij = np.stack([ii, jj], -1)
+    np.testing.assert_array_equal(geometry.patch_of_world(geometry.patch_center_world(ij)), ij)
+    xy = np.array([[0.3, 3.7], [2.0, 1.1]])
+    np.testing.assert_allclose(geometry.net_to_world(geometry.world_to_net(xy)), xy)
+    u0, v0, u1, v1 = geometry.patch_pixel_bounds(2, 3)
+    assert (u1 - u0, v1 - v0) == (20.0, 20.0) and (u0, v0) == (60.0, 40.0)
+    with pytest.raises(ValueError, match="patch_size"):
+        E.NetGeometry(geometry.camera, 96, 5)
+
+
+def test_pick_input_marks_robot_plus_one_and_others_minus_one(geometry: E.NetGeometry) -> None:
+    img = np.full((480, 480, 3), 200, np.uint8)
+    x = E.pick_input(img, img, (1.0, 1.0), [(3.0, 3.0), (np.nan, np.nan)], geometry)
+    assert x.img.shape == (6, 96, 96) and x.map.shape == (1, 96, 96) and x.channels == 7
+    m = x.map[0]
+    u, v = geometry.world_to_net(np.array([1.0, 1.0])).astype(int)
+    assert m[v, u] == 127
+    u, v = geometry.world_to_net(np.array([3.0, 3.0])).astype(int)
+    assert m[v, u] == -127
+    r_px = 0.2 * geometry.net_pixels_per_meter
+    assert abs(np.count_nonzero(m == 127) - np.pi * r_px**2) < 0.25 * np.pi * r_px**2
+    assert set(np.unique(m)) == {-127, 0, 127}
+    arr = x.as_array()
+    assert arr.shape == (7, 96, 96) and arr[6].max() == 1.0 and arr[:6].max() <= 1.0
+
+
+def test_feas_and_qual_input_layout(geometry: E.NetGeometry) -> None:
+    img = np.full((480, 480, 3), 200, np.uint8)
+    blocked = np.zeros((480, 480), bool)
+    blocked[:, :240] = True
+    f = E.feas_input(blocked, (3.0, 1.0), [(3.0, 3.0)], geometry)
+    assert f.img is None and f.map.shape == (2, 96, 96) and f.channels == 2
+    assert np.all(f.map[0, :, :48] == 127) and np.all(f.map[0, :, 48:] == 0)
+    assert (f.map[1] == 127).any() and (f.map[1] == -127).any()
+    mask = np.zeros((480, 480), bool)
+    mask[100:105, 200:205] = True
+    q = E.qual_input(img, img, mask, 2, geometry)
+    assert q.channels == 9 and q.map[2].max() == 127 and not q.map[:2].any()
+    with pytest.raises(ValueError, match="object_color"):
+        E.qual_input(img, img, mask, 3, geometry)
+
+
+def test_ground_truth_and_perception_inputs_agree() -> None:
+    from maner_agents.perception import perceive
+    from maner_env.config import EnvConfig
+    from maner_env.generator import generate_scene
+    from maner_env.render import SceneRenderer
+
+    sc = generate_scene(EnvConfig(n_agents=3, n_objects=12), np.random.default_rng(3))
+    cam = Camera.for_arena(sc.arena_size, 480)
+    geo = E.NetGeometry.from_config(cam, preset("cpu").net)
+    ren = SceneRenderer(sc, cam)
+    cur, tgt = ren.current(sc), ren.target()
+    gt = E.scene_view(sc, cam)
+    est = perceive(cur, cam, n_robots=3)
+    assert est.n_objects == sc.n_objects
+    for a, b in zip(E.pick_inputs_for_view(gt, cur, tgt, geo),
+                    E.pick_inputs_for_view(est, cur, tgt, geo), strict=True):
+        np.testing.assert_array_equal(a.img, b.img)
+        assert np.mean(a.map != b.map) < 0.002
+    # match perceived objects to true ones, then compare feas / qual inputs
+    d = np.linalg.norm(gt.object_positions[:, None] - est.object_positions[None], axis=-1)
+    perm = np.argmin(d, axis=1)
+    assert np.all(d[np.arange(len(perm)), perm] < 0.02)
+    picks = [0, 4, 7]
+    for (fa, qa), (fb, qb) in zip(
+        E.feas_qual_inputs_for_view(gt, cur, tgt, picks, geo),
+        E.feas_qual_inputs_for_view(est, cur, tgt, [int(perm[p]) for p in picks], geo),
+        strict=True,
+    ):
+        b_diff = np.abs(fa.map[0].astype(int) - fb.map[0]) / 127
+        assert b_diff.mean() < 0.01
+        assert np.mean(fa.map[1] != fb.map[1]) < 0.002
+        assert np.argmax(qa.map.reshape(3, -1).max(1)) == np.argmax(qb.map.reshape(3, -1).max(1))
+        assert np.abs(qa.map.astype(int) - qb.map).mean() < 1.0
