@@ -9,7 +9,9 @@ Prints, for the default 480 x 480 images (paper IV-A):
   (nearest free object to a free same-colour target, else to a free random spot).
 
 Targets on one core: reset <= 20 ms, both renders <= 1 ms, macro-step median <= 50 ms for
-3 robots / 16 objects. Timings are medians over the samples (wall clock, ``perf_counter``).
+3 robots / 16 objects. Timings are medians over the samples of the process's CPU time
+(``time.process_time``: on a shared machine wall-clock time also counts other processes; the
+wall-clock step median is printed beside it).
 
 Usage: ``python benchmarks/env.py [--episodes 4] [--steps 6] [--image-size 480] [--quick]``
 """
@@ -99,9 +101,9 @@ def main() -> None:
     env.reset(seed=0)
     resets, cur, tgt, obs = [], [], [], []
     for seed in range(1, 21):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         env.reset(seed=seed)
-        resets.append(time.perf_counter() - t0)
+        resets.append(time.process_time() - t0)
         base = env.unwrapped
         for _ in range(5):
             t0 = time.perf_counter()
@@ -128,24 +130,25 @@ def main() -> None:
     real_execute = par.PhysicsWorld.execute
 
     def timed_plan(*a, **k):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         try:
             return real_plan(*a, **k)
         finally:
-            timings["plan"].append(time.perf_counter() - t0)
+            timings["plan"].append(time.process_time() - t0)
 
     def timed_execute(self, *a, **k):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         try:
             return real_execute(self, *a, **k)
         finally:
-            timings["physics"].append(time.perf_counter() - t0)
+            timings["physics"].append(time.process_time() - t0)
 
     planning.plan = timed_plan
     par.PhysicsWorld.execute = timed_execute
     combos = [(3, 16)] if args.quick else [(m, n) for m in (2, 3, 4) for n in (8, 16, 24)]
     print()
-    print("robots objects | step median  p90 | sigma median | physics median | sim s/step "
+    print("per executed macro-step, CPU ms (medians; p90 of the whole step; wall-clock median):")
+    print("robots objects | step median  p90 |  sigma | physics | env rest |   wall | sim s/step "
           "| statuses")
     try:
         for m, n in combos:
@@ -153,8 +156,10 @@ def main() -> None:
                                          task="random")
             rng = np.random.default_rng(0)
             steps: list[float] = []
+            walls: list[float] = []
             sim: list[float] = []
-            timings.clear()
+            sig: list[float] = []
+            phy: list[float] = []
             statuses: dict[str, int] = defaultdict(int)
             for ep in range(args.episodes):
                 env.reset(seed=1000 + ep)
@@ -162,18 +167,24 @@ def main() -> None:
                     if not env.agents:
                         break
                     actions = scripted_actions(env, rng)
-                    t0 = time.perf_counter()
+                    timings.clear()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     _, _, _, _, infos = env.step(actions)
-                    dt = time.perf_counter() - t0
+                    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
                     for info in infos.values():
                         statuses[info["action_status"]] += 1
                     if any(i["step_duration_s"] > 0 for i in infos.values()):
-                        steps.append(dt)
+                        steps.append(cpu)
+                        walls.append(dt)
                         sim.append(next(iter(infos.values()))["step_duration_s"])
+                        sig.append(sum(timings["plan"]))
+                        phy.append(sum(timings["physics"]))
             st = ", ".join(f"{k} {v}" for k, v in sorted(statuses.items()))
+            rest = [a - b - c for a, b, c in zip(steps, sig, phy, strict=True)]
             print(f"{m:6d} {n:7d} | {median_ms(steps):7.1f} {p90_ms(steps):6.1f} | "
-                  f"{median_ms(timings['plan']):10.1f}   | {median_ms(timings['physics']):12.1f}"
-                  f"   | {statistics.median(sim) if sim else float('nan'):8.1f}   | {st}")
+                  f"{median_ms(sig):6.1f} | {median_ms(phy):7.1f} | {median_ms(rest):8.1f} | "
+                  f"{median_ms(walls):6.1f} | "
+                  f"{statistics.median(sim) if sim else float('nan'):10.1f} | {st}")
     finally:
         planning.plan = real_plan
         par.PhysicsWorld.execute = real_execute

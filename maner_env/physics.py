@@ -514,21 +514,31 @@ class PhysicsWorld:
             self.sync_scene()
             on_frame(0.0)
         zero = np.zeros((m, 2))
+        gain = p.position_gain
+        base = ff + gain * ref[:-1]  # cmd_k = base_k - gain * predicted_k
+        # Heading = direction of the planned motion, held while a robot stands still.
+        moving = np.hypot(ff[..., 0], ff[..., 1]) > 0.01  # (n_steps, m)
+        heading_table = np.empty((n_steps + 1, m))
+        heading_table[0] = self._headings
+        if n_steps:
+            direction = np.arctan2(ff[..., 1], ff[..., 0])
+            last = np.where(moving, np.arange(n_steps)[:, None], -1)
+            last = np.maximum.accumulate(last, axis=0)  # latest moving tick so far
+            cols = np.arange(m)[None, :]
+            heading_table[1:] = np.where(last >= 0, direction[np.maximum(last, 0), cols],
+                                         self._headings[None, :])
 
         def command(k: int, predicted: np.ndarray) -> np.ndarray:
             # Velocity over tick interval [k, k + 1] from the predicted position at tick k.
             if k >= n_steps:
                 return zero
-            cmd = ff[k] + p.position_gain * (ref[k] - predicted)
+            cmd = base[k] - gain * predicted
             speed = np.hypot(cmd[:, 0], cmd[:, 1])
-            over = speed > vmax
-            if over.any():
-                cmd[over] *= (vmax / speed[over])[:, None]
+            if speed.max() > vmax:
+                cmd *= np.minimum(1.0, vmax / np.maximum(speed, 1e-12))[:, None]
+                speed = np.minimum(speed, vmax)
             if slip is not None:
-                cmd = cmd + np.hypot(cmd[:, 0], cmd[:, 1])[:, None] * slip[k]
-            moving = np.hypot(ff[k, :, 0], ff[k, :, 1]) > 0.01
-            if moving.any():
-                self._headings[moving] = np.arctan2(cmd[moving, 1], cmd[moving, 0])
+                cmd += speed[:, None] * slip[k]
             return cmd
 
         # The first interval's velocity goes straight into the bodies (all at rest, no
@@ -550,6 +560,7 @@ class PhysicsWorld:
             pos = new
             cursor = run_events(k + 1, cursor)
             if on_frame is not None and ((k + 1) % frame_every == 0 or k + 1 == n_steps):
+                self._headings = heading_table[k + 1].copy()
                 self.sync_scene()
                 on_frame(float(times[k + 1]))
         # Anything still carried (a place scheduled past ``duration``) is put down now.
@@ -560,6 +571,7 @@ class PhysicsWorld:
         for body in self.robot_bodies + self.object_bodies:
             body.velocity = (0.0, 0.0)
             body.angular_velocity = 0.0
+        self._headings = heading_table[n_steps].copy()
         self.sync_scene()
         return ExecutionReport(
             duration=float(duration),
