@@ -47,8 +47,9 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "list": ("maner_agents.cli:configure_list", "list registered policies and built-in suites"),
     "report": ("maner_agents.cli:configure_report",
                "recompute summary, tables and plots of a results directory"),
-    "train": ("maner_agents.maner.train:configure", "train MANER's networks"),
-    "datagen": ("maner_agents.maner.datagen:configure", "generate MANER training data"),
+    "train": ("maner_agents.maner.commands:configure_train", "train MANER's networks"),
+    "datagen": ("maner_agents.maner.commands:configure_datagen",
+                "generate MANER training data (inputs + paper IV-B labels)"),
     "render": ("maner_env.video:configure", "render episodes to images or video"),
 }
 
@@ -120,7 +121,10 @@ def configure_bench(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reference", metavar="POLICY",
                         help="policy the paired ratios are relative to (default maner)")
     parser.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
-                        help="cap on a policy's inference wall time per episode (default 120)")
+                        help="cap on a policy's inference time per episode (default 120)")
+    parser.add_argument("--time-limit-clock", choices=("wall", "cpu"),
+                        help="clock of --time-limit: wall (default) or the CPU time of "
+                             "policy.act (robust to a loaded machine)")
     parser.add_argument("--extend", action="store_true",
                         help="accept a changed run specification in an existing --out")
     parser.add_argument("--retry-errors", action="store_true",
@@ -151,7 +155,7 @@ def _build_suite(args: argparse.Namespace, parser: argparse.ArgumentParser) -> A
         suite = base.override(
             policies=policies, agents=args.agents, objects=args.objects, episodes=args.episodes,
             seed=args.seed, env=env or None, time_limit_s=args.time_limit,
-            reference=args.reference,
+            time_limit_clock=args.time_limit_clock, reference=args.reference,
         )
     except ValueError as exc:
         parser.error(str(exc))

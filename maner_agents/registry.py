@@ -14,8 +14,10 @@ Built-in names
     The paper's Classical (Random) and Classical (Greedy) baselines (:mod:`baselines`).
 ``maner``, ``maner-k1``, ``maner-no-pick``, ``maner-no-place``
     MANER and its Table IV ablations (:mod:`maner_agents.maner.policy`, ``variant=`` keyword).
+``maner-oracle``
+    PRIVILEGED: MANER's pipeline driven by ground-truth labels instead of networks.
 ``oracle``
-    Privileged scripted oracle reading the ground-truth scene (:mod:`maner_agents.oracle`).
+    PRIVILEGED scripted oracle reading the ground-truth scene (:mod:`maner_agents.oracle`).
 ``wait``
     Always waits (a null policy; useful to check the harness).
 
@@ -301,6 +303,8 @@ def _builtin_registry() -> PolicyRegistry:
                  description="MANER ablation: without the object selection network")
     reg.register("maner-no-place", "maner_agents.maner.policy:make_policy", variant="no-place",
                  description="MANER ablation: without the region proposal networks")
+    reg.register("maner-oracle", "maner_agents.maner.policy:make_policy", variant="oracle",
+                 description="PRIVILEGED MANER pipeline on ground-truth labels (no networks)")
     reg.register("oracle", "maner_agents.oracle:OraclePolicy",
                  description="PRIVILEGED scripted oracle: reads the ground-truth scene")
     reg.register("wait", "maner_agents.oracle:WaitPolicy",

@@ -52,6 +52,17 @@ class SleepyPolicy(BasePolicy):
         return {a: None for a in observations}
 
 
+class BusyPolicy(BasePolicy):
+    """Burns CPU in act for up to 5 s."""
+
+    def act(self, observations: dict) -> dict:
+        end = time.perf_counter() + 5.0
+        x = 0
+        while time.perf_counter() < end:
+            x += 1
+        return {a: None for a in observations}
+
+
 class InitErrorPolicy(BasePolicy):
     def __init__(self) -> None:
         raise ImportError("weights missing")
@@ -125,6 +136,20 @@ def test_failures_are_recorded_without_losing_other_episodes() -> None:
         assert r["success"] is False
         assert r["placed"] is not None and r["n_targets"] == 3
         json.dumps(r)  # every record is JSON-safe
+
+
+def test_cpu_clock_time_limit_and_its_wall_safety_net() -> None:
+    config = {"n_agents": 2, "n_objects": 3, **ENV, "max_cycles": 3}
+    busy = run_episode(EpisodeTask(spec(BusyPolicy), config, 3, 0, time_limit_s=0.2,
+                                   time_limit_clock="cpu"))
+    assert busy["failure_reason"] == "time_limit"
+    assert 0.15 <= busy["inference_time_s"] < 1.5
+    sleepy = run_episode(EpisodeTask(spec(SleepyPolicy), config, 3, 0, time_limit_s=0.1,
+                                     time_limit_clock="cpu"))
+    assert sleepy["failure_reason"] == "time_limit"  # stopped by the 10x wall safety net
+    assert 0.9 <= sleepy["inference_wall_s"] < 3.0
+    with pytest.raises(ValueError, match="time_limit_clock"):
+        EpisodeTask(spec(BusyPolicy), config, 3, time_limit_clock="gpu")
 
 
 def test_episode_is_deterministic() -> None:

@@ -13,7 +13,10 @@ wall time spent in ``env.step`` (the env's multi-robot planner σ and the physic
 separately. The only wall-clock limit is ``time_limit_s`` (paper: 120 s) on the cumulative
 wall time of ``policy.act``: a call that would exceed it is interrupted (``SIGALRM`` where
 available, otherwise the limit is checked after each call) and the episode ends with
-``failure_reason = "time_limit"``.
+``failure_reason = "time_limit"``. With ``time_limit_clock="cpu"`` the cap applies to the
+process CPU time of ``policy.act`` instead (``SIGPROF``), which is what the paper's "1 CPU"
+budget means and is robust to a shared, loaded machine; a wall-clock safety net of
+:data:`CPU_CLOCK_WALL_FACTOR` times the limit still stops a policy that blocks.
 
 Failure reasons
 ---------------
@@ -42,6 +45,12 @@ from maner_agents.bench.suites import Suite, config_key
 from maner_agents.registry import PolicySpec
 
 __all__ = ["EpisodeTask", "RunSpec", "run_episode", "single_thread_env"]
+
+#: Clocks the per-episode inference time limit can use.
+TIME_LIMIT_CLOCKS: tuple[str, ...] = ("wall", "cpu")
+
+#: With ``time_limit_clock="cpu"``, the wall-clock safety net is this many times the limit.
+CPU_CLOCK_WALL_FACTOR = 10.0
 
 #: Hard cap on macro-steps per episode in case an env never ends (env truncation comes first).
 MAX_STEPS_GUARD = 100_000
@@ -85,9 +94,13 @@ class EpisodeTask:
     episode_index : int
         Index of the episode within its configuration.
     time_limit_s : float
-        Cap on the cumulative wall time of ``policy.act``.
+        Cap on the cumulative time of ``policy.act``.
     lower_bound : bool
         Compute the oracle DT lower bound from the initial scene.
+    config_key : str
+        Canonical key of ``config`` (computed when empty).
+    time_limit_clock : {"wall", "cpu"}
+        Which clock ``time_limit_s`` applies to.
     """
 
     policy: PolicySpec
@@ -97,8 +110,12 @@ class EpisodeTask:
     time_limit_s: float = 120.0
     lower_bound: bool = True
     config_key: str = field(default="")
+    time_limit_clock: str = "wall"
 
     def __post_init__(self) -> None:
+        if self.time_limit_clock not in TIME_LIMIT_CLOCKS:
+            raise ValueError(f"time_limit_clock must be one of {TIME_LIMIT_CLOCKS}, "
+                             f"got {self.time_limit_clock!r}")
         if not self.config_key:
             object.__setattr__(self, "config_key", config_key(self.config))
 
@@ -160,7 +177,8 @@ class RunSpec:
             for i, seed in enumerate(self.suite.seeds(config)):
                 for spec in self.policies:
                     out.append(EpisodeTask(spec, config, seed, i, self.suite.time_limit_s,
-                                           self.lower_bound, ck))
+                                           self.lower_bound, ck,
+                                           self.suite.time_limit_clock))
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -183,25 +201,33 @@ class _TimeLimitExceeded(BaseException):
 
 
 @contextlib.contextmanager
-def _alarm(seconds: float) -> Iterator[None]:
-    """Interrupt the block with :class:`_TimeLimitExceeded` after ``seconds`` (main thread,
-    POSIX only; elsewhere a no-op and the caller checks the elapsed time)."""
+def _alarm(wall_s: float, cpu_s: float | None = None) -> Iterator[None]:
+    """Interrupt the block with :class:`_TimeLimitExceeded` after ``wall_s`` seconds of wall
+    time (``SIGALRM``) or ``cpu_s`` seconds of process CPU time (``SIGPROF``). Main thread on
+    POSIX only; elsewhere a no-op and the caller checks the elapsed time after the block."""
     usable = hasattr(signal, "setitimer") and (
         threading.current_thread() is threading.main_thread())
-    if not usable or not math.isfinite(seconds):
+    if not usable:
         yield
         return
 
     def handler(signum: int, frame: Any) -> None:
         raise _TimeLimitExceeded
 
-    previous = signal.signal(signal.SIGALRM, handler)
-    signal.setitimer(signal.ITIMER_REAL, max(seconds, 1e-3))
+    timers = [(signal.SIGALRM, signal.ITIMER_REAL, wall_s)]
+    if cpu_s is not None:
+        timers.append((signal.SIGPROF, signal.ITIMER_PROF, cpu_s))
+    timers = [t for t in timers if math.isfinite(t[2])]
+    previous = [(sig, signal.signal(sig, handler)) for sig, _, _ in timers]
+    for _, which, seconds in timers:
+        signal.setitimer(which, max(seconds, 1e-3))
     try:
         yield
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0.0)
-        signal.signal(signal.SIGALRM, previous)
+        for _, which, _ in timers:
+            signal.setitimer(which, 0.0)
+        for sig, handler_before in previous:
+            signal.signal(sig, handler_before)
 
 
 @contextlib.contextmanager
@@ -416,18 +442,29 @@ def _loop(task: EpisodeTask, env: Any, policy: Any, obs: Any, infos: Any,
     steps = 0
     last_infos: Mapping[str, Any] = infos or {}
     terminated = truncated = False
+    on_cpu = task.time_limit_clock == "cpu"
+    limit = task.time_limit_s
+
+    def alarm() -> contextlib.AbstractContextManager[None]:
+        if on_cpu:
+            return _alarm(CPU_CLOCK_WALL_FACTOR * limit - wall, limit - cpu)
+        return _alarm(limit - wall)
+
+    def over() -> bool:
+        return cpu > limit if on_cpu else wall > limit
+
     try:
         _limit_torch()
         t0c, t0w = time.process_time(), time.perf_counter()
         try:
-            with _alarm(task.time_limit_s):
+            with alarm():
                 policy.reset(infos, seed=int(task.seed))
                 if privileged:
                     policy.set_scene(_privileged_scene(env))
         finally:
             cpu += time.process_time() - t0c
             wall += time.perf_counter() - t0w
-        if wall > task.time_limit_s:
+        if over():
             raise _TimeLimitExceeded
         while env.agents and steps < MAX_STEPS_GUARD:
             if privileged:
@@ -435,13 +472,13 @@ def _loop(task: EpisodeTask, env: Any, policy: Any, obs: Any, infos: Any,
             _limit_torch()
             t0c, t0w = time.process_time(), time.perf_counter()
             try:
-                with _alarm(task.time_limit_s - wall):
+                with alarm():
                     actions = policy.act(obs)
             finally:
                 cpu += time.process_time() - t0c
                 wall += time.perf_counter() - t0w
                 record["act_calls"] += 1
-            if wall > task.time_limit_s:
+            if over() or (on_cpu and wall > CPU_CLOCK_WALL_FACTOR * limit):
                 raise _TimeLimitExceeded
             problem = _check_actions(env, actions)
             if problem is not None:

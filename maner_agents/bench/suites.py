@@ -89,7 +89,10 @@ class Suite:
     env : tuple of (str, value)
         Extra env config keywords applied to every configuration (e.g. ``("task", "mixed")``).
     time_limit_s : float
-        Cap on a policy's cumulative inference wall time per episode (paper: 120 s).
+        Cap on a policy's cumulative inference time per episode (paper: 120 s).
+    time_limit_clock : {"wall", "cpu"}
+        Clock of ``time_limit_s``: wall time (default) or process CPU time of ``policy.act``
+        (the paper's "1 CPU" budget; robust to a loaded machine).
     tables : tuple of str
         Paper tables this suite reproduces (``"I"``, ``"II"``, ``"III"``, ``"IV"``).
     reference : str or None
@@ -106,6 +109,7 @@ class Suite:
     seed: int = 0
     env: tuple[tuple[str, Any], ...] = field(default=(("task", "mixed"),))
     time_limit_s: float = PAPER_TIME_LIMIT_S
+    time_limit_clock: str = "wall"
     tables: tuple[str, ...] = ()
     reference: str | None = None
 
@@ -126,6 +130,9 @@ class Suite:
         for key, _ in self.env:
             if key in ("n_agents", "n_objects"):
                 raise ValueError(f"env must not set {key!r}; use agents/objects instead")
+        if self.time_limit_clock not in ("wall", "cpu"):
+            raise ValueError(f"time_limit_clock must be 'wall' or 'cpu', got "
+                             f"{self.time_limit_clock!r}")
         bad = set(self.tables) - {"I", "II", "III", "IV"}
         if bad:
             raise ValueError(f"tables must be among I, II, III, IV, got {sorted(bad)}")
@@ -178,6 +185,7 @@ class Suite:
             "seed": self.seed,
             "env": self.env_dict,
             "time_limit_s": self.time_limit_s,
+            "time_limit_clock": self.time_limit_clock,
             "tables": list(self.tables),
             "reference": self.reference_policy,
         }
