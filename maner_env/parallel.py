@@ -605,7 +605,9 @@ class RearrangeParallelEnv(ParallelEnv):
         paths: list[np.ndarray | None] = [None] * m
         for c in planned:
             r = c.robot
-            if r in failed or result.paths is None or result.paths[r] is None:
+            ok = (r not in failed and len(result.paths or ()) > r
+                  and len(result.goal_times or ()) > r and len(result.goal_times[r]) >= 2)
+            if not ok:
                 status[r] = "plan_failed"
                 reasons[r] = _robot_reason(str(result.reason or "planner failed"), r)
                 continue
