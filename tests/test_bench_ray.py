@@ -5,13 +5,12 @@ from __future__ import annotations
 import pytest
 
 from maner_agents.bench.backends import run_tasks
-from maner_agents.bench.runner import RunSpec
+from maner_agents.bench.runner import TIMING_FIELDS, RunSpec
 from maner_agents.bench.suites import Suite
 from maner_agents.registry import resolve
 
 ray = pytest.importorskip("ray", reason="the optional 'ray' extra is not installed")
 
-TIMING = ("inference_time_s", "inference_wall_s", "env_step_wall_s", "policy_init_s", "wall_s")
 
 
 def test_ray_backend_matches_local_on_two_episodes() -> None:
@@ -31,7 +30,7 @@ def test_ray_backend_matches_local_on_two_episodes() -> None:
     assert not ray.is_initialized()  # the backend shuts down the instance it started
 
     def strip(r: dict) -> dict:
-        return {k: v for k, v in r.items() if k not in TIMING}
+        return {k: v for k, v in r.items() if k not in TIMING_FIELDS}
 
     key = lambda r: r["seed"]  # noqa: E731
     assert sorted(map(strip, local), key=key) == sorted(map(strip, remote), key=key)

@@ -10,18 +10,17 @@ import pytest
 
 from maner_agents.bench import ResultsDir, RunSpec, SpecMismatchError, Suite, run_benchmark
 from maner_agents.bench.backends import run_tasks
-from maner_agents.bench.runner import EpisodeTask, run_episode
+from maner_agents.bench.runner import TIMING_FIELDS, EpisodeTask, run_episode
 from maner_agents.bench.summary import summarize
 from maner_agents.policy import BasePolicy
 from maner_agents.registry import PolicySpec, resolve
 
 #: Small, few-obstacle scenes: every episode is solvable by the oracle within max_cycles.
 ENV = {"task": "mixed", "n_obstacles": [0, 3], "arena_size": 5.5, "image_size": 96}
-TIMING = ("inference_time_s", "inference_wall_s", "env_step_wall_s", "policy_init_s", "wall_s")
 
 
 def strip(record: dict) -> dict:
-    return {k: v for k, v in record.items() if k not in TIMING}
+    return {k: v for k, v in record.items() if k not in TIMING_FIELDS}
 
 
 class RaisingPolicy(BasePolicy):

@@ -44,7 +44,14 @@ from typing import Any
 from maner_agents.bench.suites import Suite, config_key
 from maner_agents.registry import PolicySpec
 
-__all__ = ["EpisodeTask", "RunSpec", "run_episode", "single_thread_env"]
+__all__ = ["TIMING_FIELDS", "EpisodeTask", "RunSpec", "run_episode", "single_thread_env"]
+
+#: Record fields that measure time (they differ between runs of the same episode; every other
+#: field is deterministic given the episode's policy, config and seed).
+TIMING_FIELDS: tuple[str, ...] = (
+    "inference_time_s", "inference_wall_s", "env_step_wall_s", "policy_init_s", "reset_s",
+    "lower_bound_s", "wall_s",
+)
 
 #: Clocks the per-episode inference time limit can use.
 TIME_LIMIT_CLOCKS: tuple[str, ...] = ("wall", "cpu")
@@ -352,11 +359,13 @@ def _finish(record: dict[str, Any], t_start: float) -> dict[str, Any]:
 
 def _reset(task: EpisodeTask, cfg: dict[str, Any],
            record: dict[str, Any]) -> tuple[Any, Any, Any]:
+    t0 = time.perf_counter()
     try:
         import maner_env
 
         env = maner_env.parallel_env(**_env_kwargs(cfg))
         obs, infos = env.reset(seed=int(task.seed))
+        record["reset_s"] = time.perf_counter() - t0
         scene = env.unwrapped.scene
         record["n_targets"] = int(len(scene.target_positions))
         record["scene_task"] = getattr(scene, "task", None)
@@ -368,6 +377,7 @@ def _reset(task: EpisodeTask, cfg: dict[str, Any],
         record["error_traceback"] = _tb_tail()
         return None, None, None
     if task.lower_bound:
+        t0 = time.perf_counter()
         try:
             from maner_agents.bench.lower_bound import dt_lower_bound
 
@@ -375,6 +385,7 @@ def _reset(task: EpisodeTask, cfg: dict[str, Any],
             record["dt_lower_bound"] = lb.value
         except Exception as exc:  # the bound is informative only; never fail the episode
             record["dt_lower_bound_error"] = _describe(exc)
+        record["lower_bound_s"] = time.perf_counter() - t0
     record["placed_initial"] = _placed_now(env, cfg)
     return env, obs, infos
 
