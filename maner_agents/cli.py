@@ -129,6 +129,9 @@ def configure_bench(parser: argparse.ArgumentParser) -> None:
                         help="accept a changed run specification in an existing --out")
     parser.add_argument("--retry-errors", action="store_true",
                         help="re-run recorded episodes that ended in a policy or env error")
+    parser.add_argument("--no-check", action="store_true",
+                        help="do not build each policy once before running (the check catches "
+                             "missing weights before any episode)")
     parser.add_argument("--no-lower-bound", action="store_true",
                         help="skip the oracle DT lower bound per episode")
     parser.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
@@ -191,6 +194,16 @@ def _run_bench(args: argparse.Namespace) -> int:
         spec = RunSpec(suite, specs, lower_bound=not args.no_lower_bound)
     except (PolicyError, ValueError) as exc:
         parser.error(str(exc))
+    if not args.no_check:
+        for s in specs:  # build each policy once: missing weights etc. fail before any episode
+            try:
+                policy = s.make()
+            except Exception as exc:
+                parser.error(f"policy {s.name!r} ({s.entry_point}) cannot be built: "
+                             f"{type(exc).__name__}: {exc}")
+            close = getattr(policy, "close", None)
+            if callable(close):
+                close()
     if spec.reference not in spec.policy_names:
         parser.error(f"--reference {spec.reference!r} is not among the policies "
                      f"{spec.policy_names}")

@@ -46,6 +46,19 @@ def test_usage_errors_exit_2_with_message(argv: list[str], message: str, capsys)
     assert "Traceback" not in err and "usage:" in err
 
 
+class FailingInit:
+    def __init__(self) -> None:
+        raise FileNotFoundError("weights folder not found")
+
+
+def test_policy_that_cannot_be_built_is_a_usage_error(tmp_path, capsys) -> None:
+    argv = ["bench", "--policies", f"bad={__name__}:FailingInit", "--out", str(tmp_path)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "policy 'bad'" in err and "weights folder not found" in err
+    assert not (tmp_path / "episodes.jsonl").exists()
+
+
 def test_no_traceback_from_the_real_entry_point() -> None:
     proc = subprocess.run([sys.executable, "-m", "maner_agents.cli", "bench", "--policies",
                            "nosuchpolicy"], capture_output=True, text=True, cwd=ROOT, timeout=120)
