@@ -7,7 +7,7 @@
     DT and CT bars per configuration and policy (successful episodes, 95 % CI).
 ``inference_time.png``
     Like the paper's Fig. 3: inference time against the number of objects, one panel per agent
-    count; solid lines are ``policy.act`` CPU time (IT), the grey band is the mean wall time
+    count; lines are ``policy.act`` CPU time (IT, 95 % CI), the grey bars the mean wall time
     spent in ``env.step`` (the env's planner σ and physics) per configuration.
 """
 
@@ -83,7 +83,8 @@ def write_plots(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
     ax.set_xlabel("number of objects")
     ax.set_ylabel("SR (%)")
     ax.set_ylim(0, 105)
-    ax.set_xticks(objects)
+    shown = set(objects).union(*(paper.TABLE_I[p] for p in policies if p in paper.TABLE_I))
+    ax.set_xticks(sorted(shown))
     ax.set_title(f"Placement success rate (averaged over {', '.join(map(str, agents))} agents)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
@@ -92,7 +93,7 @@ def write_plots(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
 
     # DT / CT bars --------------------------------------------------------------------------
     configs = [(a, o) for a in agents for o in objects if any((p, a, o) in idx for p in policies)]
-    fig, axes = plt.subplots(1, 2, figsize=(max(6, 1.6 * len(configs) + 3), 4))
+    fig, axes = plt.subplots(1, 2, figsize=(max(9, 1.6 * len(configs) + 4), 4))
     width = 0.8 / max(1, len(policies))
     x = np.arange(len(configs))
     for k, p in enumerate(policies):
@@ -107,8 +108,10 @@ def write_plots(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
         ax.set_xticklabels([f"{a}a/{o}o" for a, o in configs])
         ax.set_ylabel(label)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].set_title("Distance travelled (successful episodes)")
-    axes[1].set_title("Completion time (successful episodes)")
+    axes[0].set_title("Distance travelled")
+    axes[1].set_title("Completion time")
+    fig.suptitle("Successful episodes, 95 % CI")
+    fig.tight_layout()
     axes[0].legend(fontsize=7)
     paths.append(_save(fig, out / "dt_ct_bars.png"))
     plt.close(fig)
@@ -121,8 +124,9 @@ def write_plots(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
             recs = [r for p in policies for r in idx.get((p, a, o), []) if r.get("success")]
             vals = [r.get("env_step_wall_s") for r in recs if r.get("env_step_wall_s") is not None]
             env_step.append(float(np.mean(vals)) if vals else np.nan)
-        ax.fill_between(objects, 0, np.nan_to_num(env_step), color="0.8",
-                        label="env.step (planner σ + physics), wall")
+        gaps = np.diff(objects) if len(objects) > 1 else np.array([8.0])
+        ax.bar(objects, np.nan_to_num(env_step), width=0.6 * float(gaps.min()), color="0.85",
+               label="env.step (planner σ + physics), wall", zorder=0)
         for p in policies:
             gs = [group_stats(idx.get((p, a, o), []), identity=(p, "plot", a, o), n_boot=n_boot)
                   for o in objects]
