@@ -824,8 +824,12 @@ class ClassicalPolicy(BasePolicy):
 
     # ------------------------------------------------------------------ hooks
     @abstractmethod
-    def propose(self, state: WorldState, robots: Sequence[int]) -> dict[int, Task]:
-        """Tasks for (a subset of) the free ``robots`` (robot -> task), the policy's choice."""
+    def propose(self, state: WorldState, robots: Sequence[int], busy: frozenset[int] = frozenset(),
+                taken: Sequence[np.ndarray] = ()) -> dict[int, Task]:
+        """Tasks for (a subset of) the free ``robots`` (robot -> task), the policy's choice.
+
+        ``busy`` are objects other tasks already move and ``taken`` their place points (a
+        re-proposal after some robots could not be planned)."""
 
     @abstractmethod
     def choose_spot(self, spots: np.ndarray, costs: np.ndarray) -> int:
@@ -840,6 +844,50 @@ class ClassicalPolicy(BasePolicy):
     def is_stuck(self, state: WorldState, obj: int) -> bool:
         """Whether picks of ``obj`` (at its current position) failed too often."""
         return self._issued.get(self.blocked_key(state, obj), 0) >= self.config.max_repeats
+
+    def walls_off(self, state: WorldState, obj: int, place: np.ndarray) -> bool:
+        """Whether putting ``obj`` at ``place`` cuts the robots off another pending goal.
+
+        Pending goals: the other misplaced objects and the other open targets. A goal is
+        reachable when its reach region meets the free component of some robot on the static
+        map with the placed objects; a placement that makes a reachable goal unreachable (an
+        object put back into the only corridor before the others went through) is deferred.
+        """
+        others = [int(j) for j in state.misplaced if int(j) != obj]
+        pois = [state.objects[j] for j in others]
+        pois += [state.targets[t] for t in state.open_targets
+                 if np.hypot(*(state.targets[t] - place)) > 1e-6]
+        if not pois:
+            return False
+        placed = state.objects[state.object_target >= 0]
+        key = "walls_off_base"
+        if key not in state.cache:
+            state.cache[key] = self._reachable_goals(state, placed, pois)
+        before = state.cache[key]
+        after = self._reachable_goals(state, np.concatenate([placed, place[None]]), pois)
+        return bool(np.any(before & ~after))
+
+    @staticmethod
+    def _reachable_goals(state: WorldState, discs: np.ndarray, pois: list[np.ndarray]
+                         ) -> np.ndarray:
+        ctx = state.ctx
+        rad = ctx.plan_radius
+        grid, _ = planning_grid(ctx.static_blocked, ctx.cell_size, ctx.spec, discs)
+        comps = grid.components(rad)
+        labels = []
+        for p in state.robots:
+            if not np.isfinite(p).all():
+                continue
+            s = _snap(grid, p, rad, window=4)
+            if s is not None:
+                c = grid.point_to_cell(s[None])[0]
+                labels.append(int(comps[c[0], c[1]]))
+        labels = [v for v in labels if v > 0]
+        out = np.zeros(len(pois), dtype=bool)
+        for k, p in enumerate(pois):
+            region = grid.reach_region(p, ctx.spec.reach, rad)
+            out[k] = bool(np.isin(comps[region], labels).any())
+        return out
 
     def target_task(self, state: WorldState, robot: int, obj: int, target: int) -> Task:
         """A task moving ``obj`` onto ``target`` (place point = the target's pixel centroid)."""
@@ -857,6 +905,10 @@ class ClassicalPolicy(BasePolicy):
              avoid: tuple[np.ndarray, float] | None = None) -> Task | None:
         """A task parking ``obj`` at a :func:`relocation_spots` spot (:meth:`choose_spot`)."""
         dm = state.object_distance_map(obj)
+        # The spot must leave the object's own reach region free (the robot stands there).
+        region = state.pick_region(obj)
+        stand = state.grid.cell_to_point(np.argwhere(region))
+        routes = [*routes, stand] if len(stand) else list(routes)
         spots, costs = relocation_spots(state, dm, routes, taken, obj,
                                         self.config.spot_clearance, self.config.max_candidates,
                                         avoid)
@@ -939,6 +991,7 @@ class ClassicalPolicy(BasePolicy):
         self.move_off_targets(state, [r for r in robots if r not in tasks], tasks)
         budget = self._budget()
         tried_clear: set[int] = set()
+        dead: set[int] = set()
         for _call in range(cfg.max_plan_calls):
             if not tasks:
                 break
@@ -970,8 +1023,16 @@ class ClassicalPolicy(BasePolicy):
                 busy.add(j)
                 ok[r] = new
                 changed = True
+            # Robots with nothing to clear cannot do their task this step: others may.
+            dead.update(r for r in check.failed if r not in ok)
+            idle = [r for r in robots if r not in ok and r not in dead]
+            if idle:
+                more = self.propose(state, idle, frozenset(x.obj for x in ok.values()),
+                                    [x.place for x in ok.values()])
+                changed = changed or bool(more)
+                ok.update(more)
             tasks = ok
-            if not changed and not tasks:
+            if not changed:
                 break
         if not tasks:
             return {}
@@ -1015,7 +1076,8 @@ class ClassicalPolicy(BasePolicy):
         if state.object_target[obj] < 0:
             free = [int(t) for t in state.free_targets()
                     if state.target_colors[t] == state.colors[obj]
-                    and state.place_ok(state.targets[t], obj, taken)]
+                    and state.place_ok(state.targets[t], obj, taken)
+                    and not self.walls_off(state, obj, state.targets[t])]
             if free:
                 dm = state.reach_cost(state.object_distance_map(obj))
                 cells = state.grid.point_to_cell(state.targets[free])

@@ -76,9 +76,11 @@ class GreedyClassical(ClassicalPolicy):
         return np.where(np.isfinite(c), c, _INF_COST)
 
     # ------------------------------------------------------------------ proposal
-    def match(self, state: WorldState) -> list[tuple[int, int, float]]:
+    def match(self, state: WorldState, busy: frozenset[int] = frozenset()
+              ) -> list[tuple[int, int, float]]:
         """Hungarian object -> target matching per colour: ``(object, target, cost)`` triples."""
-        mis = [int(j) for j in state.misplaced if not self.is_stuck(state, int(j))]
+        mis = [int(j) for j in state.misplaced
+               if not self.is_stuck(state, int(j)) and int(j) not in busy]
         open_t = state.open_targets
         pairs: list[tuple[int, int, float]] = []
         for color in np.unique(state.colors[mis]) if mis else []:
@@ -93,15 +95,17 @@ class GreedyClassical(ClassicalPolicy):
                          if cost[a, b] < _INF_COST)
         return pairs
 
-    def propose(self, state: WorldState, robots: Sequence[int]) -> dict[int, Task]:
+    def propose(self, state: WorldState, robots: Sequence[int], busy: frozenset[int] = frozenset(),
+                taken: Sequence[np.ndarray] = ()) -> dict[int, Task]:
         """Ready matched pairs to robots by Hungarian; buffer moves break occupancy cycles."""
         robots = [int(r) for r in robots]
         if not robots:
             return {}
-        pairs = self.match(state)
-        taken: list[np.ndarray] = []
+        pairs = self.match(state, busy)
+        taken = list(taken)
         ready = [(o, t) for o, t, _ in pairs
-                 if state.occupant[t] < 0 and state.place_ok(state.targets[t], o, taken)]
+                 if state.occupant[t] < 0 and state.place_ok(state.targets[t], o, taken)
+                 and not self.walls_off(state, o, state.targets[t])]
         pair_of = {o: t for o, t, _ in pairs}
         cells = state.robot_cells()
         tasks: dict[int, Task] = {}
@@ -128,7 +132,8 @@ class GreedyClassical(ClassicalPolicy):
         buffer = []
         for _o, t, _c in sorted(pairs, key=lambda p: p[2]):
             q = int(state.occupant[t])
-            if q < 0 or q in ready_objs or q in parked or q in {x.obj for x in tasks.values()}:
+            if q < 0 or q in ready_objs or q in parked or q in busy or q in {
+                    x.obj for x in tasks.values()}:
                 continue
             # Skip q when its own target is occupied by an object already being parked:
             # parking that one breaks the same cycle.

@@ -37,10 +37,12 @@ class RandomClassical(ClassicalPolicy):
 
     name = "random"
 
-    def propose(self, state: WorldState, robots: Sequence[int]) -> dict[int, Task]:
+    def propose(self, state: WorldState, robots: Sequence[int], busy: frozenset[int] = frozenset(),
+                taken: Sequence[np.ndarray] = ()) -> dict[int, Task]:
         """Random object per robot, closest unoccupied same-colour target (or random buffer)."""
         rng = self.rng
-        pool = [int(j) for j in state.misplaced if not self.is_stuck(state, int(j))]
+        pool = [int(j) for j in state.misplaced
+                if not self.is_stuck(state, int(j)) and int(j) not in busy]
         if not pool or not robots:
             return {}
         pool = [pool[k] for k in rng.permutation(len(pool))]
@@ -48,7 +50,7 @@ class RandomClassical(ClassicalPolicy):
         comps = state.ctx.static_grid.components(state.ctx.plan_radius)
         cells = state.robot_cells()
         tasks: dict[int, Task] = {}
-        taken: list[np.ndarray] = []
+        taken = list(taken)
         for r in order:
             label = int(comps[cells[r, 0], cells[r, 1]])
             for j in list(pool):
@@ -73,7 +75,8 @@ class RandomClassical(ClassicalPolicy):
                   taken: list[np.ndarray]) -> Task | None:
         free = [int(t) for t in state.free_targets()
                 if state.target_colors[t] == state.colors[obj]
-                and state.place_ok(state.targets[t], obj, taken)]
+                and state.place_ok(state.targets[t], obj, taken)
+                and not self.walls_off(state, obj, state.targets[t])]
         if free:
             cost = state.reach_cost(state.object_distance_map(obj))
             cells = state.grid.point_to_cell(state.targets[free])

@@ -1,0 +1,243 @@
+"""Classical baselines (baselines/): decision machinery and closed-loop behaviour in the env."""
+
+from __future__ import annotations
+
+import gc
+
+import numpy as np
+import pytest
+
+import maner_env
+from baselines.common import (
+    BaselineConfig,
+    EpisodeContext,
+    WorldState,
+    find_obstructors,
+    planning_grid,
+    relocation_spots,
+    static_occupancy,
+)
+from baselines.greedy_classical import GreedyClassical
+from baselines.random_classical import RandomClassical
+from maner_agents.perception import perceive
+from maner_agents.registry import make
+from maner_env.actions import parse_action
+from maner_env.generator import rasterize
+from maner_env.palette import OBJECT_CLASS_RGB
+from maner_env.scene import Obstacle, Scene
+
+POLICIES = ["random", "greedy"]
+CS = 0.05
+
+
+def _box(x0: float, y0: float, x1: float, y1: float) -> Obstacle:
+    return Obstacle("box", (np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float),))
+
+
+def hand_scene(arena, robots, objects, ocol, targets, tcol, obstacles=()) -> Scene:
+    """A hand-made Scene (robots (x, y, theta), objects/targets (x, y), colour classes)."""
+    n = int(np.floor(arena / CS + 1e-9))
+    ocol = np.asarray(ocol, dtype=np.int64)
+    return Scene(
+        arena_size=arena, robot_poses=np.asarray(robots, float),
+        object_positions=np.asarray(objects, float), object_colors=ocol,
+        object_rgb=np.asarray(OBJECT_CLASS_RGB, np.uint8)[ocol],
+        target_positions=np.asarray(targets, float), target_colors=np.asarray(tcol, np.int64),
+        obstacles=tuple(obstacles), occupancy=rasterize(tuple(obstacles), (n, n), CS),
+        cell_size=CS, floor_gray=190, task="random",
+    )
+
+
+class _Forbidden:
+    """Stands in for the privileged scene while the policy acts: any access fails the test."""
+
+    def __getattr__(self, name):
+        raise AssertionError(f"policy read the privileged scene (attribute {name!r})")
+
+
+def run_episode(policy_name, env_kw, seed, scene=None, guard=True, **policy_kw):
+    """Run one episode; return (final infos of robot_0, list of actions)."""
+    env = maner_env.parallel_env(**env_kw)
+    options = {"scene": scene} if scene is not None else None
+    obs, infos = env.reset(seed=seed, options=options)
+    policy = make(policy_name, **policy_kw)
+    policy.reset(infos, seed=seed)
+    actions_log = []
+    info = {}
+    while env.agents:
+        if guard:
+            real, env.unwrapped.scene = env.unwrapped.scene, _Forbidden()
+            try:
+                actions = policy.act(obs)
+            finally:
+                env.unwrapped.scene = real
+        else:
+            actions = policy.act(obs)
+        for agent, act in actions.items():
+            assert env.action_space(agent).contains(act), (agent, act)
+            parse_action(agent, act, env_kw["image_size"])  # the env's own validation
+        actions_log.append(actions)
+        obs, _, _, _, info = env.step(actions)
+    return info["robot_0"], actions_log, policy
+
+
+# ---------------------------------------------------------------------------- machinery
+def _generated(seed=3, image_size=200):
+    env = maner_env.parallel_env(image_size=image_size, n_agents=2, n_objects=5, n_obstacles=4)
+    obs, infos = env.reset(seed=seed)
+    return env, obs, infos
+
+
+def test_static_occupancy_matches_the_true_grid():
+    env, obs, infos = _generated()
+    scene = env.unwrapped.scene
+    ctx = EpisodeContext.build(infos, obs["robot_0"]["target"])
+    assert ctx.static_blocked.shape == scene.occupancy.shape
+    disagree = np.mean(ctx.static_blocked != scene.occupancy)
+    assert disagree < 0.01  # boundary cells only (a pixel is ~0.5 cell here)
+    with pytest.raises(ValueError, match="cell_size"):
+        static_occupancy(ctx.targets.obstacle_mask, ctx.camera, 0.0)
+
+
+def test_planning_grid_mirrors_the_env():
+    env, obs, infos = _generated()
+    scene = env.unwrapped.scene
+    u = env.unwrapped
+    starts = scene.robot_poses[:, :2]
+    places = scene.target_positions[:2]
+    ref_grid, ref_radii = u._planning_grid(starts.copy(), places)
+    discs = np.concatenate([scene.object_positions, places])
+    grid, radii = planning_grid(scene.occupancy, scene.cell_size, scene.robot, discs, starts)
+    np.testing.assert_array_equal(grid.blocked, ref_grid.blocked)
+    np.testing.assert_allclose(radii, ref_radii)
+
+
+def test_world_state_assessment_on_a_shuffle_scene():
+    # Two objects on each other's targets (occupied), one placed, one with a free target.
+    scene = hand_scene(
+        3.0, [[0.5, 0.5, 0.0], [2.5, 0.5, 0.0]],
+        [[1.0, 2.0], [2.0, 2.0], [1.5, 1.0], [0.6, 1.5]], [0, 1, 2, 0],
+        [[2.0, 2.0], [1.0, 2.0], [1.5, 1.0], [2.5, 2.6]], [0, 1, 2, 0],
+    )
+    env = maner_env.parallel_env(image_size=200, n_agents=2, n_objects=4, n_obstacles=0,
+                                 arena_size=3.0)
+    obs, infos = env.reset(seed=0, options={"scene": scene})
+    ctx = EpisodeContext.build(infos, obs["robot_0"]["target"])
+    cur = perceive(obs["robot_0"]["current"], ctx.camera, n_robots=2, robot=ctx.spec)
+    st = WorldState(ctx, cur)
+    # Map perceived indices back to the scene's by position.
+    def obj_at(p):
+        return int(np.argmin(np.linalg.norm(st.objects - p, axis=1)))
+
+    def tgt_at(p):
+        return int(np.argmin(np.linalg.norm(st.targets - p, axis=1)))
+
+    assert st.object_target[obj_at([1.5, 1.0])] == tgt_at([1.5, 1.0])
+    assert set(st.misplaced.tolist()) == {obj_at([1.0, 2.0]), obj_at([2.0, 2.0]),
+                                          obj_at([0.6, 1.5])}
+    assert st.occupant[tgt_at([2.0, 2.0])] == obj_at([2.0, 2.0])
+    assert st.occupant[tgt_at([1.0, 2.0])] == obj_at([1.0, 2.0])
+    assert st.free_targets().tolist() == [tgt_at([2.5, 2.6])]
+    assert not st.solved()
+    # Place checks: a free target is fine, an occupied one and a robot's spot are not.
+    assert st.place_ok(st.targets[tgt_at([2.5, 2.6])], obj_at([0.6, 1.5]), [])
+    assert not st.place_ok(st.targets[tgt_at([2.0, 2.0])], obj_at([0.6, 1.5]), [])
+    assert not st.place_ok(np.array([0.5, 0.6]), obj_at([0.6, 1.5]), [])
+    # Relocation spots: legal, away from targets and off the given route.
+    route = np.stack([np.linspace(0.3, 2.7, 50), np.full(50, 0.5)], axis=1)
+    j = obj_at([0.6, 1.5])
+    spots, costs = relocation_spots(st, st.object_distance_map(j), [route], [], j, 0.3, 200)
+    assert len(spots) > 0 and np.all(np.isfinite(costs)) and np.all(costs >= 0)
+    assert np.linalg.norm(spots[:, None] - st.targets[None], axis=-1).min() >= 0.3
+    assert np.linalg.norm(spots[:, None] - route[None], axis=-1).min() >= ctx.plan_radius + 0.05
+    assert all(st.place_ok(p, j, []) for p in spots)
+
+
+def test_find_obstructors_orders_along_the_route():
+    route = np.stack([np.linspace(0.0, 3.0, 61), np.full(61, 1.0)], axis=1)
+    objects = np.array([[2.5, 1.1], [0.5, 0.9], [1.5, 2.0], [1.0, 1.0]])
+    got = find_obstructors(route, objects, exclude=[3], radius=0.22, object_radius=0.05,
+                           cell_size=0.05)
+    assert got == [1, 0]  # the far-off object 2 is no obstructor, 3 is excluded
+    assert find_obstructors(route, np.zeros((0, 2)), [], 0.22, 0.05, 0.05) == []
+
+
+def test_config_validation_and_registry_factories():
+    with pytest.raises(ValueError, match="plan_budget"):
+        BaselineConfig(plan_budget=0)
+    with pytest.raises(ValueError, match="satisfied_tol_frac"):
+        BaselineConfig(satisfied_tol_frac=1.5)
+    with pytest.raises(ValueError, match="max_plan_calls"):
+        BaselineConfig(max_plan_calls=0)
+    with pytest.raises(ValueError, match="unknown keyword"):
+        GreedyClassical(horizon=3)
+    r, g = make("random", plan_budget=1000), make("greedy")
+    assert isinstance(r, RandomClassical) and r.config.plan_budget == 1000
+    assert isinstance(g, GreedyClassical) and not getattr(g, "requires_privileged_scene", False)
+    with pytest.raises(RuntimeError, match="reset"):
+        make("greedy").act({"robot_0": {}})
+
+
+# ---------------------------------------------------------------------------- closed loop
+SMALL = {"image_size": 200, "n_agents": 2, "n_objects": 4, "n_obstacles": 3, "max_cycles": 16,
+         "task": "random"}
+
+
+@pytest.mark.parametrize("name", POLICIES)
+def test_solves_simple_monotone_scenes(name):
+    for seed in (0, 1):
+        info, _, _ = run_episode(name, SMALL, seed)
+        assert info["success"], (name, seed, info)
+
+
+@pytest.mark.parametrize("name", POLICIES)
+def test_solves_a_swap_of_two_objects(name):
+    # Red on the green target and green on the red target: a 2-cycle, needs a buffer move.
+    scene = hand_scene(3.0, [[0.5, 0.5, 0.0], [2.5, 0.5, 0.0]],
+                       [[1.0, 1.8], [2.0, 1.8]], [0, 1], [[2.0, 1.8], [1.0, 1.8]], [0, 1])
+    kw = {"image_size": 160, "n_agents": 2, "n_objects": 2, "n_obstacles": 0,
+          "arena_size": 3.0, "max_cycles": 8}
+    info, actions, _ = run_episode(name, kw, 0, scene=scene)
+    assert info["success"], info
+    assert info["steps"] >= 2  # the cycle cannot be solved in one macro-step
+
+
+@pytest.mark.parametrize("name", POLICIES)
+def test_solves_a_blocked_goal_and_a_blocked_corridor(name):
+    # A wall splits the arena; its only gap holds an object already on its target, and the
+    # red target is occupied by a blue object whose own target lies beyond the wall.
+    wall = [_box(0.0, 1.45, 1.3, 1.6), _box(1.9, 1.45, 3.0, 1.6)]
+    scene = hand_scene(
+        3.0, [[0.5, 0.5, 0.0], [2.5, 0.5, 0.0]],
+        [[1.6, 1.52], [1.5, 0.6], [2.0, 0.9]], [1, 2, 0],
+        [[1.6, 1.52], [1.5, 2.5], [1.5, 0.6]], [1, 2, 0], obstacles=wall,
+    )
+    kw = {"image_size": 200, "n_agents": 2, "n_objects": 3, "n_obstacles": 0,
+          "arena_size": 3.0, "max_cycles": 12}
+    info, _, _ = run_episode(name, kw, 0, scene=scene)
+    assert info["success"], info
+
+
+@pytest.mark.parametrize("name", POLICIES)
+def test_deterministic_and_holds_no_scene(name):
+    kw = dict(SMALL, max_cycles=3)
+    _, a1, policy = run_episode(name, kw, 5)
+    _, a2, _ = run_episode(name, kw, 5)
+    assert len(a1) == len(a2)
+    for s1, s2 in zip(a1, a2, strict=True):
+        assert s1.keys() == s2.keys()
+        for k in s1:
+            assert s1[k]["mode"] == s2[k]["mode"]
+            np.testing.assert_array_equal(s1[k]["pick"], s2[k]["pick"])
+            np.testing.assert_array_equal(s1[k]["place"], s2[k]["place"])
+    # No Scene anywhere in the policy's object graph.
+    seen, stack = set(), [policy]
+    while stack:
+        obj = stack.pop()
+        if id(obj) in seen or isinstance(obj, (np.ndarray, str, bytes, int, float)):
+            continue
+        seen.add(id(obj))
+        assert not isinstance(obj, Scene), "the policy holds a reference to the scene"
+        stack.extend(gc.get_referents(obj))
+        if len(seen) > 20000:
+            break
