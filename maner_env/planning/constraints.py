@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
+from typing import Any
 
 __all__ = [
     "CONTACT_SLACK",
@@ -293,6 +294,37 @@ class SegmentIndex:
         """Segments whose padded bounding box may contain ``(x, y)``."""
         inv = 1.0 / self.bucket
         return self._cells.get((math.floor(x * inv), math.floor(y * inv)), _EMPTY)
+
+    def near_line(self, ax: float, ay: float, bx: float, by: float, spacing: float) -> Any:
+        """Segments that may come within ``pad - spacing / 2`` of the segment ``ab``.
+
+        Looks up the buckets of points sampled every ``spacing`` along ``ab`` (every point of
+        ``ab`` is within ``spacing / 2`` of a sample), so a long diagonal query touches
+        ``O(length / spacing)`` buckets instead of its whole bounding box.
+        """
+        inv = 1.0 / self.bucket
+        length = math.hypot(bx - ax, by - ay)
+        n = max(1, math.ceil(length / spacing))
+        keys = []
+        last = None
+        for k in range(n + 1):
+            f = k / n
+            key = (math.floor((ax + f * (bx - ax)) * inv), math.floor((ay + f * (by - ay)) * inv))
+            if key != last:
+                keys.append(key)
+                last = key
+        cells = self._cells
+        if len(keys) == 1:
+            return cells.get(keys[0], _EMPTY)
+        seen: set[int] = set()
+        out: list[Segment] = []
+        for key in dict.fromkeys(keys):
+            for s in cells.get(key, _EMPTY):
+                i = id(s)
+                if i not in seen:
+                    seen.add(i)
+                    out.append(s)
+        return out
 
     def near_box(
         self, xmin: float, xmax: float, ymin: float, ymax: float

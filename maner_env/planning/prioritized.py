@@ -327,12 +327,30 @@ def _point_cells(grid: GridMap, goal: LegGoal, radius: float) -> np.ndarray:
     return np.asarray(links if links else goal.cells, dtype=np.int64)
 
 
-def _segments(path: np.ndarray, radius: float) -> list[Any]:
+def _segments(path: np.ndarray, radius: float, max_len: float = INF) -> list[Any]:
+    """Timed segments of a path (for the spatial hash), long moves cut into ``max_len`` pieces.
+
+    Cutting keeps every piece's bounding box and time span small, so a query only meets the
+    pieces that are near it in space *and* time.
+    """
     segs = []
     for a in range(len(path) - 1):
-        t0, x0, y0 = path[a]
-        t1, x1, y1 = path[a + 1]
-        segs.append(make_segment(float(t0), float(t1), x0, y0, x1, y1, radius))
+        t0, x0, y0 = (float(v) for v in path[a])
+        t1, x1, y1 = (float(v) for v in path[a + 1])
+        n = max(1, math.ceil(math.hypot(x1 - x0, y1 - y0) / max_len)) if max_len < INF else 1
+        for k in range(n):
+            f0, f1 = k / n, (k + 1) / n
+            segs.append(
+                make_segment(
+                    t0 + f0 * (t1 - t0),
+                    t0 + f1 * (t1 - t0),
+                    x0 + f0 * (x1 - x0),
+                    y0 + f0 * (y1 - y0),
+                    x0 + f1 * (x1 - x0),
+                    y0 + f1 * (y1 - y0),
+                    radius,
+                )
+            )
     t, x, y = path[-1]
     segs.append(make_segment(float(t), INF, x, y, x, y, radius))
     return segs
@@ -530,7 +548,7 @@ def plan(
                 break
             paths[i] = out.path
             times[i] = out.goal_times
-            index.extend(_segments(out.path, rob.radius))
+            index.extend(_segments(out.path, rob.radius, bucket))
         if last_failed < 0:
             break
         if not exhausted and budget.deadline < INF and budget.time_up():

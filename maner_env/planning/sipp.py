@@ -107,9 +107,20 @@ class SippOutcome:
     reason: str
 
 
-def _csr_lists(grid: GridMap, radius: float) -> tuple[list[int], list[int], list[float]]:
+def _neighbour_lists(grid: GridMap, radius: float) -> list[list[tuple[int, float]]]:
+    """Per flat cell, its grid-graph neighbours as ``(cell, length)`` tuples."""
     g = grid.graph(radius)
-    return (g.indptr.tolist(), g.indices.tolist(), g.data.tolist())
+    ptr = g.indptr.tolist()
+    pairs = list(zip(g.indices.tolist(), g.data.tolist(), strict=True))
+    return [pairs[ptr[i] : ptr[i + 1]] for i in range(len(ptr) - 1)]
+
+
+def _centre_lists(grid: GridMap) -> tuple[list[float], list[float]]:
+    h, w = grid.shape
+    cs = grid.cell_size
+    cols = np.tile(np.arange(w), h)
+    rows = np.repeat(np.arange(h), w)
+    return (((cols + 0.5) * cs).tolist(), ((rows + 0.5) * cs).tolist())
 
 
 def _heuristic_list(grid: GridMap, radius: float, cells: np.ndarray) -> np.ndarray:
@@ -163,8 +174,11 @@ def sipp(
     h_, w_ = grid.shape
     ncell = h_ * w_
     cs = grid.cell_size
-    indptr, indices, weights = grid.cached(
-        "maner_env.planning.csr_lists", radius, lambda r: _csr_lists(grid, r)
+    nbr_lists: list[list[tuple[int, float]]] = grid.cached(
+        "maner_env.planning.neighbour_lists", radius, lambda r: _neighbour_lists(grid, r)
+    )
+    base_x, base_y = grid.cached(
+        "maner_env.planning.centre_lists", 1.0, lambda _r: _centre_lists(grid)
     )
     free = grid.free_mask(radius).ravel()
     n_legs = len(goals)
@@ -177,8 +191,7 @@ def sipp(
 
     def centre(loc: int) -> tuple[float, float]:
         if loc < ncell:
-            r, c = divmod(loc, w_)
-            return ((c + 0.5) * cs, (r + 0.5) * cs)
+            return (base_x[loc], base_y[loc])
         return (sx[loc - ncell], sy[loc - ncell])
 
     def add_special(x: float, y: float) -> int:
@@ -249,7 +262,7 @@ def sipp(
     rel = radius - CONTACT_SLACK
     iv_cache: dict[int, list[tuple[float, float]]] = {}
     near_point = index.near_point
-    near_box = index.near_box
+    near_line = index.near_line
 
     def intervals(loc: int) -> list[tuple[float, float]]:
         ivs = iv_cache.get(loc)
@@ -387,8 +400,16 @@ def sipp(
     ) -> list[tuple[int, float]]:
         """Earliest arrival in each safe interval of ``v`` moving straight from ``src``."""
         tau = dist * inv_speed
-        ux, uy = centre(src)
-        vxp, vyp = centre(v)
+        if src < ncell:
+            ux = base_x[src]
+            uy = base_y[src]
+        else:
+            ux, uy = sx[src - ncell], sy[src - ncell]
+        if v < ncell:
+            vxp = base_x[v]
+            vyp = base_y[v]
+        else:
+            vxp, vyp = sx[v - ncell], sy[v - ncell]
         vx = (vxp - ux) / tau
         vy = (vyp - uy) / tau
         t_first = t_src + tau
@@ -407,14 +428,73 @@ def sipp(
                 if dist <= step_max:
                     segs = near_point(ux, uy)
                 else:
-                    segs = near_box(min(ux, vxp), max(ux, vxp), min(uy, vyp), max(uy, vyp))
+                    segs = near_line(ux, uy, vxp, vyp, step_max)
             d = earliest(ux, uy, vx, vy, tau, dlo, dhi, segs)
             if d <= dhi:
                 res.append((j, d + tau))
         return res
 
+    # Deferred ("lazy") edges: expanding a node pushes each neighbour with an optimistic key
+    # (arrival without any wait); its exact arrivals (dynamic obstacles, any-angle shortcut)
+    # are computed only if that entry reaches the top of the queue. Heap ids >= 0 are nodes,
+    # ids < 0 are deferred edges ``-(k + 1)``.
+    e_v: list[int] = []
+    e_from: list[int] = []
+    e_dist: list[float] = []
+
+    def evaluate(k: int) -> None:
+        v = e_v[k]
+        nid = e_from[k]
+        dist = e_dist[k]
+        loc = n_loc[nid]
+        g = n_g[nid]
+        leg = n_leg[nid]
+        e = iv_cache[loc][n_iv[nid]][1]
+        hv = h_lists[leg][v] if v < ncell else heur(v, leg)
+        par = n_par[nid] if (any_angle and n_kind[nid] == 0) else -1
+        # Theta*-style: try the parent's straight shortcut first; fall back to the move from
+        # this node when the shortcut misses the first safe interval this move could reach.
+        via_par: list[tuple[int, float]] = []
+        if par >= 0:
+            ploc = n_loc[par]
+            if v != ploc and line_of_sight(ploc, v):
+                px_, py_ = centre(ploc)
+                vx_, vy_ = centre(v)
+                via_par = arrivals(
+                    ploc, n_g[par], iv_cache[ploc][n_iv[par]][1], v,
+                    math.hypot(vx_ - px_, vy_ - py_),
+                )
+        if via_par and via_par[0][0] == _first_interval(intervals(v), g + dist * inv_speed):
+            cand = [(j, ta, par) for j, ta in via_par]
+        else:
+            cand = [(j, ta, nid) for j, ta in arrivals(loc, g, e, v, dist)]
+            if via_par:
+                have = {c[0]: i for i, c in enumerate(cand)}
+                for j, ta in via_par:
+                    i = have.get(j)
+                    if i is None:
+                        cand.append((j, ta, par))
+                    elif ta <= cand[i][1] + _EPS:
+                        cand[i] = (j, ta, par)
+        for j, ta, parent in cand:
+            k2 = (v, j, leg)
+            if ta >= best.get(k2, INF) or k2 in closed:
+                continue
+            best[k2] = ta
+            n_loc.append(v)
+            n_iv.append(j)
+            n_leg.append(leg)
+            n_g.append(ta)
+            n_par.append(parent)
+            n_kind.append(0)
+            push(heap, (ta + wgt * hv, -ta, len(n_g) - 1))
+
     while heap:
         _f, _ng, nid = pop(heap)
+        if nid < 0:
+            budget.spend()
+            evaluate(-nid - 1)
+            continue
         loc = n_loc[nid]
         iv = n_iv[nid]
         leg = n_leg[nid]
@@ -444,45 +524,48 @@ def sipp(
                             n_par.append(nid)
                             n_kind.append(1)
                             push(heap, (gt + wgt * hv, -gt, len(n_g) - 1))
-        # neighbours
         if loc < ncell:
-            nb = [(indices[i], weights[i]) for i in range(indptr[loc], indptr[loc + 1])]
+            nb = nbr_lists[loc]
             more = extra.get(loc)
             if more:
-                nb.extend(more)
+                nb = nb + more
         else:
             nb = extra[loc]
+        hl = h_lists[leg]
         par = n_par[nid] if (any_angle and n_kind[nid] == 0) else -1
         if par >= 0:
             ploc = n_loc[par]
             pg = n_g[par]
-            pe = iv_cache[ploc][n_iv[par]][1]
-            pxy = centre(ploc)
+            px_, py_ = centre(ploc)
         for v, dist in nb:
-            hv = heur(v, leg)
+            hv = hl[v] if v < ncell else heur(v, leg)
             if hv == INF:
                 continue
-            cand = {j: (ta, nid) for j, ta in arrivals(loc, g, e, v, dist)}
-            if par >= 0 and v != ploc and line_of_sight(ploc, v):
-                vxy = centre(v)
-                d2 = math.hypot(vxy[0] - pxy[0], vxy[1] - pxy[1])
-                for j, ta in arrivals(ploc, pg, pe, v, d2):
-                    old = cand.get(j)
-                    if old is None or ta <= old[0] + _EPS:
-                        cand[j] = (ta, par)
-            for j, (ta, parent) in cand.items():
-                k2 = (v, j, leg)
-                if k2 in closed or ta >= best.get(k2, INF):
-                    continue
-                best[k2] = ta
-                n_loc.append(v)
-                n_iv.append(j)
-                n_leg.append(leg)
-                n_g.append(ta)
-                n_par.append(parent)
-                n_kind.append(0)
-                push(heap, (ta + wgt * hv, -ta, len(n_g) - 1))
+            t_opt = g + dist * inv_speed
+            if par >= 0:
+                vx_, vy_ = centre(v)
+                t_par = pg + math.hypot(vx_ - px_, vy_ - py_) * inv_speed
+                if t_par < t_opt:
+                    t_opt = t_par
+            j0 = _first_interval(intervals(v), t_opt)
+            if j0 < 0:
+                continue
+            k0 = (v, j0, leg)
+            if k0 in closed or best.get(k0, INF) <= t_opt:
+                continue
+            e_v.append(v)
+            e_from.append(nid)
+            e_dist.append(dist)
+            push(heap, (t_opt + wgt * hv, -t_opt, -len(e_v)))
     return SippOutcome(None, (), "no collision-free path given the higher-priority robots")
+
+
+def _first_interval(ivs: list[tuple[float, float]], t: float) -> int:
+    """Index of the first safe interval that is still open at time ``t`` (-1 if none)."""
+    for j, (_s, e) in enumerate(ivs):
+        if e >= t:
+            return j
+    return -1
 
 
 def _reconstruct(
