@@ -15,7 +15,8 @@ Action masks
     :meth:`RearrangeCentralEnv.action_masks` returns sb3-contrib ``MaskablePPO``'s format: a flat
     bool vector over the concatenated MultiDiscrete choices (length ``2M (P + 1)``): picks only
     on patches holding a floor object, places only on free patches (the object disc at the patch
-    centre overlaps no obstacle, no border and no floor object), wait always allowed.
+    centre overlaps no obstacle, no border and no floor object, and the centre is not under a
+    robot), wait always allowed.
 
 Observation space
     ``Dict({"current": Box(0, 255, (o, o, 3), uint8), "target": same,
@@ -45,7 +46,12 @@ import numpy as np
 from gymnasium import spaces
 
 from maner_env.config import EnvConfig
-from maner_env.parallel import DISTANCE_PENALTY, RearrangeParallelEnv, discs_hit_blocked
+from maner_env.parallel import (
+    DISTANCE_PENALTY,
+    RearrangeParallelEnv,
+    discs_hit_blocked,
+    under_robot_distance,
+)
 
 
 class RearrangeCentralEnv(gymnasium.Env):
@@ -151,6 +157,8 @@ class RearrangeCentralEnv(gymnasium.Env):
         if scene.n_objects:
             d = np.linalg.norm(self._patch_xy[:, None, :] - scene.object_positions[None], axis=-1)
             free &= d.min(axis=1) >= 2 * ro
+        d = np.linalg.norm(self._patch_xy[:, None, :] - scene.robot_poses[None, :, :2], axis=-1)
+        free &= d.min(axis=1) >= under_robot_distance(scene.robot)
         return free
 
     def action_masks(self) -> np.ndarray:

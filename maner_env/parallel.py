@@ -39,15 +39,19 @@ Macro-step semantics (per robot, in robot-index order; the outcome is
        ``"object_taken"``.
     3. A place point whose object disc would overlap a static obstacle, leave the arena, overlap
        another floor object (the robot's own object excepted) or another robot's accepted place
-       point: ``"place_blocked"``.
+       point, or that lies under a robot (closer than ``radius + object_radius + PLAN_MARGIN``
+       to any robot's centre, the placing robot included): ``"place_blocked"``.
     4. One σ call (:func:`maner_env.planning.plan`) plans every active robot jointly: goals
-       ``[reach region of the object, reach region of the place point]`` (free cells within
-       ``RobotSpec.reach``), dwell ``[pick_duration, place_duration]``; waiting robots have no
-       goals and are avoided. Planning grid: static occupancy ∪ discs of all floor objects ∪
-       discs of all accepted place points (robots cannot drive over objects), inflated by the
-       robot radius plus :data:`PLAN_MARGIN`. σ runs with the deterministic expansion budget
-       ``planner_budget``, no wall-clock limit, ``partial=True``: a robot it cannot plan waits
-       with ``"plan_failed"`` (``infos[agent]["plan_reason"]`` says why).
+       ``[reach region of the object, reach region of the place point]`` (free cells between
+       ``radius + object_radius`` and ``RobotSpec.reach`` from the point), dwell
+       ``[pick_duration, place_duration]``; waiting robots have no goals and are avoided.
+       Planning grid: static occupancy ∪ footprints of all floor objects ∪ footprints of all
+       accepted place points (robots cannot drive over objects), inflated by the robot radius
+       plus :data:`PLAN_MARGIN` (the margin is dropped for a robot it would wall in; a robot's
+       own object is left out when it walls that robot in, since it leaves the floor at the
+       pick). σ runs with the deterministic expansion budget ``planner_budget``, no wall-clock
+       limit, ``partial=True``: a robot it cannot plan waits with ``"plan_failed"``
+       (``infos[agent]["plan_reason"]`` says why).
     5. pymunk executes the plans (:mod:`maner_env.physics`): a pick happens at the end of the
        pick dwell if the robot really is within reach (else ``"pick_missed"``), the place at the
        end of the place dwell: ``"placed"``, or ``"placed_nearby"`` when the robot ended out of
@@ -541,7 +545,8 @@ class RearrangeParallelEnv(ParallelEnv):
         for c in claims:
             if np.hypot(*(c.place_xy - xy)) < 2 * ro:
                 return False
-        return True
+        robots = scene.robot_poses[:, :2]
+        return bool(np.min(np.hypot(*(robots - xy).T)) >= under_robot_distance(scene.robot))
 
     def _execute(self, claims: list[_Claim], status: list[str], reasons: list[str]):
         """Plan the claims with σ and run them in physics (steps 4-5 of the docstring)."""
@@ -554,34 +559,49 @@ class RearrangeParallelEnv(ParallelEnv):
         starts = scene.robot_poses[:, :2].copy()
         places = np.array([c.place_xy for c in claims])
         grid, radii = self._planning_grid(starts, places)
+        full_grid = grid
+        inner = spec.radius + spec.object_radius  # never stand on the object / place point
         m = scene.n_robots
         goals: list[list[np.ndarray]] = [[] for _ in range(m)]
         dwell: list[list[float]] = [[] for _ in range(m)]
         planned: list[_Claim] = []
+        dropped: set[int] = set()
         for c in claims:
             r = c.robot
             if radii[r] < spec.radius - START_SHRINK_MAX:
                 status[r] = "plan_failed"
                 reasons[r] = "start pinned against an obstacle"
                 continue
-            pick_region = grid.reach_region(scene.object_positions[c.obj], spec.reach, radii[r])
-            place_region = grid.reach_region(c.place_xy, spec.reach, radii[r])
-            if radii[r] > spec.radius and not _connected(
-                grid, radii[r], starts[r], (pick_region, place_region)
-            ):
+            obj_xy = scene.object_positions[c.obj]
+            regions = (grid.reach_region(obj_xy, spec.reach, radii[r], inner),
+                       grid.reach_region(c.place_xy, spec.reach, radii[r], inner))
+            if radii[r] > spec.radius and not _connected(grid, radii[r], starts[r], regions):
                 # The margin must not wall off a goal that the robot itself can reach.
                 radii[r] = spec.radius
-                pick_region = grid.reach_region(scene.object_positions[c.obj], spec.reach,
-                                                radii[r])
-                place_region = grid.reach_region(c.place_xy, spec.reach, radii[r])
-            if not pick_region.any() or not place_region.any():
+                regions = (grid.reach_region(obj_xy, spec.reach, radii[r], inner),
+                           grid.reach_region(c.place_xy, spec.reach, radii[r], inner))
+            if not _connected(grid, radii[r], starts[r], regions):
+                # Walled in by its own object (e.g. it blocks the robot's corridor): that
+                # object leaves the floor at the pick, so σ may ignore it.
+                alt, _ = self._planning_grid(starts, places, drop=dropped | {c.obj})
+                alt_regions = (full_grid.reach_region(obj_xy, spec.reach, radii[r], inner),
+                               alt.reach_region(c.place_xy, spec.reach, radii[r], inner))
+                if _connected(alt, radii[r], starts[r], alt_regions):
+                    dropped.add(c.obj)
+                    grid = alt
+                    regions = alt_regions
+            if not regions[0].any() or not regions[1].any():
                 status[r] = "plan_failed"
-                which = "object" if not pick_region.any() else "place point"
+                which = "object" if not regions[0].any() else "place point"
                 reasons[r] = f"no free cell within reach of the {which}"
                 continue
-            goals[r] = [pick_region, place_region]
+            goals[r] = list(regions)
             dwell[r] = [spec.pick_duration, spec.place_duration]
             planned.append(c)
+        if dropped:
+            # Goals computed on an earlier grid must still be free cells of the final one.
+            free = {r: grid.free_mask(radii[r]) for r in range(m) if goals[r]}
+            goals = [[g & free[r] for g in goals[r]] if goals[r] else [] for r in range(m)]
         if not planned:
             return None
         from maner_env.planning import plan  # σ (imported on first use; keeps import light)
@@ -638,14 +658,15 @@ class RearrangeParallelEnv(ParallelEnv):
             status[t.robot] = report.status.get(t.robot, "placed")
         return report
 
-    def _planning_grid(self, starts: np.ndarray,
-                       places: np.ndarray) -> tuple[GridMap, np.ndarray]:
+    def _planning_grid(self, starts: np.ndarray, places: np.ndarray,
+                       drop: set[int] | frozenset[int] = frozenset()
+                       ) -> tuple[GridMap, np.ndarray]:
         """Occupancy for σ this step and a planning radius per robot.
 
         Blocked: static occupancy ∪ footprints of the floor objects and of the accepted place
         points (:data:`OBJECT_FOOTPRINT_PAD`), except footprints that a robot's own planning
         disc already overlaps (a robot touching an object, e.g. after a push: the planner could
-        not start it otherwise).
+        not start it otherwise), and except the objects in ``drop``.
         Radius: ``radius + PLAN_MARGIN``, shrunk where a start has less clearance (a robot
         pressed against an obstacle) or two robots stand closer than twice that.
         """
@@ -656,11 +677,14 @@ class RearrangeParallelEnv(ParallelEnv):
         occ = np.asarray(scene.occupancy, dtype=bool)
         nominal = spec.radius + PLAN_MARGIN
         foot = spec.object_radius + OBJECT_FOOTPRINT_PAD * cs
-        discs = np.concatenate([scene.object_positions.reshape(-1, 2), places.reshape(-1, 2)])
+        keep_objects = np.setdiff1d(np.arange(scene.n_objects), np.fromiter(drop, np.int64))
+        discs = np.concatenate([scene.object_positions[keep_objects].reshape(-1, 2),
+                                places.reshape(-1, 2)])
         if discs.size:
             d = np.linalg.norm(discs[:, None, :] - starts[None, :, :], axis=-1).min(axis=1)
             # Blocked squares of a disc reach at most one cell diagonal beyond it.
             near = d < nominal + spec.object_radius + cs * math.sqrt(2.0)
+            near[len(keep_objects):] = False  # place points are never carved (see _place_ok)
             blocked = occ | disc_centre_cells(discs[~near], foot, occ.shape, cs)
             rr, cc, keep = _disc_window(starts, nominal, occ.shape, cs)
             for k in np.flatnonzero(near):
@@ -727,6 +751,11 @@ class RearrangeParallelEnv(ParallelEnv):
     def close(self) -> None:
         """Release the episode's resources."""
         self.renderer = None
+
+
+def under_robot_distance(spec: Any) -> float:
+    """A place point closer than this to a robot's centre lies under that robot (blocked)."""
+    return float(spec.radius + spec.object_radius + PLAN_MARGIN)
 
 
 def _connected(grid: GridMap, radius: float, start: np.ndarray,
