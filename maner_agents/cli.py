@@ -181,6 +181,7 @@ def _validate_configs(suite: Any, parser: argparse.ArgumentParser) -> None:
 def _run_bench(args: argparse.Namespace) -> int:
     parser: argparse.ArgumentParser = args._parser
     from maner_agents.bench.api import run_benchmark
+    from maner_agents.bench.backends import BackendError
     from maner_agents.bench.results import SpecMismatchError
     from maner_agents.bench.runner import RunSpec
     from maner_agents.registry import PolicyError, resolve
@@ -220,6 +221,9 @@ def _run_bench(args: argparse.Namespace) -> int:
     except SpecMismatchError as exc:
         print(f"maner bench: error: {exc}", file=sys.stderr)
         return 2
+    except BackendError as exc:
+        print(f"maner bench: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("\nmaner bench: interrupted; finished episodes are saved in "
               f"{out}/episodes.jsonl - re-run the same command to resume.", file=sys.stderr)

@@ -203,6 +203,28 @@ def test_process_pool_matches_in_process() -> None:
     assert sorted(map(strip, local), key=key) == sorted(map(strip, pooled), key=key)
 
 
+class ExitPolicy(BasePolicy):
+    """Kills its worker process (like a segfault in native code)."""
+
+    def act(self, observations: dict) -> dict:
+        import os
+
+        os._exit(3)
+
+
+def test_dead_worker_raises_backend_error_and_keeps_finished_records(tmp_path) -> None:
+    from maner_agents.bench.backends import BackendError
+
+    suite = tiny(("wait",), episodes=2, env={"max_cycles": 2})
+    spec_ = RunSpec(suite, (resolve("wait"),))
+    rd = ResultsDir(tmp_path)
+    run_tasks(spec_.tasks(), rd.append, workers=1, progress=False)
+    killer = EpisodeTask(spec(ExitPolicy), spec_.tasks()[0].config, 99)
+    with pytest.raises(BackendError, match="re-run the same command to resume"):
+        run_tasks([killer], rd.append, workers=2, progress=False)
+    assert len(rd.load_records()) == 2
+
+
 def test_run_tasks_validates_arguments() -> None:
     with pytest.raises(ValueError, match="backend"):
         run_tasks([], print, backend="slurm")
