@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from maner_env.planning import GridMap, plan, validate_paths
+from maner_env.planning import GridMap, plan, prepare, validate_paths
 from maner_env.robot import DEFAULT_ROBOT
 
 ARENA = 5.0
@@ -52,9 +52,8 @@ def make_instance(rng: np.random.Generator, n_cells: int, n_robots: int) -> Inst
             blocked |= (np.abs(xx - x) <= w / 2) & (np.abs(yy - y) <= h / 2)
         t = time.perf_counter()
         g = GridMap(blocked, cs)
+        prepare(g, r)
         comps = g.components(r)
-        g.graph(r)
-        g.clearance()
         build = time.perf_counter() - t
         if comps.max() == 0:
             continue

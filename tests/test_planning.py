@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from maner_env.planning import GridMap, plan, validate_paths
+from maner_env.planning import GridMap, plan, prepare, validate_paths
 from maner_env.planning.constraints import make_segment, move_window, stand_window
 
 # ---------------------------------------------------------------------------- helpers
@@ -291,7 +291,7 @@ def _hard_task(k: int = 24, n: int = 48):
 
 def test_time_limit_is_honoured() -> None:
     g, starts, goals = _hard_task()
-    g.graph(0.5)
+    prepare(g, 0.5)
     for limit in (0.1, 0.3):
         t = time.perf_counter()
         res = plan(g, starts, goals, 0.5, 1.0, time_limit=limit, heuristic_weight=1.0)

@@ -9,6 +9,8 @@ Public API
     AA-SIPP(m): prioritized any-angle safe-interval planning of disc robots through goal
     sequences (points or regions) with dwell times, under a wall-clock and/or a deterministic
     expansion budget.
+:func:`prepare`
+    Build a map's per-radius planning caches once (per episode), outside any time limit.
 :func:`validate_paths`
     Independent sampling-based checker of timed paths (collisions, obstacles, speed, goals,
     dwell).
@@ -21,6 +23,7 @@ Importing this package needs only numpy and scipy.
 from maner_env.planning.grid import GridMap
 from maner_env.planning.movingai import read_movingai_map, read_movingai_scen, write_movingai_map
 from maner_env.planning.prioritized import ORDERINGS, PlanResult, plan
+from maner_env.planning.sipp import prepare
 from maner_env.planning.validate import validate_paths
 
 __all__ = [
@@ -28,6 +31,7 @@ __all__ = [
     "GridMap",
     "PlanResult",
     "plan",
+    "prepare",
     "read_movingai_map",
     "read_movingai_scen",
     "validate_paths",

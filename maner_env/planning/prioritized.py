@@ -469,6 +469,9 @@ def plan(
     rng = np.random.default_rng(seed)
     for rob in robots:
         _reachability(grid, rob)
+    if budget.deadline < INF and budget.time_up():
+        return PlanResult(success=False, paths=[], reason=f"{budget.exceeded} while preparing",
+                          failed_robots=tuple(range(m)))
     _final_conflicts(robots)
     unreachable = [r.index for r in robots if r.unreachable]
     if unreachable and not partial:
@@ -524,6 +527,10 @@ def plan(
                 if ssi[j] > 0:
                     sx, sy = other.start
                     local.add(make_segment(0.0, ssi[j], sx, sy, sx, sy, other.radius))
+            if budget.deadline < INF and budget.time_up():
+                exhausted = True
+                last_failed = i
+                break
             try:
                 out = sipp(
                     grid,

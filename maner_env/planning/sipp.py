@@ -34,7 +34,7 @@ from maner_env.planning.constraints import (
 )
 from maner_env.planning.grid import GridMap
 
-__all__ = ["Budget", "BudgetExceeded", "LegGoal", "SippOutcome", "sipp"]
+__all__ = ["Budget", "BudgetExceeded", "LegGoal", "SippOutcome", "prepare", "sipp"]
 
 _ANY_ANGLE_SCALE = math.cos(math.pi / 8.0)
 _EPS = 1e-9
@@ -127,6 +127,20 @@ def _heuristic_list(grid: GridMap, radius: float, cells: np.ndarray) -> np.ndarr
     mask = np.zeros(grid.shape, dtype=bool)
     mask.flat[cells] = True
     return grid.distance_map(mask, radius).ravel()
+
+
+def prepare(grid: GridMap, radius: float) -> None:
+    """Build (and cache on ``grid``) everything the planner needs for robots of ``radius``.
+
+    Planning calls build these lazily; call this once per map (per episode) to keep the
+    one-off cost out of the first :func:`~maner_env.planning.plan` call and its time limit.
+    """
+    grid.components(radius)
+    grid.cached("maner_env.planning.neighbour_lists", radius, lambda r: _neighbour_lists(grid, r))
+    grid.cached("maner_env.planning.centre_lists", 1.0, lambda _r: _centre_lists(grid))
+    grid.cached(
+        "maner_env.planning.clearance_list", 1.0, lambda _r: grid.clearance().ravel().tolist()
+    )
 
 
 def sipp(
@@ -547,12 +561,15 @@ def sipp(
                 t_par = pg + math.hypot(vx_ - px_, vy_ - py_) * inv_speed
                 if t_par < t_opt:
                     t_opt = t_par
-            j0 = _first_interval(intervals(v), t_opt)
+            ivs = intervals(v)
+            j0 = _first_interval(ivs, t_opt)
             if j0 < 0:
                 continue
-            k0 = (v, j0, leg)
-            if k0 in closed or best.get(k0, INF) <= t_opt:
-                continue
+            if j0 == len(ivs) - 1:
+                # Only one safe interval is left to reach: skip if it cannot be improved.
+                k0 = (v, j0, leg)
+                if k0 in closed or best.get(k0, INF) <= t_opt:
+                    continue
             e_v.append(v)
             e_from.append(nid)
             e_dist.append(dist)
