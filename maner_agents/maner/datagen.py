@@ -465,7 +465,10 @@ def _local_results(jobs: list[tuple[dict[str, Any], int, int]], workers: int
         for job in jobs:
             yield _shard_job(job)
         return
-    ctx = mp.get_context("spawn")
+    # Workers run numpy/OpenCV/scipy only (no torch ops), so forking is safe and avoids
+    # re-importing everything per worker; platforms without fork use spawn.
+    methods = mp.get_all_start_methods()
+    ctx = mp.get_context("fork" if "fork" in methods else "spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         pending: list[Future] = []
         it = iter(jobs)

@@ -1,0 +1,139 @@
+"""MANER data generation: shards validate, resume, determinism, corruption, states, CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from maner_agents.maner.datagen import (
+    DatagenConfig,
+    datagen_preset,
+    generate_dataset,
+    generate_shard,
+    main_datagen,
+    make_state,
+)
+from maner_agents.maner.dataset import ShardDataset, read_manifest
+from maner_env.config import EnvConfig
+from maner_env.generator import generate_scene
+
+TINY = datagen_preset("cpu", n_envs=2, configs_per_env=2, envs_per_shard=1, n_objects=(8,),
+                      seed=5)
+
+
+def _shard_hashes(d: Path) -> list[str]:
+    return [s["sha256"] for s in read_manifest(d)["shards"]]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("tiny")
+    generate_dataset(out, TINY, workers=1, progress=False)
+    return out
+
+
+def test_tiny_run_writes_valid_shards(tiny: Path) -> None:
+    for net, (ci, cm) in {"pick": (6, 1), "feas": (0, 2), "qual": (6, 3)}.items():
+        man = read_manifest(tiny / net)
+        assert len(man["shards"]) == TINY.n_shards == 2
+        assert man["generator_config"]["n_envs"] == 2
+        ds = ShardDataset(tiny / net)  # verifies checksums and shapes
+        assert len(ds) >= 2 * 2 * 2 - 2  # >= one sample per robot (2-3 robots), per state
+        item = ds.get_arrays(0)
+        assert item["img"].shape == (ci, 96, 96) and item["map"].shape == (cm, 96, 96)
+        y = item["y"].astype(np.float32)
+        assert y.shape == (24, 24) and 0 <= y.min() and y.max() <= 1 and y.max() > 0
+    # feas and qual samples are paired (one per chosen pick)
+    assert len(ShardDataset(tiny / "feas")) == len(ShardDataset(tiny / "qual"))
+    assert len(ShardDataset(tiny / "pick")) >= len(ShardDataset(tiny / "feas"))
+
+
+def test_resume_continues_and_same_seed_gives_identical_shards(tmp_path: Path,
+                                                              tiny: Path) -> None:
+    generate_dataset(tmp_path, TINY, workers=1, progress=False, max_shards=1)
+    assert len(read_manifest(tmp_path / "pick")["shards"]) == 1
+    generate_dataset(tmp_path, TINY, workers=1, progress=False)  # resumes with shard 1
+    for net in ("pick", "feas", "qual"):
+        assert _shard_hashes(tmp_path / net) == _shard_hashes(tiny / net)
+    generate_dataset(tmp_path, TINY, workers=1, progress=False)  # complete: nothing to do
+    assert len(read_manifest(tmp_path / "pick")["shards"]) == 2
+
+
+def test_resume_with_other_config_is_refused(tmp_path: Path) -> None:
+    generate_dataset(tmp_path, dataclasses.replace(TINY, n_envs=1), progress=False)
+    with pytest.raises(ValueError, match="cannot resume"):
+        generate_dataset(tmp_path, dataclasses.replace(TINY, n_envs=1, seed=6), progress=False)
+
+
+def test_parallel_workers_match_serial(tmp_path: Path, tiny: Path) -> None:
+    generate_dataset(tmp_path, TINY, workers=2, progress=False)
+    assert _shard_hashes(tmp_path / "qual") == _shard_hashes(tiny / "qual")
+
+
+def test_truncated_shard_is_rejected(tmp_path: Path, tiny: Path) -> None:
+    import shutil
+
+    d = tmp_path / "feas"
+    shutil.copytree(tiny / "feas", d)
+    f = d / read_manifest(d)["shards"][1]["file"]
+    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    with pytest.raises(ValueError, match="checksum"):
+        ShardDataset(d)
+    with pytest.raises(ValueError, match="corrupt"):
+        ShardDataset(d, verify=False).get_arrays(len(ShardDataset(d, verify=False)) - 1)
+
+
+def test_generate_shard_is_deterministic() -> None:
+    a = generate_shard(TINY, 0, 11)
+    b = generate_shard(TINY, 0, 11)
+    c = generate_shard(TINY, 0, 12)
+    for net in a:
+        assert len(a[net]) == len(b[net])
+        for (ia, ma, ya), (ib, mb, yb) in zip(a[net], b[net], strict=True):
+            assert (ia is None and ib is None) or np.array_equal(ia, ib)
+            assert np.array_equal(ma, mb) and np.array_equal(ya, yb)
+    assert not np.array_equal(a["pick"][0][0], c["pick"][0][0])
+    with pytest.raises(ValueError, match="shard_index"):
+        generate_shard(TINY, 5, 0)
+
+
+def test_make_state_moves_objects_to_targets_and_keeps_clearances() -> None:
+    rng = np.random.default_rng(0)
+    scene = generate_scene(EnvConfig(n_agents=3, n_objects=12, task="random"), rng)
+    cfg = dataclasses.replace(TINY, max_placed_fraction=1.0, displaced_prob=0.0)
+    placed = []
+    for _ in range(5):
+        st = make_state(scene, cfg, rng)
+        d_t = np.linalg.norm(st.object_positions[:, None] - st.target_positions[None], axis=-1)
+        placed.append(int(np.sum(d_t.min(axis=1) < 1e-9)))
+        ro, rr = st.robot.object_radius, st.robot.radius
+        d_oo = np.linalg.norm(st.object_positions[:, None] - st.object_positions[None], axis=-1)
+        assert np.all(d_oo[~np.eye(st.n_objects, dtype=bool)] >= 2 * ro)
+        d_ro = np.linalg.norm(st.robot_poses[:, None, :2] - st.object_positions[None], axis=-1)
+        assert np.all(d_ro >= rr + ro)
+        np.testing.assert_array_equal(st.target_positions, scene.target_positions)
+    assert max(placed) > 0
+    assert scene.object_positions is not st.object_positions  # input untouched
+
+
+def test_config_validation_and_round_trip() -> None:
+    assert DatagenConfig.from_dict(TINY.to_dict()) == TINY
+    with pytest.raises(ValueError, match="n_envs"):
+        DatagenConfig(n_envs=0)
+    with pytest.raises(ValueError, match="n_agents"):
+        DatagenConfig(n_agents=(0,))
+    with pytest.raises(ValueError, match="intermediate_prob"):
+        DatagenConfig(intermediate_prob=2.0)
+    with pytest.raises(ValueError, match="workers"):
+        generate_dataset("/nonexistent", TINY, workers=0)
+
+
+def test_cli_entry(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main_datagen(["--preset", "cpu", "--out", str(tmp_path), "--envs", "1",
+                         "--configs", "1", "--workers", "1", "--no-progress"])
+    assert code == 0
+    assert (tmp_path / "qual" / "manifest.json").is_file()
+    assert "pick:" in capsys.readouterr().out
