@@ -12,7 +12,7 @@ the env does once per episode; its build time is printed separately.
 
 Usage::
 
-    python benchmarks/planner.py            # full table (~3 min on one core)
+    python benchmarks/planner.py            # full table (a few minutes on one idle core)
     python benchmarks/planner.py --quick    # a few instances per cell
 """
 
@@ -93,19 +93,22 @@ def make_instance(rng: np.random.Generator, n_cells: int, n_robots: int) -> Inst
             return Instance(g, [(float(p[0]), float(p[1])) for p in starts], goals, build)
 
 
-def run(inst: Instance, check: bool, **kw: object) -> tuple[float, object]:
+def run(inst: Instance, check: bool, **kw: object) -> tuple[float, float, object]:
+    """Plan one instance; return (wall seconds, CPU seconds of this process, PlanResult)."""
     spec = DEFAULT_ROBOT
     dwell = [[spec.pick_duration, spec.place_duration]] * len(inst.starts)
     t = time.perf_counter()
+    c = time.process_time()
     res = plan(inst.grid, inst.starts, inst.goals, spec.radius, spec.max_speed,
                dwell=dwell, **kw)  # type: ignore[arg-type]
     took = time.perf_counter() - t
+    cpu = time.process_time() - c
     if check and res.success:
         errs = validate_paths(inst.grid, res.paths, spec.radius, spec.max_speed, inst.starts,
                               inst.goals, dwell=dwell)
         if errs:
             raise AssertionError(f"invalid plan: {errs[:3]}")
-    return took, res
+    return took, cpu, res
 
 
 def path_length(res: object) -> float:
@@ -130,26 +133,32 @@ def main() -> None:
         if args.quick:
             return 4
         if n == 100 and k in (3, 4):
-            return 40
-        return 6 if (n == 200 or k == 8) else 12
+            return 30
+        if n == 200 and k == 8:
+            return 4
+        return 6 if (n == 200 or k == 8) else 10
 
     print(f"planner benchmark: {ARENA} m arena, robot radius {DEFAULT_ROBOT.radius} m, "
           f"speed {DEFAULT_ROBOT.max_speed} m/s, pick+place legs (reach {DEFAULT_ROBOT.reach} m, "
           f"dwell {DEFAULT_ROBOT.pick_duration}+{DEFAULT_ROBOT.place_duration} s), "
           f"w={args.weight}, any-angle, time limit {args.time_limit} s, "
           f"max_expansions {args.max_expansions}")
-    print(f"{'grid':>5} {'robots':>6} {'n':>3} {'success':>8} {'mean ms':>8} {'median':>8} "
-          f"{'p95':>8} {'max':>8} {'SoC s':>8} {'exp':>7} {'build ms':>8}")
+    print("plan times in ms; 'cpu' = CPU time of this process (the machine is shared, so wall"
+          " time includes waiting for a core)")
+    print(f"{'grid':>5} {'robots':>6} {'n':>3} {'success':>8} {'cpu mean':>8} {'median':>8} "
+          f"{'p95':>8} {'max':>8} {'wall med':>8} {'wall p95':>8} {'SoC s':>8} {'exp':>7} "
+          f"{'build':>7}")
     medians: dict[tuple[int, int], float] = {}
     kept: dict[tuple[int, int], list[Instance]] = {}
     for n in sizes:
         for k in robots:
-            times, socs, exps, builds, succ = [], [], [], [], 0
+            times, walls, socs, exps, builds, succ = [], [], [], [], [], 0
             insts = [make_instance(rng, n, k) for _ in range(count(n, k))]
             kept[(n, k)] = insts
             for inst in insts:
-                took, res = run(inst, check=True, **kw)
-                times.append(took * 1000)
+                took, cpu, res = run(inst, check=True, **kw)
+                times.append(cpu * 1000)
+                walls.append(took * 1000)
                 builds.append(inst.build_s * 1000)
                 exps.append(res.expansions)
                 if res.success:
@@ -157,11 +166,13 @@ def main() -> None:
                     socs.append(res.cost)
             t = np.asarray(times)
             medians[(n, k)] = float(np.median(t))
+            wl = np.asarray(walls)
             print(f"{n:>5} {k:>6} {len(t):>3} {succ / len(t):>8.1%} {t.mean():>8.1f} "
                   f"{np.median(t):>8.1f} {np.percentile(t, 95):>8.1f} {t.max():>8.1f} "
+                  f"{np.median(wl):>8.1f} {np.percentile(wl, 95):>8.1f} "
                   f"{(np.mean(socs) if socs else float('nan')):>8.1f} {np.mean(exps):>7.0f} "
-                  f"{np.median(builds):>8.1f}")
-    print("growth of the median plan time:")
+                  f"{np.median(builds):>7.1f}")
+    print("growth of the median CPU plan time:")
     for k in robots:
         ratios = [medians[(sizes[i + 1], k)] / medians[(sizes[i], k)] for i in range(2)]
         print(f"  {k} robots: x{ratios[0]:.1f} for grid 50->100, x{ratios[1]:.1f} for 100->200")
@@ -170,7 +181,7 @@ def main() -> None:
         print(f"  grid {n}: robots 2->3->4->8: " +
               " ".join(f"x{medians[(n, k)] / base:.1f}" for k in robots))
     # Effect of any-angle and of the heuristic weight on the 100-cell, 4-robot instances.
-    insts = kept[(100, 4)][: (4 if args.quick else 20)]
+    insts = kept[(100, 4)][: (4 if args.quick else 12)]
     variants = {
         "w=1 any-angle": dict(kw, heuristic_weight=1.0),
         f"w={args.weight:g} any-angle": kw,
@@ -181,8 +192,8 @@ def main() -> None:
     for name, opt in variants.items():
         rows = []
         for inst in insts:
-            took, res = run(inst, check=False, **opt)
-            rows.append((took * 1000, res.cost, path_length(res) if res.success else 0.0,
+            _took, cpu, res = run(inst, check=False, **opt)
+            rows.append((cpu * 1000, res.cost, path_length(res) if res.success else 0.0,
                          res.success))
         out[name] = rows
     both = [i for i in range(len(insts)) if all(out[v][i][3] for v in out)]
@@ -194,7 +205,7 @@ def main() -> None:
                                                        1e-9)
         plen = np.sum([rows[i][2] for i in both]) / max(np.sum([out[ref][i][2] for i in both]),
                                                         1e-9)
-        print(f"  {name:<18} median {med:7.1f} ms  SoC x{soc:.3f}  path length x{plen:.3f}  "
+        print(f"  {name:<18} median cpu {med:7.1f} ms  SoC x{soc:.3f}  path length x{plen:.3f}  "
               f"success {np.mean([r[3] for r in rows]):.0%}")
 
 

@@ -322,15 +322,37 @@ def sipp(
             tend = d + tau
             nd = d
             for seg in segs:
-                if seg[1] <= d or seg[0] >= tend:
+                t0 = seg[0]
+                t1 = seg[1]
+                if t1 <= d or t0 >= tend:
                     continue
                 rr = rel + seg[6]
                 if seg[7] - rr > xmax or seg[8] + rr < xmin:
                     continue
                 if seg[9] - rr > ymax or seg[10] + rr < ymin:
                     continue
+                # Does departing exactly at d collide? Closest approach of the two linear
+                # motions over their common time [ta, tb] (one clamped quadratic minimum).
+                ta = t0 if t0 > d else d
+                tb = t1 if t1 < tend else tend
+                svx = seg[4]
+                svy = seg[5]
+                ax_ = ux - d * vx - seg[2] + t0 * svx
+                ay_ = uy - d * vy - seg[3] + t0 * svy
+                wx = vx - svx
+                wy = vy - svy
+                ww = wx * wx + wy * wy
+                t = ta if ww == 0.0 else -(ax_ * wx + ay_ * wy) / ww
+                if t < ta:
+                    t = ta
+                elif t > tb:
+                    t = tb
+                qx = ax_ + t * wx
+                qy = ay_ + t * wy
+                if qx * qx + qy * qy >= rr * rr:
+                    continue
                 win = move_window(ux, uy, vx, vy, tau, rr * rr, seg)
-                if win is not None and win[0] < d < win[1] and win[1] > nd:
+                if win is not None and win[1] > nd:
                     nd = win[1]
             if nd == d:
                 return d
@@ -389,6 +411,7 @@ def sipp(
         return res
 
     los_cache: dict[tuple[int, int], bool] = {}
+    line_cache: dict[tuple[int, int], Any] = {}
 
     # ---------------------------------------------------------------- search
     ivs0 = intervals(start_loc)
@@ -442,7 +465,11 @@ def sipp(
                 if dist <= step_max:
                     segs = near_point(ux, uy)
                 else:
-                    segs = near_line(ux, uy, vxp, vyp, step_max)
+                    lk = (src, v) if src < v else (v, src)
+                    segs = line_cache.get(lk)
+                    if segs is None:
+                        segs = near_line(ux, uy, vxp, vyp, step_max)
+                        line_cache[lk] = segs
             d = earliest(ux, uy, vx, vy, tau, dlo, dhi, segs)
             if d <= dhi:
                 res.append((j, d + tau))
