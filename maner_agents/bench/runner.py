@@ -7,7 +7,8 @@ episode's ``failure_reason`` so that one bad episode never loses the others.
 Timing
 ------
 ``inference_time_s`` is the process CPU time (``time.process_time``) spent inside
-``policy.act`` over the episode, with BLAS/OpenMP and torch limited to one thread (the paper's
+``policy.reset`` and ``policy.act`` over the episode (policy construction, e.g. loading weights,
+is ``policy_init_s`` and not counted), with BLAS/OpenMP and torch limited to one thread (the paper's
 "1 CPU"); ``inference_wall_s`` is the wall time of the same calls. ``env_step_wall_s`` is the
 wall time spent in ``env.step`` (the env's multi-robot planner σ and the physics), reported
 separately. The only wall-clock limit is ``time_limit_s`` (paper: 120 s) on the cumulative

@@ -11,8 +11,8 @@ Definitions (per policy x env configuration, over the recorded episodes):
     score interval.
 ``dt``, ``ct``, ``it``
     Distance travelled (m, summed over robots), completion time (s, simulated) and inference time
-    (s of process CPU time inside ``policy.act``, one thread) — means over *successful*
-    episodes only, as in the paper. ``it_wall`` is the same for wall-clock time and
+    (s of process CPU time inside ``policy.reset`` + ``policy.act``, one thread) — means over
+    *successful* episodes only, as in the paper. ``it_wall`` is the same for wall-clock time and
     ``env_step_s`` the wall time spent inside ``env.step`` (which includes the env's
     multi-robot planner σ, the grey area of the paper's Fig. 3). 95 % CI: percentile bootstrap.
 ``dt_lower_bound``, ``optimality_gap``
@@ -64,8 +64,8 @@ DEFINITIONS: dict[str, str] = {
     "episode_success_rate": "percent of episodes with every target placed; Wilson 95% CI",
     "dt": "distance travelled by all robots (m), mean over successful episodes",
     "ct": "completion time (simulated s), mean over successful episodes",
-    "it": "policy.act process CPU time per episode (s, 1 thread), mean over successful episodes",
-    "it_wall": "policy.act wall time per episode (s), mean over successful episodes",
+    "it": "policy.reset+act process CPU time per episode (s, 1 thread), mean over successful",
+    "it_wall": "policy.reset+act wall time per episode (s), mean over successful episodes",
     "env_step_s": "env.step wall time per episode (s; includes the env's planner), successful",
     "dt_lower_bound": "oracle lower bound on DT (m), mean over successful episodes",
     "optimality_gap": "mean(dt)/mean(dt_lower_bound) over successful episodes with a bound > 0",
