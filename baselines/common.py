@@ -801,7 +801,7 @@ class ClassicalPolicy(BasePolicy):
         self.config = BaselineConfig(**fields_)
         self.rng = np.random.default_rng(0)
         self.ctx: EpisodeContext | None = None
-        self._issued: dict[tuple[int, int], int] = {}
+        self._issued: dict[tuple[int, int, int], int] = {}
         self._last_picks: list[np.ndarray] = []
         self.last_tasks: dict[int, Task] = {}
         self.last_expansions = 0
@@ -841,9 +841,14 @@ class ClassicalPolicy(BasePolicy):
         u, v = np.round(state.obj_uv[obj]).astype(int)
         return int(u), int(v)
 
+    def pair_stuck(self, state: WorldState, robot: int, obj: int) -> bool:
+        """Whether ``robot``'s picks of ``obj`` (at its current position) failed too often."""
+        key = (int(robot), *self.blocked_key(state, obj))
+        return self._issued.get(key, 0) >= self.config.max_repeats
+
     def is_stuck(self, state: WorldState, obj: int) -> bool:
-        """Whether picks of ``obj`` (at its current position) failed too often."""
-        return self._issued.get(self.blocked_key(state, obj), 0) >= self.config.max_repeats
+        """Whether every robot's picks of ``obj`` (at its current position) failed too often."""
+        return all(self.pair_stuck(state, r, obj) for r in range(state.robots.shape[0]))
 
     def walls_off(self, state: WorldState, obj: int, place: np.ndarray) -> bool:
         """Whether putting ``obj`` at ``place`` cuts the robots off another pending goal.
@@ -958,7 +963,7 @@ class ClassicalPolicy(BasePolicy):
         tasks = self.decide(state, [i for i, a in enumerate(ctx.agents) if a in observations])
         self.last_tasks = tasks
         for t in tasks.values():
-            key = self.blocked_key(state, t.obj)
+            key = (t.robot, *self.blocked_key(state, t.obj))
             self._issued[key] = self._issued.get(key, 0) + 1
         self._last_picks = [state.objects[t.obj].copy() for t in tasks.values()]
         out: dict[str, Any] = {}
@@ -979,7 +984,7 @@ class ClassicalPolicy(BasePolicy):
         if not self._issued:
             return
         keys = {self.blocked_key(state, j) for j in range(state.objects.shape[0])}
-        self._issued = {k: v for k, v in self._issued.items() if k in keys}
+        self._issued = {k: v for k, v in self._issued.items() if k[1:] in keys}
 
     def decide(self, state: WorldState, robots: Sequence[int]) -> dict[int, Task]:
         """Propose, check with σ, replace failed tasks by obstruction clearing (bounded)."""
@@ -998,6 +1003,11 @@ class ClassicalPolicy(BasePolicy):
             check = check_tasks(state, tasks, budget, int(self.rng.integers(2**31 - 1)))
             self.last_expansions += check.expansions
             if not check.failed:
+                return tasks
+            if budget < state.ctx.planner_budget and all(
+                    "budget" in check.reasons.get(r, "") for r in check.failed):
+                # Our smaller budget ran out: undecided, not infeasible; the env plans with its
+                # own (larger) budget and a pick that keeps failing becomes "stuck".
                 return tasks
             routes = {r: self.task_route(state, t) for r, t in tasks.items()}
             ok = {r: t for r, t in tasks.items() if r not in check.failed}
@@ -1023,8 +1033,13 @@ class ClassicalPolicy(BasePolicy):
                 busy.add(j)
                 ok[r] = new
                 changed = True
-            # Robots with nothing to clear cannot do their task this step: others may.
-            dead.update(r for r in check.failed if r not in ok)
+            # Robots with nothing to clear: drop one of them (they may fail only because of
+            # each other) and re-check the rest; another robot may take the dropped object.
+            unfixed = sorted(r for r in check.failed if r not in ok)
+            if unfixed:
+                dead.add(unfixed[-1])
+                ok.update({r: tasks[r] for r in unfixed[:-1]})
+                changed = True
             idle = [r for r in robots if r not in ok and r not in dead]
             if idle:
                 more = self.propose(state, idle, frozenset(x.obj for x in ok.values()),
@@ -1038,7 +1053,9 @@ class ClassicalPolicy(BasePolicy):
             return {}
         check = check_tasks(state, tasks, budget, int(self.rng.integers(2**31 - 1)))
         self.last_expansions += check.expansions
-        return {r: t for r, t in tasks.items() if r not in check.failed}
+        undecided = budget < state.ctx.planner_budget
+        return {r: t for r, t in tasks.items() if r not in check.failed
+                or (undecided and "budget" in check.reasons.get(r, ""))}
 
     def move_off_targets(self, state: WorldState, idle: Sequence[int],
                          tasks: dict[int, Task]) -> None:

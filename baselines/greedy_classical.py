@@ -113,6 +113,10 @@ class GreedyClassical(ClassicalPolicy):
         if ready:
             cost = np.stack([self._cost_at(state, o, state.grid.cell_to_point(
                 cells[free_robots]), False) for o, _ in ready], axis=1)
+            for b, (o, _t) in enumerate(ready):
+                for a, r in enumerate(free_robots):
+                    if self.pair_stuck(state, r, o):
+                        cost[a, b] = _INF_COST
             rows, cols = linear_sum_assignment(cost)
             for a, b in zip(rows, cols, strict=True):
                 if cost[a, b] >= _INF_COST:

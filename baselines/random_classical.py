@@ -54,7 +54,7 @@ class RandomClassical(ClassicalPolicy):
         for r in order:
             label = int(comps[cells[r, 0], cells[r, 1]])
             for j in list(pool):
-                if not self._reachable(state, comps, label, j):
+                if self.pair_stuck(state, r, j) or not self._reachable(state, comps, label, j):
                     continue
                 task = self._task_for(state, r, j, taken)
                 if task is None:
