@@ -7,7 +7,7 @@ episodes, and the median / p90 / max wall time of one ``policy.act`` call (perce
 checks + clearing). Wall times depend on the machine's load; the actions do not (σ runs under a
 deterministic expansion budget).
 
-Run ``python benchmarks/baselines.py`` (``--episodes 5 --image-size 240`` for a quick run;
+Run ``python benchmarks/classical_baselines.py`` (``--episodes 5 --image-size 240`` for a quick run;
 ``--agents 3 --objects 12`` for paper-like sizes).
 """
 
