@@ -50,6 +50,8 @@ class Tally:
     robots_total: int = 0
     heading_err: list[float] = field(default_factory=list)
     ms: list[float] = field(default_factory=list)
+    cpu_ms: list[float] = field(default_factory=list)
+    obstacle_iou: list[float] = field(default_factory=list)
     images: int = 0
 
     def add_objects(self, est: SceneEstimate, pos: np.ndarray, cols: np.ndarray,
@@ -89,14 +91,32 @@ class Tally:
         rob = self.robots_ok / self.robots_total if self.robots_total else float("nan")
         head = np.degrees(np.median(self.heading_err)) if self.heading_err else float("nan")
         per = " ".join(f"{100 * r:6.2f}/{100 * p:6.2f}" for r, p in zip(rec, prec, strict=True))
+        iou = np.median(self.obstacle_iou) if self.obstacle_iou else float("nan")
         return (f"{name:<16} {self.images:5d} {100 * tot_r:7.2f} {100 * tot_p:7.2f}  {per}  "
                 f"{np.median(err):5.2f} {np.percentile(err, 99):5.2f}  "
-                f"{100 * rob:7.2f} {head:5.1f}  {np.median(self.ms):5.2f}")
+                f"{100 * rob:7.2f} {head:5.1f}  {iou:6.3f}  "
+                f"{np.median(self.ms):5.2f} {np.median(self.cpu_ms):5.2f} "
+                f"{np.percentile(self.cpu_ms, 99):6.2f}")
 
 
 HEADER = (f"{'setting':<16} {'imgs':>5} {'recall':>7} {'prec':>7}  "
           + " ".join(f"{n + ' R/P':>13}" for n in COLOR_NAMES)
-          + f"  {'med':>5} {'p99':>5}  {'robotID':>7} {'hdg°':>5}  {'ms':>5}")
+          + f"  {'med':>5} {'p99':>5}  {'robotID':>7} {'hdg°':>5}  {'obsIoU':>6}  "
+          + f"{'ms':>5} {'cpu':>5} {'cpu99':>6}")
+
+
+def obstacle_truth(scene: Scene, cam: Camera, k: int = 8) -> np.ndarray:
+    """Pixels at least half covered by an obstacle polygon (bool ``(S, S)``).
+
+    Rasterised at ``k`` times the resolution (pixel-centre rule) and area-averaged.
+    """
+    big = np.zeros((cam.image_size * k, cam.image_size * k), np.uint8)
+    for ob in scene.obstacles:
+        for part in ob.parts:
+            uv = cam.world_to_pixel(np.asarray(part, float)) * k - 0.5
+            cv2.fillPoly(big, [np.rint(uv * 16).astype(np.int32)], 255, cv2.LINE_8, 4)
+    small = cv2.resize(big, (cam.image_size, cam.image_size), interpolation=cv2.INTER_AREA)
+    return small >= 128
 
 
 def draw_config(rng: np.random.Generator) -> EnvConfig:
@@ -106,10 +126,12 @@ def draw_config(rng: np.random.Generator) -> EnvConfig:
 
 
 def push_into_contact(scene: Scene, rng: np.random.Generator) -> Scene:
-    """Move some objects against another object, an obstacle or a robot (episode-like states).
+    """Move objects against another object, an obstacle or a robot (episode-like states).
 
-    Each chosen object is moved along a random direction until it touches (within 0.5 mm) an
-    existing object, an obstacle or a robot body, keeping all discs non-overlapping.
+    Every object in turn (random order) is moved towards its nearest object (1/2 of the
+    objects), its nearest robot (1/4) or in a random direction (1/4) until it touches
+    (within 0.5 mm) another object, an obstacle or a robot body, keeping all discs
+    non-overlapping; objects that reach the arena border first stay where they stopped.
     """
     s = scene.copy()
     r = s.robot.object_radius
@@ -117,13 +139,23 @@ def push_into_contact(scene: Scene, rng: np.random.Generator) -> Scene:
     occ = s.occupancy
     cs = s.cell_size
     n = s.n_objects
-    for i in rng.permutation(n)[: max(n // 2, 1)]:
+    for i in rng.permutation(n):
         start = s.object_positions[i].copy()
         others = np.delete(s.object_positions, i, axis=0)
-        ang = rng.uniform(0, 2 * np.pi)
-        d = np.array([np.cos(ang), np.sin(ang)])
+        u = rng.random()
+        if u < 0.5 and len(others):
+            # towards the nearest other object
+            d = others[np.argmin(np.linalg.norm(others - start, axis=1))] - start
+        elif u < 0.75:
+            # towards the nearest robot
+            d = s.robot_poses[np.argmin(np.linalg.norm(s.robot_poses[:, :2] - start, axis=1)),
+                              :2] - start
+        else:
+            ang = rng.uniform(0, 2 * np.pi)
+            d = np.array([np.cos(ang), np.sin(ang)])
+        d = d / max(float(np.linalg.norm(d)), 1e-12)
         best = start
-        for step in np.arange(0.0005, 1.0, 0.0005):
+        for step in np.arange(0.0005, 2.0, 0.0005):
             p = start + d * step
             if np.any(p < r) or np.any(p > s.arena_size - r):
                 break
@@ -156,6 +188,21 @@ def run(n: int, n_noise: int, seed: int) -> None:
         cam = Camera.for_arena(sc.arena_size, cfg.image_size)
         scenes.append((sc, cam, SceneRenderer(sc, cam)))
     print(f"generated and cached {n} scenes in {time.perf_counter() - t0:.1f} s")
+    crng = np.random.default_rng(seed + 1)
+    touch = [0, 0, 0]
+    total = 0
+    for sc, _, _ in scenes[:n_noise]:
+        s2 = push_into_contact(sc, crng)
+        p = s2.object_positions
+        d = np.linalg.norm(p[:, None] - p[None], axis=2)
+        np.fill_diagonal(d, np.inf)
+        touch[0] += int((d.min(1) < 2 * s2.robot.object_radius + 2e-3).sum())
+        dr = np.linalg.norm(p[:, None] - s2.robot_poses[None, :, :2], axis=2).min(1)
+        touch[1] += int((dr < s2.robot.radius + s2.robot.object_radius + 2e-3).sum())
+        total += len(p)
+    print(f"contact rows: {100 * touch[0] / total:.0f} % of objects touch another object, "
+          f"{100 * touch[1] / total:.0f} % touch a robot (the rest stopped at an obstacle or "
+          "the border)")
     print(HEADER)
 
     def evaluate(name: str, subset, noise: ImageNoise | None, contact: bool = False,
@@ -168,13 +215,18 @@ def run(n: int, n_noise: int, seed: int) -> None:
             img = ren.target() if target else ren.current(sc)
             if noise is not None and noise.active:
                 img = apply_image_noise(img, noise, nrng)
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             if target:
                 est = perceive_target(img, cam, robot=sc.robot)
             else:
                 est = perceive(img, cam, n_robots=sc.n_robots, robot=sc.robot)
             tally.ms.append(1000 * (time.perf_counter() - t))
+            tally.cpu_ms.append(1000 * (time.process_time() - c))
             tally.images += 1
+            truth = obstacle_truth(sc, cam)
+            union = (truth | est.obstacle_mask).sum()
+            if union:
+                tally.obstacle_iou.append(float((truth & est.obstacle_mask).sum() / union))
             tol = sc.robot.object_radius
             if target:
                 tally.add_objects(est, sc.target_positions, sc.target_colors, cam, tol)
@@ -187,15 +239,21 @@ def run(n: int, n_noise: int, seed: int) -> None:
     evaluate("default Z_T", scenes, None, target=True)
     sub = scenes[:n_noise]
     evaluate("contact Z_t", sub, None, contact=True)
-    for std in (2.0, 5.0, 10.0, 20.0):
+    for std in (2.0, 5.0, 10.0, 20.0, 40.0):
         evaluate(f"noise {std:g}", sub, ImageNoise(noise_std=std))
-    for b in (0.5, 1.0, 1.5, 2.5):
+    for b in (0.5, 1.0, 1.5, 2.5, 4.0):
         evaluate(f"blur {b:g}", sub, ImageNoise(blur=b))
-    for a in (0.1, 0.2, 0.4, 0.7):
+    for a in (0.1, 0.2, 0.4, 0.7, 1.0):
         evaluate(f"lighting {a:g}", sub, ImageNoise(lighting=a))
     evaluate("all 5/1/0.2", sub, ImageNoise(noise_std=5.0, blur=1.0, lighting=0.2))
-    print("recall/prec in %, per colour R/P; med/p99 = centroid error in px; robotID in %;"
-          " hdg = median heading error in degrees; ms = median per image, 1 OpenCV thread")
+    evaluate("contact+all", sub, ImageNoise(noise_std=5.0, blur=1.0, lighting=0.2),
+             contact=True)
+    print("recall/prec in %, per colour R/P (same colour, within one object radius);"
+          " med/p99 = centroid error in px;\nrobotID in % (right ring, within half a robot"
+          " radius); hdg = median heading error in degrees;\nobsIoU = median IoU of the"
+          " obstacle mask with the pixels >= 50 % covered by obstacle polygons;\nms = median wall"
+          " time per image, cpu/cpu99 = median/p99 process CPU time per image (1 OpenCV"
+          " thread).")
 
 
 def main() -> None:

@@ -431,12 +431,27 @@ def _blobs(
     each class is split by connectivity. Class ids: 0..2 objects, ``3 + i`` ring of robot i.
     """
     n_cls = proj.shape[1]
-    pm = proj[np.arange(lab.size), pix_cls]
-    scale = np.maximum(_group_scale(pm, lab, n_lab), 1e-6)
-    per = np.bincount(lab * n_cls + pix_cls, weights=pm, minlength=n_lab * n_cls)
-    per = per.reshape(n_lab, n_cls) / scale[:, None]
-    # A ring colour is significant only with a ring's mass: mixtures of two touching object
-    # colours (red+green ~ amber, green+blue ~ cyan, blue+red ~ magenta) stay with the objects.
+    ar = np.arange(lab.size)
+
+    def class_mass(cls: np.ndarray) -> np.ndarray:
+        pm = proj[ar, cls]
+        scale = np.maximum(_group_scale(pm, lab, n_lab), 1e-6)
+        per = np.bincount(lab * n_cls + cls, weights=pm, minlength=n_lab * n_cls)
+        return per.reshape(n_lab, n_cls) / scale[:, None]
+
+    per = class_mass(pix_cls)
+    # A ring colour counts in a component only with a ring's mass. Other ring-coloured pixels
+    # are object pixels whose hue drifted (colour noise) or mixtures of two touching object
+    # colours (red+green ~ amber, green+blue ~ cyan, blue+red ~ magenta): they take their
+    # nearest object class.
+    ring_sig = per[:, _N_CLASSES:] >= max(min_split, min_ring)
+    drift = pix_cls >= _N_CLASSES
+    if drift.any():
+        drift[drift] = ~ring_sig[lab[drift], pix_cls[drift] - _N_CLASSES]
+        if drift.any():
+            pix_cls = pix_cls.copy()
+            pix_cls[drift] = np.argmax(proj[drift, :_N_CLASSES], axis=1)
+            per = class_mass(pix_cls)
     need = np.where(np.arange(n_cls) < _N_CLASSES, min_split, max(min_split, min_ring))
     sig = per >= need[None, :]
     bid = lab.astype(np.int64)
