@@ -124,6 +124,43 @@ def test_touching_objects_obstacles_robots(gray):
     assert est.floor_gray == pytest.approx(gray, abs=1)
 
 
+def _pack(n: int, hexagonal: bool, cols: np.ndarray, rng: np.random.Generator) -> Scene:
+    """An n x n pack of touching objects (square or hexagonal) near the arena corner."""
+    d = 2 * R_OBJ + 1e-4
+    pos = np.array([(0.5 + i * d + (j % 2) * d / 2 * hexagonal,
+                     0.5 + j * d * (np.sqrt(3) / 2 if hexagonal else 1.0))
+                    for i in range(n) for j in range(n)])
+    s = _hand_scene().copy()
+    s.object_positions = pos
+    s.object_colors = cols
+    s.object_rgb = np.clip(np.asarray(OBJECT_CLASS_RGB)[cols] + rng.normal(0, 12, (len(cols), 3)),
+                           0, 255).astype(np.uint8)
+    return s
+
+
+@pytest.mark.parametrize("n,hexagonal,mixed", [(3, True, False), (4, False, False),
+                                               (4, True, True), (5, False, True)])
+def test_dense_packs(n, hexagonal, mixed):
+    rng = np.random.default_rng(n + 10 * hexagonal)
+    cols = rng.integers(0, 3, n * n) if mixed else np.full(n * n, 2)
+    sc = _pack(n, hexagonal, cols, rng)
+    cam = Camera.for_arena(sc.arena_size, 480)
+    est = perceive(SceneRenderer(sc, cam).current(sc), cam, n_robots=3)
+    errs = _match(est, sc.object_positions, sc.object_colors, cam)
+    assert errs.max() < 0.6
+
+
+def test_blurred_pack_without_single_objects():
+    # No isolated object to calibrate against: the blur is measured on the robot rings.
+    rng = np.random.default_rng(3)
+    sc = _pack(3, False, np.zeros(9, np.int64), rng)
+    cam = Camera.for_arena(sc.arena_size, 480)
+    img = apply_image_noise(SceneRenderer(sc, cam).current(sc), blur=2.0)
+    est = perceive(img, cam, n_robots=3)
+    errs = _match(est, sc.object_positions, sc.object_colors, cam)
+    assert errs.max() < 1.5
+
+
 def test_rotated_offset_camera_round_trip():
     sc = _hand_scene()
     cam = Camera(480, 84.0, offset=(60.0, 20.0), theta=0.15)
