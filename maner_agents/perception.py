@@ -490,24 +490,36 @@ def _robot_pose(
 ) -> tuple[np.ndarray, float, np.ndarray]:
     """Ring centre (coverage-weighted annulus centroid, tick excluded), world heading, and
     the unit tick direction in the image (zeros when no tick is visible)."""
-    c = (x * wgt[:, None]).sum(0) / wgt.sum()
+    u, v = x[:, 0], x[:, 1]
+    wsum = wgt.sum()
+    cu, cv = float(wgt @ u) / wsum, float(wgt @ v) / wsum
     for _ in range(3):
-        ann = ((x - c) ** 2).sum(1) >= r_in * r_in
-        m = wgt[ann].sum()
+        wa = wgt * (((u - cu) ** 2 + (v - cv) ** 2) >= r_in * r_in)
+        m = wa.sum()
         if m <= 0:
             break
-        c = (x[ann] * wgt[ann, None]).sum(0) / m
-    tick = ((x - c) ** 2).sum(1) < r_tick * r_tick
+        nu, nv = float(wa @ u) / m, float(wa @ v) / m
+        done = abs(nu - cu) + abs(nv - cv) < 1e-3
+        cu, cv = nu, nv
+        if done:
+            break
+    wt = wgt * (((u - cu) ** 2 + (v - cv) ** 2) < r_tick * r_tick)
     heading = float("nan")
     d_unit = np.zeros(2)
-    if wgt[tick].sum() > 0:
-        d_img = ((x[tick] - c) * wgt[tick, None]).sum(0)
-        norm = float(np.hypot(*d_img))
-        if norm > 0:
-            d_unit = d_img / norm
-            d_world = d_img @ rot  # inverse of the camera rotation (orthonormal)
-            heading = float(np.arctan2(d_world[1], d_world[0]))
-    return c, heading, d_unit
+    d_img = np.array([wt @ (u - cu), wt @ (v - cv)])
+    norm = float(np.hypot(*d_img))
+    if norm > 0:
+        d_unit = d_img / norm
+        d_world = d_img @ rot  # inverse of the camera rotation (orthonormal)
+        heading = float(np.arctan2(d_world[1], d_world[0]))
+    return np.array([cu, cv]), heading, d_unit
+
+
+def _robust_blur(estimates: np.ndarray, r_obj: float) -> float:
+    """Median of the finite blur-variance estimates, clipped to ``[0, 4 r_obj^2]`` (0 if none)."""
+    bv = np.asarray(estimates, dtype=np.float64)
+    bv = bv[np.isfinite(bv)]
+    return float(np.clip(np.median(bv), 0.0, 4.0 * r_obj**2)) if bv.size else 0.0
 
 
 def _ring_blur_var(
@@ -648,14 +660,13 @@ def perceive(
     r_head = np.full(n_out, np.nan)
     found = np.zeros(n_out, bool)
     rot = camera._rotation()
-    blur_vars: list[float] = []
+    rings: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     for rid, b in ring_blob.items():
         idx = np.flatnonzero(bid == b)
         x = np.stack([xs[idx] + 0.5, ys[idx] + 0.5], axis=1).astype(np.float64)
         r_uv[rid], r_head[rid], d_unit = _robot_pose(x, wgt[idx], r_in, r_tick, rot)
         found[rid] = True
-        blur_vars.append(_ring_blur_var(x, wgt[idx], r_uv[rid], d_unit, r_in, r_out,
-                                        ROBOT_TICK_HALF_WIDTH_FRAC * r_rob))
+        rings.append((x, wgt[idx], r_uv[rid], d_unit))
     centres = r_uv[found]
 
     # 5. objects: coverage weights, count per blob, k-means split -------------------------------
@@ -700,11 +711,15 @@ def perceive(
     pobj = blob_to_obj[oid]
     n_obj = one.size
     iters = int(config.kmeans_iters)
-    # Image blur (px^2) from the rings and the single discs (trace = r^2/2 + 1/6 when sharp).
-    blur_vars.extend(((sxx + syy)[singles] - r_obj**2 / 2 - 1.0 / 6.0) / 2)
-    bv = np.asarray(blur_vars, dtype=np.float64)
-    bv = bv[np.isfinite(bv)]
-    blur_var = float(np.clip(np.median(bv), 0.0, 4.0 * r_obj**2)) if bv.size else 0.0
+    # Image blur (px^2) from the single discs (trace = r^2/2 + 1/6 when sharp) and, only when
+    # some blob may need splitting, from the rings too.
+    single_bv = ((sxx + syy)[singles] - r_obj**2 / 2 - 1.0 / 6.0) / 2
+    blur_var = _robust_blur(single_bv, r_obj)
+    may_split = (k_blob > 1) | ((k_blob == 1) & (lam > 2.0 * (r_obj**2 / 4 + blur_var)))
+    if may_split.any() and rings:
+        ring_bv = [_ring_blur_var(x, wr, c, d, r_in, r_out, ROBOT_TICK_HALF_WIDTH_FRAC * r_rob)
+                   for x, wr, c, d in rings]
+        blur_var = _robust_blur(np.concatenate([single_bv, ring_bv]), r_obj)
     lam1 = r_obj**2 / 4 + blur_var
     for b in np.flatnonzero((k_blob > 1) | ((k_blob == 1) & (lam > 2.0 * lam1))):
         loc = np.flatnonzero(oid == b)
