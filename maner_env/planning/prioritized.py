@@ -128,6 +128,11 @@ def _link_cells(grid: GridMap, x: float, y: float, radius: float) -> list[int]:
     cr = min(max(int(y // cs), 0), h - 1)
     cc = min(max(int(x // cs), 0), w - 1)
     free = grid.free_mask(radius)
+    if free[cr, cc] and abs((cc + 0.5) * cs - x) < 1e-9 and abs((cr + 0.5) * cs - y) < 1e-9:
+        # A free cell centre: the cell itself and its grid-graph neighbours (all safe moves).
+        g = grid.graph(radius)
+        k = cr * w + cc
+        return [k, *g.indices[g.indptr[k] : g.indptr[k + 1]].tolist()]
     out = []
     for dr in (-1, 0, 1):
         for dc in (-1, 0, 1):
@@ -519,14 +524,18 @@ def plan(
         paths = {i: _static_path(robots[i]) for i in static}
         times = {}
         last_failed = -1
-        for pos, i in enumerate(order):
+        # Unplanned robots' starts are obstacles during [0, ssi]; a robot's own one is removed
+        # just before it is planned (its real path replaces it).
+        overlay = {}
+        for j in order:
+            if ssi[j] > 0:
+                sx, sy = robots[j].start
+                overlay[j] = make_segment(0.0, ssi[j], sx, sy, sx, sy, robots[j].radius)
+                index.add(overlay[j])
+        for i in order:
             rob = robots[i]
-            local = index.copy()
-            for j in order[pos + 1 :]:
-                other = robots[j]
-                if ssi[j] > 0:
-                    sx, sy = other.start
-                    local.add(make_segment(0.0, ssi[j], sx, sy, sx, sy, other.radius))
+            if i in overlay:
+                index.remove(overlay.pop(i))
             if budget.deadline < INF and budget.time_up():
                 exhausted = True
                 last_failed = i
@@ -539,7 +548,7 @@ def plan(
                     rob.dwell,
                     rob.radius,
                     rob.speed,
-                    local,
+                    index,
                     budget,
                     any_angle=any_angle,
                     heuristic_weight=heuristic_weight,

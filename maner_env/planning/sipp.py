@@ -260,6 +260,8 @@ def sipp(
         for k, dm in enumerate(dist_maps)
     ]
     wgt = float(heuristic_weight)
+    if budget.deadline < INF and budget.time_up():
+        raise BudgetExceeded(budget.exceeded)
 
     def heur(loc: int, leg: int) -> float:
         if loc < ncell:
@@ -277,6 +279,7 @@ def sipp(
     iv_cache: dict[int, list[tuple[float, float]]] = {}
     near_point = index.near_point
     near_line = index.near_line
+    near_point_during = index.near_point_during
 
     def intervals(loc: int) -> list[tuple[float, float]]:
         ivs = iv_cache.get(loc)
@@ -318,9 +321,12 @@ def sipp(
         ex, ey = ux + vx * tau, uy + vy * tau
         xmin, xmax = (ux, ex) if ux <= ex else (ex, ux)
         ymin, ymax = (uy, ey) if uy <= ey else (ey, uy)
+        timed = segs is None
         while d <= dhi:
             tend = d + tau
             nd = d
+            if timed:
+                segs = near_point_during(ux, uy, d, tend)
             for seg in segs:
                 t0 = seg[0]
                 t1 = seg[1]
@@ -356,6 +362,8 @@ def sipp(
                     nd = win[1]
             if nd == d:
                 return d
+            if nd == INF:
+                return INF
             d = nd
         return INF
 
@@ -461,15 +469,14 @@ def sipp(
             dhi = e_src if e_src < je - tau else je - tau
             if dhi < dlo:
                 continue
-            if segs is None:
-                if dist <= step_max:
-                    segs = near_point(ux, uy)
-                else:
-                    lk = (src, v) if src < v else (v, src)
-                    segs = line_cache.get(lk)
-                    if segs is None:
-                        segs = near_line(ux, uy, vxp, vyp, step_max)
-                        line_cache[lk] = segs
+            if segs is None and dist > step_max:
+                # Long (any-angle) move: all-time segments along the line, cached per pair.
+                lk = (src, v) if src < v else (v, src)
+                segs = line_cache.get(lk)
+                if segs is None:
+                    segs = near_line(ux, uy, vxp, vyp, step_max)
+                    line_cache[lk] = segs
+            # Grid moves (segs None): earliest() queries the space-time buckets itself.
             d = earliest(ux, uy, vx, vy, tau, dlo, dhi, segs)
             if d <= dhi:
                 res.append((j, d + tau))
