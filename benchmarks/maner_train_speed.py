@@ -47,19 +47,27 @@ CANDIDATES: dict[str, NetConfig] = {
 }
 
 
-def _time(fn, iters: int, repeats: int) -> float:
+def _time(fn, iters: int, repeats: int) -> tuple[float, float]:
+    """Median (wall, process-CPU) seconds per call.
+
+    On a shared, oversubscribed machine the CPU time of a single-threaded run approximates the
+    wall time the same run would take on an idle core.
+    """
     fn()  # warm-up
-    runs = []
+    walls, cpus = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(iters):
             fn()
-        runs.append((time.perf_counter() - t0) / iters)
-    return statistics.median(runs)
+        walls.append((time.perf_counter() - t0) / iters)
+        cpus.append((time.process_time() - c0) / iters)
+    return statistics.median(walls), statistics.median(cpus)
 
 
-def measure(cfg: NetConfig, net: str, batch: int, iters: int, repeats: int) -> tuple[float, float]:
-    """Return (train samples/s, inference samples/s) for one network and batch size."""
+def measure(
+    cfg: NetConfig, net: str, batch: int, iters: int, repeats: int
+) -> tuple[float, float, float, float]:
+    """Samples/s for one network and batch size: (train, inference) by wall and by CPU time."""
     model = build_network(net, cfg, seed=0)
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)
     x = torch.rand(batch, in_channels(net), cfg.image_size, cfg.image_size)
@@ -77,9 +85,9 @@ def measure(cfg: NetConfig, net: str, batch: int, iters: int, repeats: int) -> t
         model.eval()
         model(x)
 
-    t_train = _time(train_step, iters, repeats)
-    t_inf = _time(infer, iters, repeats)
-    return batch / t_train, batch / t_inf
+    w_train, c_train = _time(train_step, iters, repeats)
+    w_inf, c_inf = _time(infer, iters, repeats)
+    return batch / w_train, batch / w_inf, batch / c_train, batch / c_inf
 
 
 def end_to_end(n_samples: int, threads: int) -> None:
@@ -128,30 +136,37 @@ def main() -> None:
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, "
           f"median of {args.repeats} x {args.iters} steps")
     batches = (32,) if args.quick else (32, 64)
-    print(f"{'config':32s} {'net':5s} {'params':>8s} {'batch':>5s} {'train/s':>9s} {'infer/s':>9s}")
+    print(f"{'config':32s} {'net':5s} {'params':>8s} {'batch':>5s} {'train/s':>9s} "
+          f"{'infer/s':>9s} {'train/cpu-s':>11s} {'infer/cpu-s':>11s}")
     sec_train = sec_infer = 0.0  # seconds per sample summed over the cpu preset's three nets
+    cpu_train = cpu_infer = 0.0  # same by process CPU time
     for name, cfg in CANDIDATES.items():
         for net in ("pick", "feas", "qual") if "[cpu]" in name else ("pick",):
             for batch in batches:
-                tr, inf = measure(cfg, net, batch, args.iters, args.repeats)
+                tr, inf, ctr, cinf = measure(cfg, net, batch, args.iters, args.repeats)
                 n_par = count_parameters(build_network(net, cfg, seed=0))
-                print(f"{name:32s} {net:5s} {n_par:8d} {batch:5d} {tr:9.1f} {inf:9.1f}",
-                      flush=True)
+                print(f"{name:32s} {net:5s} {n_par:8d} {batch:5d} {tr:9.1f} {inf:9.1f} "
+                      f"{ctr:11.1f} {cinf:11.1f}", flush=True)
                 if "[cpu]" in name and batch == 32:
                     sec_train += 1.0 / tr
                     sec_infer += 1.0 / inf
+                    cpu_train += 1.0 / ctr
+                    cpu_infer += 1.0 / cinf
     if sec_train > 0:
         p = preset("cpu")
         n_val = int(round(args.samples * p.train.val_fraction))
         est = (sec_train * (args.samples - n_val) + sec_infer * n_val) * p.train.epochs
-        print(f"cpu preset: est. {est / 60:.1f} min to train pick+feas+qual for "
-              f"{p.train.epochs} epochs on {args.samples} samples (batch 32)")
+        print(f"cpu preset (wall-clock rates): est. {est / 60:.1f} min to train pick+feas+qual "
+              f"for {p.train.epochs} epochs on {args.samples} samples (batch 32)")
+        est_cpu = (cpu_train * (args.samples - n_val) + cpu_infer * n_val) * p.train.epochs
+        print(f"cpu preset (CPU-time rates, i.e. per idle core at this thread count): est. "
+              f"{est_cpu / 60:.1f} min")
     if not args.quick:
         cfg = preset("paper").net
-        tr, inf = measure(cfg, "pick", 2, 1, 1)
+        tr, inf, ctr, cinf = measure(cfg, "pick", 2, 1, 1)
         print(f"{'paper 480/p20 d512 L6':32s} {'pick':5s} "
               f"{count_parameters(build_network('pick', cfg, seed=0)):8d} {2:5d} "
-              f"{tr:9.2f} {inf:9.2f}")
+              f"{tr:9.2f} {inf:9.2f} {ctr:11.2f} {cinf:11.2f}")
     if args.e2e:
         end_to_end(args.e2e, args.threads)
 
