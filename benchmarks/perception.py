@@ -239,14 +239,17 @@ def run(n: int, n_noise: int, seed: int) -> None:
     evaluate("default Z_T", scenes, None, target=True)
     sub = scenes[:n_noise]
     evaluate("contact Z_t", sub, None, contact=True)
-    for std in (2.0, 5.0, 10.0, 20.0, 40.0):
+    for std in (2.0, 5.0, 10.0, 20.0, 40.0, 60.0):
         evaluate(f"noise {std:g}", sub, ImageNoise(noise_std=std))
-    for b in (0.5, 1.0, 1.5, 2.5, 4.0):
+    for b in (0.5, 1.0, 1.5, 2.5, 4.0, 6.0):
         evaluate(f"blur {b:g}", sub, ImageNoise(blur=b))
     for a in (0.1, 0.2, 0.4, 0.7, 1.0):
         evaluate(f"lighting {a:g}", sub, ImageNoise(lighting=a))
     evaluate("all 5/1/0.2", sub, ImageNoise(noise_std=5.0, blur=1.0, lighting=0.2))
     evaluate("contact+all", sub, ImageNoise(noise_std=5.0, blur=1.0, lighting=0.2),
+             contact=True)
+    evaluate("all 20/2.5/0.7", sub, ImageNoise(noise_std=20.0, blur=2.5, lighting=0.7))
+    evaluate("contact+20/2.5/.7", sub, ImageNoise(noise_std=20.0, blur=2.5, lighting=0.7),
              contact=True)
     print("recall/prec in %, per colour R/P (same colour, within one object radius);"
           " med/p99 = centroid error in px;\nrobotID in % (right ring, within half a robot"

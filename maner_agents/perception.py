@@ -14,22 +14,32 @@ colour pipeline, accurate and fast enough that perception is never why a policy 
    Its projection on the class direction, normalised by the blob's interior value, is the
    pixel's coverage, so centroids (coverage-weighted) are sub-pixel and blob masses count
    objects; everything is invariant to the floor grey (128-255) and to global lighting.
-3. **Components**: ``cv2.connectedComponentsWithStats`` on the saturated mask; each pixel's hue
-   angle is classified to the nearest palette colour (3 object classes + the robots' ring
-   colours). Components holding several significant classes (e.g. a red and a green object
-   touching) are split by class.
-4. **Robots**: ring-coloured components with at least :attr:`PerceptionConfig.min_ring_mass`
-   of the ring's area. Centre = coverage-weighted centroid of the annulus (the heading tick
-   inside the ring is excluded), heading = direction of the tick pixels.
-5. **Objects**: every other component; ``k = round(mass / single-object mass)`` objects per
-   same-colour blob, split by a weighted k-means on pixel coordinates (farthest-point
-   initialisation; for equal touching discs the Voronoi cut is the tangent line, so centres are
-   exact).
-6. **Obstacles**: dark achromatic pixels, below half-way between the obstacle grey and a
-   quadratic fit of the local floor brightness (robust to lighting gradients), minus the robot
-   discs. ``blocked`` (``B_t`` of paper III-B) = obstacles | object pixels (coverage >= 1/2);
-   robots are **not** counted as blocked (the paper counts static obstacles and objects; use
+3. **Components**: ``cv2.connectedComponents`` on the saturated mask; each pixel's hue angle
+   is classified to the nearest palette colour (3 object classes + the robots' ring colours).
+   Ring-coloured pixels count as a ring only with a ring's mass in their component (otherwise
+   they are object pixels whose hue drifted, or the mixed edge between a red and a green
+   object, which looks amber). Components holding several significant object classes (e.g. a
+   red and a green object touching) are split by class, then by connectivity.
+4. **Robots**: ring-coloured blobs with at least :attr:`PerceptionConfig.min_ring_mass` of the
+   ring's area. Centre = coverage-weighted centroid of the annulus (the heading tick inside the
+   ring is excluded), heading = direction of the tick pixels.
+5. **Objects**: every other blob; pixels inside a found robot's body are dropped (objects
+   never lie under robots). A blob's object count starts from ``mass / single-object mass``
+   (the unit mass is the median over blobs that are clearly single discs); blobs of several
+   touching discs are split by a weighted k-means on pixel coordinates seeded at the maxima of
+   the distance transform, trying the mass count +-1 (wider under blur) and the number of
+   maxima, and keeping the count whose re-rendering (discs of the known radius, blurred by the
+   blur measured on the single discs and the ID rings) best explains the blob. For equal
+   touching discs the k-means cut is the tangent line, so centres stay sub-pixel; dense packs
+   of 25+ touching objects are resolved on clean images.
+6. **Obstacles**: dark achromatic pixels, below half-way between the obstacle grey and the
+   floor brightness (a quadratic fit when the lighting is uneven), minus the robot discs.
+   ``blocked`` (``B_t`` of paper III-B) = obstacles | object pixels (coverage >= 1/2); robots
+   are **not** counted as blocked (the paper counts static obstacles and objects; use
    :attr:`SceneEstimate.robot_mask` to add them).
+
+Accuracy and speed are measured by ``benchmarks/perception.py`` (1,000 randomized scenes and
+every image-side noise knob).
 
 The camera comes from the env's reset infos (``infos[agent]["camera"]``).
 """
