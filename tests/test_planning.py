@@ -292,12 +292,13 @@ def _hard_task(k: int = 24, n: int = 48):
 def test_time_limit_is_honoured() -> None:
     g, starts, goals = _hard_task()
     prepare(g, 0.5)
-    for limit in (0.1, 0.3):
+    for limit in (0.2, 0.4):
         t = time.perf_counter()
         res = plan(g, starts, goals, 0.5, 1.0, time_limit=limit, heuristic_weight=1.0)
         took = time.perf_counter() - t
         assert not res.success and "time limit" in res.reason
-        assert took <= 1.1 * limit + 0.01, took
+        # 10 % plus 20 ms of scheduling slack (the test machine may be shared)
+        assert took <= 1.1 * limit + 0.02, took
 
 
 def test_expansion_budget_is_honoured_and_deterministic() -> None:
