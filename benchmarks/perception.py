@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from scipy.ndimage import distance_transform_edt
 from scipy.optimize import linear_sum_assignment
 
 from maner_agents.perception import SceneEstimate, perceive, perceive_target
@@ -129,69 +130,59 @@ def push_into_contact(scene: Scene, rng: np.random.Generator) -> Scene:
     """Move objects against another object, an obstacle or a robot (episode-like states).
 
     Every object in turn (random order) is moved towards its nearest object (1/2 of the
-    objects), its nearest robot (1/4) or in a random direction (1/4) until it touches
-    (within 0.5 mm) another object, an obstacle or a robot body, keeping all discs
-    non-overlapping; objects that reach the arena border first stay where they stopped.
+    objects), its nearest robot (1/4) or in a random direction (1/4) until it touches (within
+    0.5 mm) another object or a robot body, or comes within about a cell of an obstacle (the
+    occupancy grid's distance transform), keeping all discs non-overlapping; objects that
+    reach the arena border first stay where they stopped.
     """
     s = scene.copy()
     r = s.robot.object_radius
     rr = s.robot.radius
-    occ = s.occupancy
     cs = s.cell_size
-    n = s.n_objects
-    for i in rng.permutation(n):
+    clearance = distance_transform_edt(~s.occupancy) * cs  # cell centre -> blocked centre
+    steps = np.arange(0.0005, 2.0, 0.0005)
+    for i in rng.permutation(s.n_objects):
         start = s.object_positions[i].copy()
         others = np.delete(s.object_positions, i, axis=0)
         u = rng.random()
         if u < 0.5 and len(others):
-            # towards the nearest other object
             d = others[np.argmin(np.linalg.norm(others - start, axis=1))] - start
         elif u < 0.75:
-            # towards the nearest robot
             d = s.robot_poses[np.argmin(np.linalg.norm(s.robot_poses[:, :2] - start, axis=1)),
                               :2] - start
         else:
             ang = rng.uniform(0, 2 * np.pi)
             d = np.array([np.cos(ang), np.sin(ang)])
         d = d / max(float(np.linalg.norm(d)), 1e-12)
-        best = start
-        for step in np.arange(0.0005, 2.0, 0.0005):
-            p = start + d * step
-            if np.any(p < r) or np.any(p > s.arena_size - r):
-                break
-            if len(others) and np.min(np.linalg.norm(others - p, axis=1)) < 2 * r + 1e-4:
-                break
-            if np.min(np.linalg.norm(s.robot_poses[:, :2] - p, axis=1)) < rr + r + 1e-4:
-                break
-            # Obstacle contact: an occupied cell centre closer than r + half a cell.
-            lo = np.clip(np.floor((p - r) / cs).astype(int) - 1, 0, None)
-            hi = np.floor((p + r) / cs).astype(int) + 2
-            sub = occ[lo[1]:hi[1], lo[0]:hi[0]]
-            if sub.any():
-                rows, cols = np.nonzero(sub)
-                centres = np.stack([(cols + lo[0] + 0.5) * cs, (rows + lo[1] + 0.5) * cs], 1)
-                if np.min(np.linalg.norm(centres - p, axis=1)) < r + 0.5 * cs:
-                    break
-            best = p
-        s.object_positions[i] = best
+        p = start + steps[:, None] * d
+        bad = np.any(p < r, axis=1) | np.any(p > s.arena_size - r, axis=1)
+        if len(others):
+            bad |= np.linalg.norm(p[:, None] - others[None], axis=2).min(1) < 2 * r + 1e-4
+        bad |= (np.linalg.norm(p[:, None] - s.robot_poses[None, :, :2], axis=2).min(1)
+                < rr + r + 1e-4)
+        cell = np.clip(np.floor(p / cs).astype(int), 0, np.array(s.occupancy.shape[::-1]) - 1)
+        bad |= clearance[cell[:, 1], cell[:, 0]] < r + cs
+        first = int(np.argmax(bad)) if bad.any() else len(steps)
+        if first > 0:
+            s.object_positions[i] = p[first - 1]
     return s
 
 
 def run(n: int, n_noise: int, seed: int) -> None:
     cv2.setNumThreads(1)
     rng = np.random.default_rng(seed)
-    scenes: list[tuple[Scene, Camera, SceneRenderer]] = []
+    scenes: list[tuple[Scene, Camera, SceneRenderer, np.ndarray]] = []
     t0 = time.perf_counter()
     for _ in range(n):
         cfg = draw_config(rng)
         sc = generate_scene(cfg, rng)
         cam = Camera.for_arena(sc.arena_size, cfg.image_size)
-        scenes.append((sc, cam, SceneRenderer(sc, cam)))
+        scenes.append((sc, cam, SceneRenderer(sc, cam), obstacle_truth(sc, cam)))
     print(f"generated and cached {n} scenes in {time.perf_counter() - t0:.1f} s")
     crng = np.random.default_rng(seed + 1)
     touch = [0, 0, 0]
     total = 0
-    for sc, _, _ in scenes[:n_noise]:
+    for sc, *_ in scenes[:n_noise]:
         s2 = push_into_contact(sc, crng)
         p = s2.object_positions
         d = np.linalg.norm(p[:, None] - p[None], axis=2)
@@ -209,7 +200,7 @@ def run(n: int, n_noise: int, seed: int) -> None:
                  target: bool = False) -> None:
         tally = Tally()
         nrng = np.random.default_rng(seed + 1)
-        for sc, cam, ren in subset:
+        for sc, cam, ren, truth in subset:
             if contact:
                 sc = push_into_contact(sc, nrng)
             img = ren.target() if target else ren.current(sc)
@@ -223,7 +214,6 @@ def run(n: int, n_noise: int, seed: int) -> None:
             tally.ms.append(1000 * (time.perf_counter() - t))
             tally.cpu_ms.append(1000 * (time.process_time() - c))
             tally.images += 1
-            truth = obstacle_truth(sc, cam)
             union = (truth | est.obstacle_mask).sum()
             if union:
                 tally.obstacle_iou.append(float((truth & est.obstacle_mask).sum() / union))
@@ -248,8 +238,8 @@ def run(n: int, n_noise: int, seed: int) -> None:
     evaluate("all 5/1/0.2", sub, ImageNoise(noise_std=5.0, blur=1.0, lighting=0.2))
     evaluate("contact+all", sub, ImageNoise(noise_std=5.0, blur=1.0, lighting=0.2),
              contact=True)
-    evaluate("all 20/2.5/0.7", sub, ImageNoise(noise_std=20.0, blur=2.5, lighting=0.7))
-    evaluate("contact+20/2.5/.7", sub, ImageNoise(noise_std=20.0, blur=2.5, lighting=0.7),
+    evaluate("stress 20/2.5/.7", sub, ImageNoise(noise_std=20.0, blur=2.5, lighting=0.7))
+    evaluate("contact+stress", sub, ImageNoise(noise_std=20.0, blur=2.5, lighting=0.7),
              contact=True)
     print("recall/prec in %, per colour R/P (same colour, within one object radius);"
           " med/p99 = centroid error in px;\nrobotID in % (right ring, within half a robot"
