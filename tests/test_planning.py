@@ -348,3 +348,14 @@ def test_mapf_grids_16_robots(kind: str) -> None:
     res = plan(g, starts, goals, 0.5, 1.0, time_limit=None, max_expansions=400000)
     assert res.success, res.reason
     assert validate_paths(g, res.paths, 0.5, 1.0, starts, goals) == []
+
+
+def test_partial_with_exhausted_budget_is_still_valid() -> None:
+    g, starts, goals = _hard_task(k=8, n=24)
+    res = plan(g, starts, goals, 0.5, 1.0, time_limit=None, max_expansions=150, partial=True)
+    assert len(res.paths) == 8 and res.failed_robots
+    assert "expansion budget" in res.reason
+    kept = [[] if i in res.failed_robots else goals[i] for i in range(8)]
+    assert validate_paths(g, res.paths, 0.5, 1.0, starts, kept) == []
+    for i in res.failed_robots:
+        assert res.paths[i].shape == (1, 3) and res.goal_times[i] == ()
