@@ -173,12 +173,25 @@ def run(n: int, n_noise: int, seed: int) -> None:
     rng = np.random.default_rng(seed)
     scenes: list[tuple[Scene, Camera, SceneRenderer, np.ndarray]] = []
     t0 = time.perf_counter()
+    build_ms, render_ms = [], []
     for _ in range(n):
         cfg = draw_config(rng)
         sc = generate_scene(cfg, rng)
         cam = Camera.for_arena(sc.arena_size, cfg.image_size)
-        scenes.append((sc, cam, SceneRenderer(sc, cam), obstacle_truth(sc, cam)))
+        c = time.process_time()
+        ren = SceneRenderer(sc, cam)
+        build_ms.append(1000 * (time.process_time() - c))
+        reps = 20
+        c = time.process_time()
+        for _ in range(reps):
+            ren.current(sc)
+            ren.target()
+        render_ms.append(1000 * (time.process_time() - c) / reps)
+        scenes.append((sc, cam, ren, obstacle_truth(sc, cam)))
     print(f"generated and cached {n} scenes in {time.perf_counter() - t0:.1f} s")
+    print(f"renderer (CPU time, 480x480): SceneRenderer build median {np.median(build_ms):.2f} ms;"
+          f" current() + target() median {np.median(render_ms):.3f} ms,"
+          f" p99 {np.percentile(render_ms, 99):.3f} ms")
     crng = np.random.default_rng(seed + 1)
     touch = [0, 0, 0]
     total = 0
