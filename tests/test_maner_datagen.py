@@ -137,3 +137,32 @@ def test_cli_entry(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert code == 0
     assert (tmp_path / "qual" / "manifest.json").is_file()
     assert "pick:" in capsys.readouterr().out
+
+
+def test_train_and_export_weights(tmp_path: Path, tiny: Path) -> None:
+    import json
+
+    from maner_agents.maner.checkpoint import load_checkpoint
+    from maner_agents.maner.commands import export_weights
+    from maner_agents.maner.config import ManerConfig, NetConfig, TrainConfig
+    from maner_agents.maner.dataset import manifest_hash
+    from maner_agents.maner.training import train
+
+    cfg = ManerConfig(
+        NetConfig(image_size=96, patch_size=4, d_model=8, depth=1, heads=1, mlp_ratio=1.0,
+                  conv_widths=(4, 4)),
+        TrainConfig(batch_size=4, epochs=1, warmup_steps=2, device="cpu", num_threads=1),
+    )
+    run = tmp_path / "run"
+    train("qual", tiny / "qual", run, cfg, progress=False)
+    out = export_weights(run, tiny, tmp_path / "weights", ["qual"],
+                         extra={"qual": {"quality": {"x": 1.0}}})
+    assert out["qual"].name == "qual.safetensors"
+    side = json.loads((tmp_path / "weights" / "qual.json").read_text())
+    assert side["data_manifest_sha256"] == manifest_hash(tiny / "qual")
+    assert side["samples"] == len(ShardDataset(tiny / "qual"))
+    assert side["epochs_run"] == 1 and side["quality"] == {"x": 1.0}
+    model, info = load_checkpoint(out["qual"], "qual")
+    assert info.epoch == 1
+    with pytest.raises(ValueError, match="best checkpoint"):
+        export_weights(run, tiny, tmp_path / "weights", ["pick"])

@@ -16,7 +16,7 @@ from typing import Any
 
 from .config import NET_NAMES, PRESET_NAMES
 
-__all__ = ["configure_datagen", "configure_train", "main_train", "train_all"]
+__all__ = ["configure_datagen", "configure_train", "export_weights", "main_train", "train_all"]
 
 
 def configure_datagen(parser: argparse.ArgumentParser) -> None:
@@ -41,6 +41,9 @@ def configure_train(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", help="auto / cpu / cuda[:N]")
     parser.add_argument("--parallel", action="store_true",
                         help="train the networks at the same time, one process each")
+    parser.add_argument("--export", metavar="DIR",
+                        help="after training, copy the best checkpoints to DIR/{net}.safetensors "
+                             "with JSON sidecars (e.g. maner_agents/weights)")
     parser.add_argument("--no-progress", action="store_true")
     parser.set_defaults(run=_run_train)
 
@@ -111,7 +114,68 @@ def _run_train(args: argparse.Namespace) -> int:
         return 2
     for net, path in best.items():
         print(f"{net}: {path}")
+    if args.export:
+        for net, path in export_weights(args.out, args.data, args.export, args.nets).items():
+            print(f"exported {net}: {path}")
     return 0
+
+
+def export_weights(
+    run_dir: str | Path,
+    data_dir: str | Path,
+    out_dir: str | Path,
+    nets: tuple[str, ...] | list[str] = NET_NAMES,
+    extra: dict[str, dict[str, Any]] | None = None,
+) -> dict[str, Path]:
+    """Copy ``run_dir/{net}_best.safetensors`` to ``out_dir/{net}.safetensors`` + a JSON sidecar.
+
+    The sidecar ``out_dir/{net}.json`` holds the checkpoint metadata (net config, epoch, step,
+    val loss, the sha256 of the data manifest it was trained on), the dataset's sample count and
+    generator config, the training log summary (epochs, wall time, final train / val loss) and
+    ``extra[net]`` (e.g. quality figures).
+
+    Raises
+    ------
+    ValueError
+        If a best checkpoint or dataset manifest is missing.
+    """
+    import json
+    import shutil
+
+    from .checkpoint import info_to_dict, read_checkpoint_info
+    from .dataset import manifest_hash, read_manifest
+    from .training import read_log
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    done: dict[str, Path] = {}
+    for net in nets:
+        src = Path(run_dir) / f"{net}_best.safetensors"
+        if not src.is_file():
+            raise ValueError(f"no best checkpoint {src} (train first)")
+        info = read_checkpoint_info(src)
+        data = Path(data_dir) / net
+        manifest = read_manifest(data)
+        log = read_log(run_dir, net)
+        dst = out / f"{net}.safetensors"
+        shutil.copyfile(src, dst)
+        meta = info_to_dict(info)
+        meta["path"] = dst.name
+        sidecar = {
+            **meta,
+            "data_manifest_sha256_current": manifest_hash(data),
+            "samples": sum(s["n_samples"] for s in manifest["shards"]),
+            "generator_config": manifest["generator_config"],
+            "epochs_run": len(log),
+            "train_seconds": round(sum(r["seconds"] for r in log), 1),
+            "final_train_loss": log[-1]["train_loss"] if log else None,
+            "final_val_loss": log[-1]["val_loss"] if log else None,
+            "log": log,
+            **(extra or {}).get(net, {}),
+        }
+        (out / f"{net}.json").write_text(json.dumps(sidecar, indent=1, sort_keys=True) + "\n")
+        done[net] = dst
+    return done
 
 
 def main_train(argv: list[str] | None = None) -> int:
