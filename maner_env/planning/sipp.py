@@ -421,23 +421,6 @@ def sipp(
     los_cache: dict[tuple[int, int], bool] = {}
     line_cache: dict[tuple[int, int], Any] = {}
 
-    # ---------------------------------------------------------------- goal availability
-    # No leg can end before some goal location has a safe interval long enough for its dwell
-    # (the last goal: one that lasts forever). That time bounds f from below; with ties then
-    # broken by the heuristic, a robot whose goal is occupied until late heads for the goal and
-    # waits there instead of flooding the map with states that all wait.
-    floor_f = [0.0] * n_legs
-    for k in range(n_legs):
-        t_k = INF
-        need = INF if k == n_legs - 1 else dwell[k]
-        for gl in goal_sets[k]:
-            for js, je in intervals(gl):
-                if (je == INF) if need == INF else (je - js >= need):
-                    if js < t_k:
-                        t_k = js
-                    break
-        floor_f[k] = t_k + wgt * tail[k] if t_k < INF else 0.0
-
     # ---------------------------------------------------------------- search
     ivs0 = intervals(start_loc)
     if not ivs0 or ivs0[0][0] > 0.0:
@@ -552,7 +535,7 @@ def sipp(
             n_g.append(ta)
             n_par.append(parent)
             n_kind.append(0)
-            push(heap, (max(ta + wgt * hv, floor_f[leg]), hv, len(n_g) - 1))
+            push(heap, (ta + wgt * hv, hv, len(n_g) - 1))
 
     while heap:
         _f, _ng, nid = pop(heap)
@@ -588,7 +571,7 @@ def sipp(
                             n_g.append(gt)
                             n_par.append(nid)
                             n_kind.append(1)
-                            push(heap, (max(gt + wgt * hv, floor_f[leg + 1]), hv, len(n_g) - 1))
+                            push(heap, (gt + wgt * hv, hv, len(n_g) - 1))
         if loc < ncell:
             nb = nbr_lists[loc]
             more = extra.get(loc)
@@ -624,7 +607,7 @@ def sipp(
             e_v.append(v)
             e_from.append(nid)
             e_dist.append(dist)
-            push(heap, (max(t_opt + wgt * hv, floor_f[leg]), hv, -len(e_v)))
+            push(heap, (t_opt + wgt * hv, hv, -len(e_v)))
     return SippOutcome(None, (), "no collision-free path given the higher-priority robots")
 
 
