@@ -54,7 +54,8 @@ class PlanResult:
     finish_times : tuple of float
         Per robot, arrival at its last goal plus the dwell there (0 for robots without goals).
     expansions : int
-        SIPP node expansions spent by the call (all robots, all orderings).
+        SIPP work units spent by the call (node expansions plus deferred edge evaluations,
+        all robots, all orderings); never more than ``max_expansions``.
     cost : float
         Sum of costs: sum over planned robots of the arrival time at the last goal.
     makespan : float
@@ -430,7 +431,8 @@ def plan(
     ordering : {"longest-first", "shortest-first", "fifo", "random"}
         Initial priorities by the robots' solo lower-bound cost, input order or random.
     max_expansions : int or None
-        Deterministic budget: SIPP node expansions over the whole call.
+        Deterministic budget over the whole call: SIPP work units, i.e. node expansions plus
+        deferred edge evaluations (each is one pop of the search queue).
     partial : bool, default False
         If True, robots that cannot be planned (walled-off goal, repeated failure, budget)
         stay at their start, are listed in ``failed_robots``, and the others are planned

@@ -8,6 +8,11 @@ departure comes from :func:`~maner_env.planning.constraints.move_window`. The ro
 goal sets in order (leg ``k`` ends in goal set ``k``), stays still for ``dwell[k]`` at each
 goal, and must be able to stay at its last goal forever.
 
+Edges are evaluated lazily: expanding a node queues each neighbour under an optimistic key
+(arrival without waiting); the exact earliest arrival (dynamic obstacles, any-angle shortcut)
+is computed only when that entry reaches the top of the queue, so most of the 8 neighbours of
+a node are never checked against the other robots.
+
 Heuristic: the backward Dijkstra distance map of each goal set (inflated map, 8-connected) plus
 the lower bound of the remaining legs, divided by the speed, optionally weighted. With
 ``any_angle`` (Theta*-style parent shortcuts with line of sight widened by the radius) the
@@ -50,7 +55,8 @@ class Budget:
     Parameters
     ----------
     max_expansions : int or None
-        Total node expansions allowed across every search of the call (deterministic).
+        Total work units (node expansions + deferred edge evaluations) allowed across every
+        search of the call (deterministic).
     time_limit : float or None
         Wall-clock seconds from construction.
     """
