@@ -97,7 +97,7 @@ class PerceptionConfig:
         Estimated pixel-noise std (grey levels) above which the image is blurred first.
     denoise_sigma : float or None
         Sigma in pixels of that blur; ``None`` scales it with the noise (1.0 up to std 10,
-        1.5 above).
+        1.5 up to 30, 2.0 above).
     min_object_mass : float
         Blobs lighter than this fraction of one object's area are discarded as noise.
     min_ring_mass : float
@@ -111,7 +111,7 @@ class PerceptionConfig:
     """
 
     chroma_threshold: float = 24.0
-    noise_factor: float = 6.0
+    noise_factor: float = 4.0
     denoise_above: float = 2.0
     denoise_sigma: float | None = None
     min_object_mass: float = 0.35
@@ -477,10 +477,9 @@ def _blobs(
             crop = np.zeros((bh, bw), np.uint8)
             crop[ys[sel] - y0, xs[sel] - x0] = 1
             nl, sl = cv2.connectedComponents(crop, connectivity=8)
-            sub_lab = sl[ys[sel] - y0, xs[sel] - x0]
-            for sub in range(1, nl):
-                bid[sel[sub_lab == sub]] = len(bcls)
-                bcls.append(int(c))
+            sub_lab = sl[ys[sel] - y0, xs[sel] - x0]  # 1..nl-1 on every selected pixel
+            bid[sel] = len(bcls) + sub_lab - 1
+            bcls.extend([int(c)] * (nl - 1))
     return bid, np.asarray(bcls, dtype=np.int64)
 
 
@@ -615,7 +614,7 @@ def perceive(
     work = img
     resid = noise
     if noise > config.denoise_above:
-        sigma = config.denoise_sigma or (1.0 if noise <= 10 else 1.5)
+        sigma = config.denoise_sigma or (1.0 if noise <= 10 else 1.5 if noise <= 30 else 2.0)
         work = cv2.GaussianBlur(img, (0, 0), sigmaX=sigma, sigmaY=sigma,
                                 borderType=cv2.BORDER_REFLECT)
         resid = noise / (2 * np.sqrt(np.pi) * sigma)
@@ -627,6 +626,10 @@ def perceive(
     # The max-min spread of pure noise on grey has std ~1.7x the per-channel noise.
     thr = max(config.chroma_threshold, config.noise_factor * 1.7 * resid)
     sat = (chroma > thr).view(np.uint8)
+    if noise > config.denoise_above:
+        # Noise speckles (e.g. where a bright floor clips a channel) are a pixel or two wide;
+        # a 3x3 opening removes them and keeps every disc (objects are ~10 px across).
+        sat = cv2.morphologyEx(sat, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
 
     # 3. components, per-pixel classes, single-class blobs -----------------------------------
     pts = cv2.findNonZero(sat)
