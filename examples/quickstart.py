@@ -19,24 +19,32 @@ from maner_env.actions import pick_place_action, wait_action
 from maner_env.matching import match_targets
 from maner_env.video import EpisodeRecorder
 
+FAILED = {"no_object", "object_taken", "place_blocked", "plan_failed", "pick_missed"}
 
-def oracle_actions(env, rng: np.random.Generator) -> dict:
+
+def oracle_actions(env, rng: np.random.Generator, last_infos: dict | None = None) -> dict:
     """ORACLE (privileged): every robot moves a distinct misplaced object.
 
     Preferred move: onto a free target of the object's colour. When every such target is
-    occupied (e.g. a shuffle task, where goals start occupied), the robot instead moves an
-    object that sits on a target of another colour out of the way, to a random free spot.
+    occupied (e.g. a shuffle task, where goals start occupied), the robot moves an object that
+    sits on a target of another colour out of the way, to a random free spot. A robot whose last
+    action failed (e.g. its path was blocked by a waiting robot) makes a random move instead,
+    which also gets robots that stand on targets out of the way.
     """
     base = env.unwrapped
     scene, cam = base.scene, base.camera
-    ro = scene.robot.object_radius
+    spec = scene.robot
+    ro = spec.object_radius
     match = match_targets(scene, tolerance=base.config.success_tol)
     claimed: set[int] = set()
     places: list[np.ndarray] = []
+    robots = scene.robot_poses[:, :2]
 
     def is_free(p: np.ndarray, moving: int) -> bool:
         others = np.delete(scene.object_positions, moving, axis=0)
         if others.size and np.linalg.norm(others - p, axis=1).min() < 2 * ro + 0.02:
+            return False
+        if np.linalg.norm(robots - p, axis=1).min() < spec.radius + ro + 0.05:
             return False
         return all(np.linalg.norm(p - q) >= 2 * ro + 0.02 for q in places)
 
@@ -55,28 +63,37 @@ def oracle_actions(env, rng: np.random.Generator) -> dict:
     actions = {}
     for i, agent in enumerate(env.agents):
         actions[agent] = wait_action()
-        pos = scene.robot_poses[i, :2]
-        order = np.argsort(np.linalg.norm(scene.object_positions - pos, axis=1))
+        pos = robots[i]
+        order = [int(k) for k in np.argsort(np.linalg.norm(scene.object_positions - pos, axis=1))
+                 if int(k) not in claimed]
         move = None
-        for j in (int(k) for k in order):  # direct moves first
-            if match.object_target[j] >= 0 or j in claimed:
+        stuck = last_infos is not None and last_infos.get(agent, {}).get("action_status") in FAILED
+        if stuck:  # random unsticking move with a random nearby object
+            near = order[:4]
+            if near:
+                j = near[int(rng.integers(len(near)))]
+                spot = random_free_spot(j)
+                if spot is not None:
+                    move = (j, spot)
+        for j in order:  # direct moves
+            if move is not None:
+                break
+            if match.object_target[j] >= 0:
                 continue
             for t in np.flatnonzero(scene.target_colors == scene.object_colors[j]):
                 if match.target_object[t] < 0 and is_free(scene.target_positions[t], j):
                     move = (j, scene.target_positions[t])
                     break
-            if move:
+        for j in order:  # clear a blocker sitting on someone else's target
+            if move is not None:
                 break
-        if move is None:  # clear a blocker sitting on someone else's target
-            for j in (int(k) for k in order):
-                if match.object_target[j] >= 0 or j in claimed:
-                    continue
-                d = np.linalg.norm(scene.target_positions - scene.object_positions[j], axis=1)
-                if d.min() < 2 * ro:
-                    spot = random_free_spot(j)
-                    if spot is not None:
-                        move = (j, spot)
-                        break
+            if match.object_target[j] >= 0:
+                continue
+            d = np.linalg.norm(scene.target_positions - scene.object_positions[j], axis=1)
+            if d.min() < 2 * ro:
+                spot = random_free_spot(j)
+                if spot is not None:
+                    move = (j, spot)
         if move is None:
             continue
         j, place = move
@@ -104,9 +121,10 @@ def main() -> None:
     print(f"task {env.unwrapped.scene.task}: {args.agents} robots, {args.objects} objects; "
           f"camera {infos['robot_0']['camera']}")
     rng = np.random.default_rng(args.seed)
+    infos = None
     while env.agents:
         observations, rewards, terminations, truncations, infos = env.step(
-            oracle_actions(env, rng))
+            oracle_actions(env, rng, infos))
         statuses = [infos[a]["action_status"] for a in infos]
         print(f"step {env.unwrapped.episode_metrics()['steps']:3d}: placed "
               f"{env.unwrapped.placed}/{args.objects}  {statuses}")

@@ -26,13 +26,16 @@ friction stops a pushed 0.1 m object within ~0.05 s anyway).
 
 Metrics: distance driven (DT) is the summed length of the robot bodies' displacements, integrated
 at every physics step; collisions are counted from pymunk's ``begin`` callbacks (a contact that
-starts) for the pairs robot-robot, robot-object and robot-obstacle (walls included).
+starts) for the pairs robot-robot, robot-object and robot-obstacle (walls included); a contact of
+the same pair that restarts within ``collision_debounce`` seconds of separating is the same
+collision.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pymunk
@@ -78,6 +81,9 @@ class PhysicsParams:
         Friction between touching shapes.
     iterations : int
         pymunk solver iterations per step.
+    collision_debounce : float
+        A contact between the same robot and shape that starts again within this many seconds
+        of their separation is not counted as a new collision.
     """
 
     dt: float = 0.1
@@ -89,6 +95,7 @@ class PhysicsParams:
     floor_friction: float = 0.5
     contact_friction: float = 0.3
     iterations: int = 10
+    collision_debounce: float = 1.0
 
     def __post_init__(self) -> None:
         if not (0.0 < self.dt <= 0.5):
@@ -102,7 +109,8 @@ class PhysicsParams:
             raise ValueError(
                 f"PhysicsParams.speed_headroom must be >= 1, got {self.speed_headroom!r}"
             )
-        for name in ("reach_tolerance", "floor_friction", "contact_friction"):
+        for name in ("reach_tolerance", "floor_friction", "contact_friction",
+                     "collision_debounce"):
             if not (getattr(self, name) >= 0.0):
                 raise ValueError(f"PhysicsParams.{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("robot_mass", "object_mass"):
@@ -177,15 +185,31 @@ class ExecutionReport:
     placed_at: dict[int, tuple[float, float]] = field(default_factory=dict)
 
 
+def _pair_key(arbiter: pymunk.Arbiter) -> tuple[int, int]:
+    a, b = arbiter.shapes
+    return (id(a), id(b)) if id(a) < id(b) else (id(b), id(a))
+
+
 def _count_begin(arbiter: pymunk.Arbiter, space: pymunk.Space, data: dict) -> None:
-    """pymunk ``begin`` callback: count a contact that starts (module-level, so picklable)."""
-    kind = data["kind"]
-    data["counts"][kind] += 1
+    """pymunk ``begin`` callback: count a contact that starts, unless the same two shapes
+    separated less than ``debounce`` seconds ago (grazing jitter along an obstacle is one
+    collision, not dozens)."""
+    clock = data["clock"]
+    last = clock["separated"].get(_pair_key(arbiter))
+    if last is not None and clock["t"] - last < clock["debounce"]:
+        return
+    data["counts"][data["kind"]] += 1
     per_robot = data["per_robot"]
     index = data["robot_index"]
     for shape in arbiter.shapes:
         if shape.collision_type == ROBOT_TYPE:
             per_robot[index[shape.body]] += 1
+
+
+def _note_separate(arbiter: pymunk.Arbiter, space: pymunk.Space, data: dict) -> None:
+    """pymunk ``separate`` callback: remember when two shapes stopped touching."""
+    clock = data["clock"]
+    clock["separated"][_pair_key(arbiter)] = clock["t"]
 
 
 class PhysicsWorld:
@@ -276,13 +300,15 @@ class PhysicsWorld:
         self._on_floor = np.ones(scene.n_objects, dtype=bool)
 
         self.counts = dict.fromkeys(COLLISION_KINDS, 0)
+        self._clock: dict[str, Any] = {"t": 0.0, "separated": {},
+                                       "debounce": params.collision_debounce}
         self.robot_collisions = np.zeros(scene.n_robots, dtype=np.int64)
         for kind, other in (("robot_robot", ROBOT_TYPE), ("robot_object", OBJECT_TYPE),
                             ("robot_obstacle", OBSTACLE_TYPE)):
             space.on_collision(
-                ROBOT_TYPE, other, begin=_count_begin,
+                ROBOT_TYPE, other, begin=_count_begin, separate=_note_separate,
                 data={"kind": kind, "counts": self.counts, "per_robot": self.robot_collisions,
-                      "robot_index": self._robot_index},
+                      "robot_index": self._robot_index, "clock": self._clock},
             )
         self._headings = np.asarray(scene.robot_poses, dtype=np.float64)[:, 2].copy()
 
@@ -552,6 +578,7 @@ class PhysicsWorld:
             nxt = command(k + 1, pos + velocity * p.dt)
             for i, v in enumerate(nxt.tolist()):
                 self._command[i] = (v[0], v[1])
+            self._clock["t"] = float(times[k])
             self.space.step(p.dt)
             new = np.array([tuple(b.position) for b in bodies], dtype=np.float64).reshape(m, 2)
             velocity = np.array([tuple(b.velocity) for b in bodies], dtype=np.float64)

@@ -224,3 +224,26 @@ def test_bad_execute_arguments_raise():
     # Still usable afterwards.
     rep = world.execute([straight([1.0, 1.0], [1.5, 1.0])])
     assert rep.distance[0] == pytest.approx(0.5, abs=0.01)
+
+
+def test_collision_debounce_merges_quick_recontacts():
+    obstacle = box(2.0, 0.0, 2.5, 5.0)
+    scene = make_scene([[1.0, 2.5, 0.0]], obstacles=[obstacle])
+    x_touch = 2.0 - scene.robot.radius + 0.05  # reference inside the box: keeps pressing
+    x_back = x_touch - 0.1
+    # Press, back off briefly (< 1 s), press again: one collision.
+    quick = np.array([[0.0, 1.0, 2.5], [4.0, x_touch, 2.5], [6.0, x_touch, 2.5],
+                      [6.4, x_back, 2.5], [6.8, x_touch, 2.5], [9.0, x_touch, 2.5]])
+    world = PhysicsWorld(scene, np.random.default_rng(0))
+    assert world.execute([quick]).collisions["robot_obstacle"] == 1
+    scene = make_scene([[1.0, 2.5, 0.0]], obstacles=[obstacle])
+    world = PhysicsWorld(scene, np.random.default_rng(0),
+                         params=PhysicsParams(collision_debounce=0.0))
+    assert world.execute([quick]).collisions["robot_obstacle"] == 2  # really separated
+    # Same, but standing clear for 3 s before pressing again: two collisions.
+    scene = make_scene([[1.0, 2.5, 0.0]], obstacles=[obstacle])
+    slow = np.array([[0.0, 1.0, 2.5], [4.0, x_touch, 2.5], [6.0, x_touch, 2.5],
+                     [6.6, x_back, 2.5], [9.6, x_back, 2.5], [10.2, x_touch, 2.5],
+                     [12.0, x_touch, 2.5]])
+    world = PhysicsWorld(scene, np.random.default_rng(0))
+    assert world.execute([slow]).collisions["robot_obstacle"] == 2
