@@ -18,8 +18,9 @@ Observation space (per agent, the same object on every call)
     in metres/radians. Every agent gets its own copy of the (shared) images. With the image
     knobs (``image_noise``, ``blur``, ``lighting``) both images are degraded: the lighting field
     is drawn once per episode, the target image is noised once at reset, the current image at
-    every step. With ``odometry_drift`` = sigma each robot's pose error is a seeded random walk
-    gaining ``N(0, sigma^2 d)`` per axis (and rad in heading) for ``d`` metres driven.
+    every step. With ``odometry_drift`` = sigma each robot's pose error is a seeded random walk:
+    a macro-step in which the robot drove ``d`` metres adds ``N(0, (sigma d)^2)`` per axis (m)
+    and in heading (rad), i.e. sigma metres (radians) of error per metre driven.
 
 Action space (per agent, the same object on every call)
     ``Dict({"mode": Discrete(2), "pick": Box(0, S, (2,), float32),
@@ -706,7 +707,7 @@ class RearrangeParallelEnv(ParallelEnv):
         sigma = self.config.odometry_drift
         if sigma == 0:
             return
-        std = sigma * np.sqrt(np.maximum(distance, 0.0))
+        std = sigma * np.maximum(distance, 0.0)
         noise = self._rngs["odometry"].standard_normal(self._odometry.shape)
         self._odometry += noise * std[:, None]
 

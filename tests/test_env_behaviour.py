@@ -350,11 +350,14 @@ def test_noise_knobs_change_observations_only_as_documented():
     assert i2["robot_0"]["camera"] != noisy.unwrapped.camera
     diff = o1["robot_0"]["current"].astype(int) - o2["robot_0"]["current"].astype(int)
     assert 4.0 < diff.std() < 12.0
+    driven = 0.0
     for _ in range(3):
         o1, *_ = clean.step(oracle(clean))
-        o2, *_ = noisy.step(oracle(noisy))
+        o2, _, _, _, info2 = noisy.step(oracle(noisy))
+        driven += info2["robot_0"]["step_distance_m"]
     drift = o2["robot_0"]["pose"][:2] - noisy.unwrapped.scene.robot_poses[0, :2]
-    assert np.all(np.isfinite(drift)) and np.linalg.norm(drift) > 0
+    assert driven > 0.5
+    assert 0 < np.linalg.norm(drift) < 6 * 0.05 * driven  # sigma = 0.05 m per metre driven
     np.testing.assert_allclose(o1["robot_0"]["pose"][:2],
                                clean.unwrapped.scene.robot_poses[0, :2], atol=1e-6)
 
