@@ -338,9 +338,9 @@ def test_reset_infos_and_options_scene():
 
 
 def test_noise_knobs_change_observations_only_as_documented():
-    clean = maner_env.parallel_env(**SMALL)
-    noisy = maner_env.parallel_env(**SMALL, camera_error=0.02, odometry_drift=0.05,
-                                   image_noise=8.0)
+    clean = maner_env.parallel_env(**SMALL, task="random")
+    noisy = maner_env.parallel_env(**SMALL, task="random", camera_error=0.02,
+                                   odometry_drift=0.05, image_noise=8.0)
     o1, i1 = clean.reset(seed=6)
     o2, i2 = noisy.reset(seed=6)
     # Same scene; perturbed camera estimate; noisy images.
@@ -350,14 +350,18 @@ def test_noise_knobs_change_observations_only_as_documented():
     assert i2["robot_0"]["camera"] != noisy.unwrapped.camera
     diff = o1["robot_0"]["current"].astype(int) - o2["robot_0"]["current"].astype(int)
     assert 4.0 < diff.std() < 12.0
-    driven = 0.0
+    o1, *_ = clean.step(oracle(clean))
+    driven = np.zeros(2)
     for _ in range(3):
-        o1, *_ = clean.step(oracle(clean))
+        if not noisy.agents:
+            break
         o2, _, _, _, info2 = noisy.step(oracle(noisy))
-        driven += info2["robot_0"]["step_distance_m"]
-    drift = o2["robot_0"]["pose"][:2] - noisy.unwrapped.scene.robot_poses[0, :2]
-    assert driven > 0.5
-    assert 0 < np.linalg.norm(drift) < 6 * 0.05 * driven  # sigma = 0.05 m per metre driven
+        driven += [info2[a]["step_distance_m"] for a in noisy.possible_agents]
+    i = int(np.argmax(driven))
+    agent = noisy.possible_agents[i]
+    drift = o2[agent]["pose"][:2] - noisy.unwrapped.scene.robot_poses[i, :2]
+    assert driven[i] > 0.5
+    assert 1e-4 < np.linalg.norm(drift) < 6 * 0.05 * driven[i]  # sigma: 0.05 m per m driven
     np.testing.assert_allclose(o1["robot_0"]["pose"][:2],
                                clean.unwrapped.scene.robot_poses[0, :2], atol=1e-6)
 
