@@ -707,10 +707,15 @@ def perceive(
     sxy = np.bincount(oid, weights=w_o * dx * dy, minlength=n_blob) / msafe
     lam = 0.5 * (sxx + syy) + np.sqrt(0.25 * (sxx - syy) ** 2 + sxy**2)
     valid = (bcls < _N_CLASSES) & (m >= config.min_object_mass * m_obj)
+    # Image blur (px^2), measured on the ID rings (radial spread of a known annulus) and on the
+    # single discs (spatial trace = r^2/2 + 1/6 when sharp).
+    ring_bv = np.array([_ring_blur_var(x, wr, c, d, r_in, r_out, ROBOT_TICK_HALF_WIDTH_FRAC * r_rob)
+                        for x, wr, c, d in rings])
+    ring_blur = _robust_blur(ring_bv, r_obj)
     # Unit mass of one object: the median over blobs that are clearly single discs (largest
-    # spatial variance below that of two touching discs); absorbs blur, which spreads a disc's
-    # chroma so that its interior value (the coverage scale) is underestimated.
-    singles = valid & (lam < 2.5 * r_obj**2 / 4)
+    # spatial variance below that of two touching discs, given the blur); absorbs blur, which
+    # spreads a disc's chroma so that its interior value (the coverage scale) is low.
+    singles = valid & (lam < 2.5 * r_obj**2 / 4 + ring_blur)
     unit = float(np.median(m[singles])) if singles.sum() >= 3 else m_obj
     unit = float(np.clip(unit, 0.8 * m_obj, 2.5 * m_obj))
     k_blob = np.where(valid, np.maximum(np.rint(m / unit), 1), 0).astype(np.int64)
@@ -724,15 +729,8 @@ def perceive(
     pobj = blob_to_obj[oid]
     n_obj = one.size
     iters = int(config.kmeans_iters)
-    # Image blur (px^2) from the single discs (trace = r^2/2 + 1/6 when sharp) and, only when
-    # some blob may need splitting, from the rings too.
     single_bv = ((sxx + syy)[singles] - r_obj**2 / 2 - 1.0 / 6.0) / 2
-    blur_var = _robust_blur(single_bv, r_obj)
-    may_split = (k_blob > 1) | ((k_blob == 1) & (lam > 2.0 * (r_obj**2 / 4 + blur_var)))
-    if may_split.any() and rings:
-        ring_bv = [_ring_blur_var(x, wr, c, d, r_in, r_out, ROBOT_TICK_HALF_WIDTH_FRAC * r_rob)
-                   for x, wr, c, d in rings]
-        blur_var = _robust_blur(np.concatenate([single_bv, ring_bv]), r_obj)
+    blur_var = _robust_blur(np.concatenate([single_bv, ring_bv]), r_obj)
     lam1 = r_obj**2 / 4 + blur_var
     for b in np.flatnonzero((k_blob > 1) | ((k_blob == 1) & (lam > 2.0 * lam1))):
         loc = np.flatnonzero(oid == b)
