@@ -581,16 +581,21 @@ class RearrangeParallelEnv(ParallelEnv):
                 radii[r] = spec.radius
                 regions = (grid.reach_region(obj_xy, spec.reach, radii[r], inner),
                            grid.reach_region(c.place_xy, spec.reach, radii[r], inner))
-            if not _connected(grid, radii[r], starts[r], regions):
-                # Walled in by its own object (e.g. it blocks the robot's corridor): that
-                # object leaves the floor at the pick, so σ may ignore it.
-                alt, _ = self._planning_grid(starts, places, drop=dropped | {c.obj})
-                alt_regions = (full_grid.reach_region(obj_xy, spec.reach, radii[r], inner),
-                               alt.reach_region(c.place_xy, spec.reach, radii[r], inner))
-                if _connected(alt, radii[r], starts[r], alt_regions):
-                    dropped.add(c.obj)
-                    grid = alt
-                    regions = alt_regions
+            if (not _connected(grid, radii[r], starts[r], regions)
+                    and _connected(grid, radii[r], starts[r], regions[:1])):
+                # The pick is reachable but its own object walls the place off (e.g. it blocks
+                # the robot's corridor): that object leaves the floor at the pick, so σ may
+                # ignore it.
+                blocked = self._planning_blocked(starts, places, dropped | {c.obj})
+                if _roughly_connected(blocked, scene.cell_size, radii[r], starts[r],
+                                      c.place_xy, spec.reach, inner):
+                    alt, _ = self._planning_grid(starts, places, drop=dropped | {c.obj})
+                    alt_regions = (full_grid.reach_region(obj_xy, spec.reach, radii[r], inner),
+                                   alt.reach_region(c.place_xy, spec.reach, radii[r], inner))
+                    if _connected(alt, radii[r], starts[r], alt_regions):
+                        dropped.add(c.obj)
+                        grid = alt
+                        regions = alt_regions
             if not regions[0].any() or not regions[1].any():
                 status[r] = "plan_failed"
                 which = "object" if not regions[0].any() else "place point"
@@ -659,17 +664,12 @@ class RearrangeParallelEnv(ParallelEnv):
             status[t.robot] = report.status.get(t.robot, "placed")
         return report
 
-    def _planning_grid(self, starts: np.ndarray, places: np.ndarray,
-                       drop: set[int] | frozenset[int] = frozenset()
-                       ) -> tuple[GridMap, np.ndarray]:
-        """Occupancy for σ this step and a planning radius per robot.
-
-        Blocked: static occupancy ∪ footprints of the floor objects and of the accepted place
-        points (:data:`OBJECT_FOOTPRINT_PAD`), except footprints that a robot's own planning
-        disc already overlaps (a robot touching an object, e.g. after a push: the planner could
-        not start it otherwise), and except the objects in ``drop``.
-        Radius: ``radius + PLAN_MARGIN``, shrunk where a start has less clearance (a robot
-        pressed against an obstacle) or two robots stand closer than twice that.
+    def _planning_blocked(self, starts: np.ndarray, places: np.ndarray,
+                          drop: set[int] | frozenset[int] = frozenset()) -> np.ndarray:
+        """Blocked cells for σ: static occupancy ∪ footprints of the floor objects and of the
+        accepted place points (:data:`OBJECT_FOOTPRINT_PAD`), except object footprints that a
+        robot's own planning disc already overlaps (a robot touching an object, e.g. after a
+        push: the planner could not start it otherwise), and except the objects in ``drop``.
         """
         scene = self.scene
         assert scene is not None
@@ -694,6 +694,22 @@ class RearrangeParallelEnv(ParallelEnv):
                     blocked |= one  # near but not overlapping any robot: keep it
         else:
             blocked = occ
+        return blocked
+
+    def _planning_grid(self, starts: np.ndarray, places: np.ndarray,
+                       drop: set[int] | frozenset[int] = frozenset()
+                       ) -> tuple[GridMap, np.ndarray]:
+        """Occupancy for σ this step and a planning radius per robot.
+
+        Blocked: see :meth:`_planning_blocked`. Radius: ``radius + PLAN_MARGIN``, shrunk where
+        a start has less clearance (a robot pressed against an obstacle) or two robots stand
+        closer than twice that.
+        """
+        scene = self.scene
+        assert scene is not None
+        cs = scene.cell_size
+        nominal = scene.robot.radius + PLAN_MARGIN
+        blocked = self._planning_blocked(starts, places, drop)
         grid = GridMap(blocked, cs)
         clear = start_clearance(blocked, cs, starts, nominal)
         radii = np.where(clear < nominal, clear - 1e-6, nominal)
@@ -773,6 +789,33 @@ def _connected(grid: GridMap, radius: float, start: np.ndarray,
         return False
     return all(region.any() and bool(labels & set(np.unique(comps[region]).tolist()) - {0})
                for region in regions)
+
+
+def _roughly_connected(blocked: np.ndarray, cell_size: float, radius: float, start: np.ndarray,
+                       point: np.ndarray, reach: float, inner: float) -> bool:
+    """Cheap pre-test of whether ``point``'s reach region meets the start's free component.
+
+    Cell-centre distance transform (``distance - cell/2`` approximates the distance to a blocked
+    square, slightly pessimistic on diagonals) and 4-connected labelling: about a quarter of
+    the cost of a :class:`GridMap`'s exact clearance. Only used to skip hopeless exact tests.
+    """
+    from scipy import ndimage
+
+    dist = ndimage.distance_transform_edt(~blocked) * cell_size - cell_size / 2
+    h, w = blocked.shape
+    ys = (np.arange(h) + 0.5) * cell_size
+    xs = (np.arange(w) + 0.5) * cell_size
+    border = np.minimum(np.minimum(ys, h * cell_size - ys)[:, None],
+                        np.minimum(xs, w * cell_size - xs)[None, :])
+    free = np.minimum(dist, border) >= radius - 1e-9
+    labels, _ = ndimage.label(free)
+    r0 = min(max(int(start[1] // cell_size), 0), h - 1)
+    c0 = min(max(int(start[0] // cell_size), 0), w - 1)
+    window = labels[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2]
+    mine = set(np.unique(window[window > 0]).tolist())
+    d2 = (ys[:, None] - point[1]) ** 2 + (xs[None, :] - point[0]) ** 2
+    region = (d2 <= reach * reach) & (d2 >= inner * inner) & free
+    return bool(mine & set(np.unique(labels[region]).tolist()))
 
 
 def _robot_reason(reason: str, robot: int) -> str:
