@@ -608,6 +608,7 @@ class RearrangeParallelEnv(ParallelEnv):
             # Goals computed on an earlier grid must still be free cells of the final one.
             free = {r: grid.free_mask(radii[r]) for r in range(m) if goals[r]}
             goals = [[g & free[r] for g in goals[r]] if goals[r] else [] for r in range(m)]
+        self._drop_walled_by_waiting(grid, starts, radii, goals, dwell, planned, status, reasons)
         if not planned:
             return None
         from maner_env.planning import plan  # σ (imported on first use; keeps import light)
@@ -663,6 +664,44 @@ class RearrangeParallelEnv(ParallelEnv):
         for t in tasks:
             status[t.robot] = report.status.get(t.robot, "placed")
         return report
+
+    def _drop_walled_by_waiting(self, grid: GridMap, starts: np.ndarray, radii: np.ndarray,
+                                goals: list[list[np.ndarray]], dwell: list[list[float]],
+                                planned: list[_Claim], status: list[str],
+                                reasons: list[str]) -> None:
+        """Fail, without searching, the robots whose goals robots without goals wall off.
+
+        σ treats a robot without goals as an obstacle standing at its start forever, so if an
+        active robot's goals are disconnected from its start once those discs are added to
+        the map, σ cannot plan it (and would spend its budget proving it). The discs are
+        rasterised slightly *inside* the true disc (cells whose centre lies within
+        ``radius - cell * sqrt(2) / 2``), so this test never rejects a plannable robot. Robots
+        failed here wait too, so the test repeats until nothing changes.
+        """
+        cs = grid.cell_size
+        while planned:
+            waiting = [i for i in range(len(goals)) if not goals[i]]
+            if not waiting:
+                return
+            extra = np.zeros(grid.shape, dtype=bool)
+            for i in waiting:
+                rho = float(radii[i]) - cs * math.sqrt(2.0) / 2
+                if rho > 0:
+                    extra |= disc_centre_cells(starts[i:i + 1], rho, grid.shape, cs)
+            if not extra.any():
+                return
+            walled = GridMap(grid.blocked | extra, cs)
+            failed = [c for c in planned
+                      if not _connected(walled, radii[c.robot], starts[c.robot],
+                                        tuple(goals[c.robot]))]
+            if not failed:
+                return
+            for c in failed:
+                status[c.robot] = "plan_failed"
+                reasons[c.robot] = "a robot that waits this step walls off the goals"
+                goals[c.robot] = []
+                dwell[c.robot] = []
+                planned.remove(c)
 
     def _planning_blocked(self, starts: np.ndarray, places: np.ndarray,
                           drop: set[int] | frozenset[int] = frozenset()) -> np.ndarray:

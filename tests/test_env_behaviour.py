@@ -388,3 +388,43 @@ def test_render_rgb_array_and_video(tmp_path):
         write_video([], tmp_path / "x.gif")
     rec.detach()
     assert env.unwrapped.frame_callback is None
+
+
+def corridor_scene(blocker_xy):
+    """4 m arena split by a wall at x = 2 with a 0.6 m gap; robot 1 stands at ``blocker_xy``."""
+    from maner_env.scene import Obstacle, Scene
+
+    size, cs = 4.0, 0.05
+    parts = [np.array([[1.9, y0], [2.1, y0], [2.1, y1], [1.9, y1]])
+             for y0, y1 in ((0.0, 1.7), (2.3, 4.0))]
+    n = int(size / cs)
+    centres = (np.arange(n) + 0.5) * cs
+    occ = np.zeros((n, n), dtype=bool)
+    for p in parts:
+        occ[np.ix_((centres > p[:, 1].min()) & (centres < p[:, 1].max()),
+                   (centres > p[:, 0].min()) & (centres < p[:, 0].max()))] = True
+    return Scene(
+        arena_size=size, robot_poses=np.array([[1.0, 2.0, 0.0], [*blocker_xy, 0.0]]),
+        object_positions=np.array([[3.0, 1.0]]), object_colors=np.array([0]),
+        object_rgb=np.array([[200, 40, 40]], dtype=np.uint8),
+        target_positions=np.array([[3.0, 3.0]]), target_colors=np.array([0]),
+        obstacles=(Obstacle("wall", tuple(parts)),), occupancy=occ, cell_size=cs,
+        floor_gray=180, task="random",
+    )
+
+
+@pytest.mark.parametrize(("blocker", "expected"), [((2.0, 2.0), "plan_failed"),
+                                                   ((3.5, 3.6), "placed")])
+def test_waiting_robot_in_a_corridor_blocks_the_plan(blocker, expected):
+    env = maner_env.parallel_env(n_agents=2, n_objects=1, image_size=96, max_cycles=5)
+    env.reset(seed=0, options={"scene": corridor_scene(blocker)})
+    scene = env.unwrapped.scene
+    action = pick_place_action(uv(env, scene.object_positions[0]),
+                               uv(env, scene.target_positions[0]))
+    _, _, terms, _, infos = env.step({"robot_0": action})
+    assert infos["robot_0"]["action_status"] == expected
+    if expected == "plan_failed":
+        assert "waits" in infos["robot_0"]["plan_reason"]
+        np.testing.assert_array_equal(scene.object_positions[0], [3.0, 1.0])
+    else:
+        assert all(terms.values()) and infos["robot_0"]["success"]
