@@ -52,7 +52,8 @@ Macro-step semantics (per robot, in robot-index order; the outcome is
        own object is left out when it walls that robot in, since it leaves the floor at the
        pick). σ runs with the deterministic expansion budget ``planner_budget``, no wall-clock
        limit, ``partial=True``: a robot it cannot plan waits with ``"plan_failed"``
-       (``infos[agent]["plan_reason"]`` says why).
+       (``infos[agent]["plan_reason"]`` says why). Robots whose goals are walled off by robots
+       that wait this step fail the same way without a search.
     5. pymunk executes the plans (:mod:`maner_env.physics`): a pick happens at the end of the
        pick dwell if the robot really is within reach (else ``"pick_missed"``), the place at the
        end of the place dwell: ``"placed"``, or ``"placed_nearby"`` when the robot ended out of
