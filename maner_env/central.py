@@ -20,8 +20,12 @@ Action masks
 
 Observation space
     ``Dict({"current": Box(0, 255, (o, o, 3), uint8), "target": same,
-    "poses": Box(-inf, inf, (M, 3), float32)})``: the current and target images area-resampled
-    to ``obs_size`` (channels last) and every robot's odometry pose.
+    "poses": Box(-inf, inf, (M, 3), float32), "robot_uv": Box(-inf, inf, (M, 2), float32),
+    "pixels_per_meter": Box(0, inf, (1,), float32)})``: the current and target images
+    area-resampled to ``obs_size`` (channels last), every robot's odometry pose, the odometry
+    positions in observation-image pixels ``(u, v)`` and the observation image's scale, both
+    through the camera handed to policies (the reset ``infos["camera"]``, so a policy can build
+    pixel-space inputs, e.g. MANER's robot discs, without the privileged scene).
 
 Reward
     A Python float: the change in matched targets minus ``0.01`` per metre driven by all robots
@@ -96,6 +100,8 @@ class RearrangeCentralEnv(gymnasium.Env):
                 "current": spaces.Box(0, 255, (o, o, 3), np.uint8),
                 "target": spaces.Box(0, 255, (o, o, 3), np.uint8),
                 "poses": spaces.Box(-np.inf, np.inf, (m, 3), np.float32),
+                "robot_uv": spaces.Box(-np.inf, np.inf, (m, 2), np.float32),
+                "pixels_per_meter": spaces.Box(0.0, np.inf, (1,), np.float32),
             }
         )
         p = cfg.image_size / self.patches
@@ -127,8 +133,13 @@ class RearrangeCentralEnv(gymnasium.Env):
         if self._target_small is None:
             self._target_small = self._resize(first["target"])
         poses = np.stack([par_obs[a]["pose"] for a in agents]).astype(np.float32)
+        cam = self.env.estimated_camera
+        assert cam is not None
+        scale = self.obs_size / cam.image_size
+        uv = cam.world_to_pixel(poses[:, :2].astype(np.float64)) * scale
         return {"current": self._resize(first["current"]), "target": self._target_small.copy(),
-                "poses": poses}
+                "poses": poses, "robot_uv": uv.astype(np.float32),
+                "pixels_per_meter": np.array([cam.pixels_per_meter * scale], np.float32)}
 
     def _patch_of(self, uv: np.ndarray) -> np.ndarray:
         p = self.config.image_size / self.patches
