@@ -119,24 +119,25 @@ from maner_env.physics import COLLISION_KINDS, PhysicsWorld, PickPlace
 from maner_env.planning import GridMap
 from maner_env.render import SceneRenderer, apply_image_noise, lighting_field
 from maner_env.scene import Scene
+from maner_env.tasking import (  # noqa: F401  (re-exported: public names of this module)
+    OBJECT_FOOTPRINT_PAD,
+    PLAN_MARGIN,
+    START_SHRINK_MAX,
+    connected,
+    disc_cells,
+    disc_centre_cells,
+    discs_hit_blocked,
+    pick_place_goals,
+    planning_blocked,
+    planning_grid,
+    start_clearance,
+)
 
 DISTANCE_PENALTY = 0.01
 """Reward per metre driven by a robot (subtracted)."""
 
 PICK_TOLERANCE_PX = 2.0
 """Pixels beyond the object radius within which a pick point still selects the object."""
-
-PLAN_MARGIN = 0.02
-"""Metres added to the robot radius for planning (clearance for the controller's tracking)."""
-
-OBJECT_FOOTPRINT_PAD = 0.25
-"""Objects and place points block, for σ, the cells whose centre lies within
-``object_radius + OBJECT_FOOTPRINT_PAD * cell_size`` of them (close to the true disc on
-average; the worst-case sliver it leaves uncovered, ~0.46 cell diagonal, is below
-:data:`PLAN_MARGIN` for 5 cm cells)."""
-
-START_SHRINK_MAX = 0.05
-"""A robot whose start clearance is below ``radius - START_SHRINK_MAX`` cannot be planned."""
 
 ACTION_STATUSES: tuple[str, ...] = (
     "wait", "no_object", "object_taken", "place_blocked", "plan_failed", "pick_missed",
@@ -154,111 +155,6 @@ class _Claim:
     robot: int
     obj: int
     place_xy: np.ndarray
-
-
-def _disc_window(points: np.ndarray, radius: float, shape: tuple[int, int],
-                 cell_size: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per disc, the cells of a window around it and whether each cell square overlaps it."""
-    h, w = shape
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    span = int(math.ceil(radius / cell_size)) + 1
-    off = np.arange(-span, span + 1)
-    base = np.floor(pts / cell_size).astype(np.int64)  # (K, 2) as (col, row)
-    cols = base[:, 0, None] + off[None, :]  # (K, S)
-    rows = base[:, 1, None] + off[None, :]
-    # Distance from each centre to the nearest point of each cell square, per axis.
-    x, y = pts[:, :1], pts[:, 1:]
-    dx = np.maximum(np.maximum(cols * cell_size - x, x - (cols + 1) * cell_size), 0.0)
-    dy = np.maximum(np.maximum(rows * cell_size - y, y - (rows + 1) * cell_size), 0.0)
-    hit = dy[:, :, None] ** 2 + dx[:, None, :] ** 2 < radius * radius - 1e-12  # (K, S, S)
-    rr = np.broadcast_to(rows[:, :, None], hit.shape)
-    cc = np.broadcast_to(cols[:, None, :], hit.shape)
-    inside = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
-    return np.clip(rr, 0, h - 1), np.clip(cc, 0, w - 1), hit & inside
-
-
-def disc_cells(points: np.ndarray, radius: float, shape: tuple[int, int],
-               cell_size: float) -> np.ndarray:
-    """Boolean mask of the grid cells whose square overlaps any of the discs.
-
-    Parameters
-    ----------
-    points : np.ndarray
-        ``(K, 2)`` disc centres in metres (x = column direction).
-    radius : float
-        Disc radius in metres.
-    shape : tuple of int
-        Grid shape ``(H, W)``.
-    cell_size : float
-        Cell side in metres.
-
-    Returns
-    -------
-    np.ndarray
-        ``(H, W)`` bool mask (touching without overlap does not count).
-    """
-    mask = np.zeros(shape, dtype=bool)
-    rr, cc, keep = _disc_window(points, radius, shape, cell_size)
-    mask[rr[keep], cc[keep]] = True
-    return mask
-
-
-def disc_centre_cells(points: np.ndarray, radius: float, shape: tuple[int, int],
-                      cell_size: float) -> np.ndarray:
-    """Boolean mask of the grid cells whose *centre* lies within ``radius`` of a disc centre."""
-    h, w = shape
-    mask = np.zeros((h, w), dtype=bool)
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if pts.shape[0] == 0:
-        return mask
-    span = int(math.ceil(radius / cell_size)) + 1
-    off = np.arange(-span, span + 1)
-    base = np.floor(pts / cell_size).astype(np.int64)
-    cols = base[:, 0, None] + off[None, :]
-    rows = base[:, 1, None] + off[None, :]
-    dx = (cols + 0.5) * cell_size - pts[:, :1]
-    dy = (rows + 0.5) * cell_size - pts[:, 1:]
-    hit = dy[:, :, None] ** 2 + dx[:, None, :] ** 2 <= radius * radius
-    rr = np.broadcast_to(rows[:, :, None], hit.shape)
-    cc = np.broadcast_to(cols[:, None, :], hit.shape)
-    keep = hit & (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
-    mask[rr[keep], cc[keep]] = True
-    return mask
-
-
-def discs_hit_blocked(points: np.ndarray, radius: float, blocked: np.ndarray,
-                      cell_size: float) -> np.ndarray:
-    """``(K,)`` bool: whether each disc overlaps a blocked cell of ``blocked`` (same rule as
-    :func:`disc_cells`)."""
-    blocked = np.asarray(blocked, dtype=bool)
-    rr, cc, keep = _disc_window(points, radius, blocked.shape, cell_size)
-    return np.any(keep & blocked[rr, cc], axis=(1, 2))
-
-
-def start_clearance(blocked: np.ndarray, cell_size: float, points: np.ndarray,
-                    max_dist: float) -> np.ndarray:
-    """``(K,)`` distance from each point to the nearest blocked cell square or the grid border,
-    capped at ``max_dist``."""
-    blocked = np.asarray(blocked, dtype=bool)
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    h, w = blocked.shape
-    border = np.minimum.reduce([pts[:, 0], pts[:, 1], w * cell_size - pts[:, 0],
-                                h * cell_size - pts[:, 1]])
-    span = int(math.ceil(max_dist / cell_size)) + 1
-    off = np.arange(-span, span + 1)
-    base = np.floor(pts / cell_size).astype(np.int64)
-    cols = base[:, 0, None] + off[None, :]
-    rows = base[:, 1, None] + off[None, :]
-    x, y = pts[:, :1], pts[:, 1:]
-    dx = np.maximum(np.maximum(cols * cell_size - x, x - (cols + 1) * cell_size), 0.0)
-    dy = np.maximum(np.maximum(rows * cell_size - y, y - (rows + 1) * cell_size), 0.0)
-    dist = np.sqrt(dy[:, :, None] ** 2 + dx[:, None, :] ** 2)
-    rr = np.clip(rows, 0, h - 1)[:, :, None]
-    cc = np.clip(cols, 0, w - 1)[:, None, :]
-    inside = ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
-    hit = inside & blocked[rr, cc]
-    nearest = np.where(hit, dist, np.inf).min(axis=(1, 2))
-    return np.minimum(np.minimum(nearest, border), max_dist)
 
 
 class RearrangeParallelEnv(ParallelEnv):
@@ -575,25 +471,23 @@ class RearrangeParallelEnv(ParallelEnv):
                 reasons[r] = "start pinned against an obstacle"
                 continue
             obj_xy = scene.object_positions[c.obj]
-            regions = (grid.reach_region(obj_xy, spec.reach, radii[r], inner),
-                       grid.reach_region(c.place_xy, spec.reach, radii[r], inner))
-            if radii[r] > spec.radius and not _connected(grid, radii[r], starts[r], regions):
-                # The margin must not wall off a goal that the robot itself can reach.
-                radii[r] = spec.radius
-                regions = (grid.reach_region(obj_xy, spec.reach, radii[r], inner),
-                           grid.reach_region(c.place_xy, spec.reach, radii[r], inner))
-            if (not _connected(grid, radii[r], starts[r], regions)
-                    and _connected(grid, radii[r], starts[r], regions[:1])):
+            # Reach regions at the planning radius; the margin must not wall off a goal that
+            # the robot itself can reach (then the bare robot radius is used).
+            task = pick_place_goals(grid, spec, starts[r], obj_xy, c.place_xy, radii[r], inner)
+            radii[r] = task.radius
+            regions = task.regions
+            if (not connected(grid, radii[r], starts[r], regions)
+                    and connected(grid, radii[r], starts[r], regions[:1])):
                 # The pick is reachable but its own object walls the place off (e.g. it blocks
                 # the robot's corridor): that object leaves the floor at the pick, so σ may
                 # ignore it.
                 blocked = self._planning_blocked(starts, places, dropped | {c.obj})
                 if _roughly_connected(blocked, scene.cell_size, radii[r], starts[r],
                                       c.place_xy, spec.reach, inner):
-                    alt, _ = self._planning_grid(starts, places, drop=dropped | {c.obj})
+                    alt = GridMap(blocked, scene.cell_size)
                     alt_regions = (full_grid.reach_region(obj_xy, spec.reach, radii[r], inner),
                                    alt.reach_region(c.place_xy, spec.reach, radii[r], inner))
-                    if _connected(alt, radii[r], starts[r], alt_regions):
+                    if connected(alt, radii[r], starts[r], alt_regions):
                         dropped.add(c.obj)
                         grid = alt
                         regions = alt_regions
@@ -603,7 +497,7 @@ class RearrangeParallelEnv(ParallelEnv):
                 reasons[r] = f"no free cell within reach of the {which}"
                 continue
             goals[r] = list(regions)
-            dwell[r] = [spec.pick_duration, spec.place_duration]
+            dwell[r] = list(task.dwell)
             planned.append(c)
         if dropped:
             # Goals computed on an earlier grid must still be free cells of the final one.
@@ -693,7 +587,7 @@ class RearrangeParallelEnv(ParallelEnv):
                 return
             walled = GridMap(grid.blocked | extra, cs)
             failed = [c for c in planned
-                      if not _connected(walled, radii[c.robot], starts[c.robot],
+                      if not connected(walled, radii[c.robot], starts[c.robot],
                                         tuple(goals[c.robot]))]
             if not failed:
                 return
@@ -706,58 +600,25 @@ class RearrangeParallelEnv(ParallelEnv):
 
     def _planning_blocked(self, starts: np.ndarray, places: np.ndarray,
                           drop: set[int] | frozenset[int] = frozenset()) -> np.ndarray:
-        """Blocked cells for σ: static occupancy ∪ footprints of the floor objects and of the
-        accepted place points (:data:`OBJECT_FOOTPRINT_PAD`), except object footprints that a
-        robot's own planning disc already overlaps (a robot touching an object, e.g. after a
-        push: the planner could not start it otherwise), and except the objects in ``drop``.
-        """
+        """Blocked cells for σ this step (:func:`maner_env.tasking.planning_blocked`): static
+        occupancy ∪ footprints of the floor objects not in ``drop`` and of the accepted place
+        points, except object footprints a robot's planning disc already overlaps."""
         scene = self.scene
         assert scene is not None
-        spec = scene.robot
-        cs = scene.cell_size
-        occ = np.asarray(scene.occupancy, dtype=bool)
-        nominal = spec.radius + PLAN_MARGIN
-        foot = spec.object_radius + OBJECT_FOOTPRINT_PAD * cs
-        keep_objects = np.setdiff1d(np.arange(scene.n_objects), np.fromiter(drop, np.int64))
-        discs = np.concatenate([scene.object_positions[keep_objects].reshape(-1, 2),
-                                places.reshape(-1, 2)])
-        if discs.size:
-            d = np.linalg.norm(discs[:, None, :] - starts[None, :, :], axis=-1).min(axis=1)
-            # Blocked squares of a disc reach at most one cell diagonal beyond it.
-            near = d < nominal + spec.object_radius + cs * math.sqrt(2.0)
-            near[len(keep_objects):] = False  # place points are never carved (see _place_ok)
-            blocked = occ | disc_centre_cells(discs[~near], foot, occ.shape, cs)
-            rr, cc, keep = _disc_window(starts, nominal, occ.shape, cs)
-            for k in np.flatnonzero(near):
-                one = disc_centre_cells(discs[k:k + 1], foot, occ.shape, cs)
-                if not np.any(keep & one[rr, cc]):
-                    blocked |= one  # near but not overlapping any robot: keep it
-        else:
-            blocked = occ
-        return blocked
+        keep = np.setdiff1d(np.arange(scene.n_objects), np.fromiter(drop, np.int64))
+        return planning_blocked(scene.occupancy, scene.cell_size, scene.robot,
+                                scene.object_positions[keep], places, starts)
 
     def _planning_grid(self, starts: np.ndarray, places: np.ndarray,
                        drop: set[int] | frozenset[int] = frozenset()
                        ) -> tuple[GridMap, np.ndarray]:
-        """Occupancy for σ this step and a planning radius per robot.
-
-        Blocked: see :meth:`_planning_blocked`. Radius: ``radius + PLAN_MARGIN``, shrunk where
-        a start has less clearance (a robot pressed against an obstacle) or two robots stand
-        closer than twice that.
-        """
+        """Occupancy for σ this step and a planning radius per robot
+        (:func:`maner_env.tasking.planning_grid`; ``drop`` as in :meth:`_planning_blocked`)."""
         scene = self.scene
         assert scene is not None
-        cs = scene.cell_size
-        nominal = scene.robot.radius + PLAN_MARGIN
-        blocked = self._planning_blocked(starts, places, drop)
-        grid = GridMap(blocked, cs)
-        clear = start_clearance(blocked, cs, starts, nominal)
-        radii = np.where(clear < nominal, clear - 1e-6, nominal)
-        gap = np.linalg.norm(starts[:, None, :] - starts[None, :, :], axis=-1)
-        np.fill_diagonal(gap, np.inf)
-        half_gap = gap.min(axis=1) / 2
-        radii = np.where(half_gap < radii, half_gap - 1e-6, radii)
-        return grid, radii
+        keep = np.setdiff1d(np.arange(scene.n_objects), np.fromiter(drop, np.int64))
+        return planning_grid(scene.occupancy, scene.cell_size, scene.robot,
+                             scene.object_positions[keep], places, starts)
 
     def _update_odometry(self, distance: np.ndarray) -> None:
         sigma = self.config.odometry_drift
@@ -813,22 +674,6 @@ class RearrangeParallelEnv(ParallelEnv):
 def under_robot_distance(spec: Any) -> float:
     """A place point closer than this to a robot's centre lies under that robot (blocked)."""
     return float(spec.radius + spec.object_radius + PLAN_MARGIN)
-
-
-def _connected(grid: GridMap, radius: float, start: np.ndarray,
-               regions: tuple[np.ndarray, ...]) -> bool:
-    """Whether every region meets the free component(s) next to ``start`` at ``radius``."""
-    comps = grid.components(radius)
-    h, w = grid.shape
-    cs = grid.cell_size
-    r0 = min(max(int(start[1] // cs), 0), h - 1)
-    c0 = min(max(int(start[0] // cs), 0), w - 1)
-    window = comps[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2]
-    labels = set(np.unique(window[window > 0]).tolist())
-    if not labels:
-        return False
-    return all(region.any() and bool(labels & set(np.unique(comps[region]).tolist()) - {0})
-               for region in regions)
 
 
 def _roughly_connected(blocked: np.ndarray, cell_size: float, radius: float, start: np.ndarray,
