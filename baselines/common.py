@@ -49,17 +49,15 @@ from maner_agents.policy import BasePolicy
 from maner_env.actions import pick_place_action, wait_action
 from maner_env.camera import Camera
 from maner_env.matching import match_targets
-from maner_env.parallel import (
-    OBJECT_FOOTPRINT_PAD,
-    PLAN_MARGIN,
-    START_SHRINK_MAX,
-    disc_cells,
-    disc_centre_cells,
-    discs_hit_blocked,
-    start_clearance,
-)
 from maner_env.planning import GridMap
 from maner_env.robot import DEFAULT_ROBOT, RobotSpec
+from maner_env.tasking import (
+    PLAN_MARGIN,
+    START_SHRINK_MAX,
+    discs_hit_blocked,
+    pick_place_goals,
+)
+from maner_env.tasking import planning_grid as _env_planning_grid
 
 __all__ = [
     "BaselineConfig",
@@ -180,12 +178,10 @@ def planning_grid(static_blocked: np.ndarray, cell_size: float, spec: RobotSpec,
                   ) -> tuple[GridMap, np.ndarray]:
     """The env's macro-step planning grid and per-robot planning radii, from perceived inputs.
 
-    A local mirror of ``RearrangeParallelEnv._planning_grid`` (the env has no module-level
-    function for it): static occupancy ∪ footprints (cells whose centre lies within
-    ``object_radius + OBJECT_FOOTPRINT_PAD * cell_size``) of the floor objects and place
-    points, except footprints a robot's planning disc already overlaps; radius
-    ``radius + PLAN_MARGIN`` per robot, shrunk to the start's clearance and to half the gap to
-    the nearest other robot.
+    :func:`maner_env.tasking.planning_grid` (the function the env plans with) with every disc
+    passed as a floor object: static occupancy ∪ footprints of ``discs``, except footprints a
+    robot's nominal planning disc already overlaps; radius ``radius + PLAN_MARGIN`` per robot,
+    shrunk to the start's clearance and to half the gap to the nearest other robot.
 
     Parameters
     ----------
@@ -206,51 +202,7 @@ def planning_grid(static_blocked: np.ndarray, cell_size: float, spec: RobotSpec,
     radii : np.ndarray
         ``(M,)`` planning radius per robot.
     """
-    occ = np.asarray(static_blocked, dtype=bool)
-    cs = float(cell_size)
-    nominal = spec.radius + PLAN_MARGIN
-    foot = spec.object_radius + OBJECT_FOOTPRINT_PAD * cs
-    discs = np.asarray(discs, dtype=np.float64).reshape(-1, 2)
-    st = np.zeros((0, 2)) if starts is None else np.asarray(starts, dtype=np.float64).reshape(-1, 2)
-    if discs.size and st.size:
-        d = np.linalg.norm(discs[:, None, :] - st[None, :, :], axis=-1).min(axis=1)
-        near = d < nominal + spec.object_radius + cs * math.sqrt(2.0)
-        blocked = occ | disc_centre_cells(discs[~near], foot, occ.shape, cs)
-        robot_cells = disc_cells(st, nominal, occ.shape, cs)
-        for k in np.flatnonzero(near):
-            one = disc_centre_cells(discs[k:k + 1], foot, occ.shape, cs)
-            if not np.any(one & robot_cells):
-                blocked |= one
-    elif discs.size:
-        blocked = occ | disc_centre_cells(discs, foot, occ.shape, cs)
-    else:
-        blocked = occ
-    grid = GridMap(blocked, cs)
-    if not st.size:
-        return grid, np.zeros(0)
-    clear = start_clearance(blocked, cs, st, nominal)
-    radii = np.where(clear < nominal, clear - 1e-6, nominal)
-    gap = np.linalg.norm(st[:, None, :] - st[None, :, :], axis=-1)
-    np.fill_diagonal(gap, np.inf)
-    half_gap = gap.min(axis=1) / 2
-    radii = np.where(half_gap < radii, half_gap - 1e-6, radii)
-    return grid, radii
-
-
-def _connected(grid: GridMap, radius: float, start: np.ndarray,
-               regions: Sequence[np.ndarray]) -> bool:
-    """Whether every region meets a free component next to ``start`` (the env's rule)."""
-    comps = grid.components(radius)
-    h, w = grid.shape
-    cs = grid.cell_size
-    r0 = min(max(int(start[1] // cs), 0), h - 1)
-    c0 = min(max(int(start[0] // cs), 0), w - 1)
-    window = comps[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2]
-    labels = set(np.unique(window[window > 0]).tolist())
-    if not labels:
-        return False
-    return all(region.any() and bool(labels & set(np.unique(comps[region]).tolist()) - {0})
-               for region in regions)
+    return _env_planning_grid(static_blocked, cell_size, spec, discs, None, starts)
 
 
 def _snap(grid: GridMap, point: np.ndarray, radius: float, window: int = 3) -> np.ndarray | None:
@@ -670,19 +622,17 @@ def check_tasks(state: WorldState, tasks: Mapping[int, Task], budget: int,
             failed.add(r)
             reasons[r] = "start pinned against an obstacle"
             continue
-        pick = grid.reach_region(state.objects[t.obj], spec.reach, radii[r])
-        place = grid.reach_region(t.place, spec.reach, radii[r])
-        if radii[r] > spec.radius and not _connected(grid, radii[r], starts[r], (pick, place)):
-            radii[r] = spec.radius
-            pick = grid.reach_region(state.objects[t.obj], spec.reach, radii[r])
-            place = grid.reach_region(t.place, spec.reach, radii[r])
-        if not pick.any() or not place.any():
+        task = pick_place_goals(grid, spec, starts[r], state.objects[t.obj], t.place, radii[r],
+                                min_distance=0.0)
+        radii[r] = task.radius
+        pick, place = task.regions
+        if not task.feasible:
             failed.add(r)
             reasons[r] = "no free cell within reach of the " + (
                 "object" if not pick.any() else "place point")
             continue
         goals[r] = [pick, place]
-        dwell[r] = [spec.pick_duration, spec.place_duration]
+        dwell[r] = list(task.dwell)
     if not any(goals):
         return PlanCheck(frozenset(failed), reasons, 0)
     try:
