@@ -1,0 +1,49 @@
+"""Reinforcement-learning fine-tuning with stable-baselines3 on the centralized view.
+
+Route: ``gymnasium.make("maner_env/RearrangeCentral-v0", ...)`` (:mod:`maner_env.central`), one
+agent controlling every robot with a ``MultiDiscrete`` (pick patch, place patch) action per robot
+and sb3-contrib action masks. It works with ``make_vec_env`` / ``SubprocVecEnv``, ``PPO``
+(``"MultiInputPolicy"``) and ``MaskablePPO``; an ``obs_size=96`` observation is 55.3 kB (uint8),
+so a 2048-step x 8-env rollout buffer holds 0.91 GB of observations (+ 0.15 GB of masks for 2
+robots), under 2 GB.
+
+Modules
+-------
+:mod:`maner_agents.rl.sb3_policy`
+    :class:`~maner_agents.rl.sb3_policy.SB3Policy`, the benchmark adapter behind
+    ``maner bench --policies sb3:PATH.zip``.
+:mod:`maner_agents.rl.maner_sb3`
+    :class:`~maner_agents.rl.maner_sb3.ManerActorCriticPolicy`: MaskablePPO policy whose
+    pick/place logits are MANER's heatmap networks (initialised from the pretrained weights).
+:mod:`maner_agents.rl.maner_features`
+    MANER network inputs built from the central observation.
+
+PettingZoo parameter sharing (SuperSuit) -- unsupported
+-------------------------------------------------------
+``supersuit.pettingzoo_env_to_vec_env_v1(maner_env.parallel_env(...))`` constructs (our
+per-robot observation and action spaces are identical objects) and ``reset`` works, but the
+route cannot train with SB3, for two reasons checked in ``tests/test_rl.py``:
+
+1. the per-robot action space is a ``Dict`` (``mode``, ``pick``, ``place``); SB3's algorithms
+   accept only ``Box``, ``Discrete``, ``MultiDiscrete`` and ``MultiBinary`` action spaces, so
+   ``PPO("MultiInputPolicy", venv)`` raises an ``AssertionError`` on the action space;
+2. ``concat_vec_envs_v1(..., base_class="stable_baselines3")`` steps a ``Dict`` action space with
+   ``gymnasium.vector.utils.iterate`` over a batched dict, but SB3 hands it a list/array of
+   per-env dicts, so ``step`` fails with ``IndexError`` inside ``_iterate_dict``.
+
+Beyond the glue, per-robot parameter sharing would also break the joint semantics: MANER's
+policy is centralised (σ plans all robots jointly, the pick of one robot constrains the others),
+and each robot's observation holds only its own pose. Use the centralized env instead.
+"""
+
+from __future__ import annotations
+
+__all__ = ["SB3Policy"]
+
+
+def __getattr__(name: str):  # lazy: importing maner_agents.rl must not import SB3
+    if name == "SB3Policy":
+        from .sb3_policy import SB3Policy
+
+        return SB3Policy
+    raise AttributeError(name)
