@@ -58,15 +58,17 @@ def speed(states: int, repeats: int) -> None:
           f"{states} states; runs {[round(r * 1e3, 1) for r in runs]})")
 
 
-def _predict(path: Path, data: Path, net: str) -> tuple[np.ndarray, np.ndarray]:
+def _predict(path: Path, data: Path, net: str, limit: int | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
     tcfg = preset("cpu").train
     ds = ShardDataset(data / net, "val", val_fraction=tcfg.val_fraction, split_by=tcfg.split_by,
                       split_seed=tcfg.seed, verify=False)
     model, _ = load_checkpoint(path, net)
     preds, labels = [], []
+    n = len(ds) if limit is None else min(limit, len(ds))
     with torch.no_grad():
-        for lo in range(0, len(ds), 64):
-            items = [ds.get_arrays(i) for i in range(lo, min(lo + 64, len(ds)))]
+        for lo in range(0, n, 64):
+            items = [ds.get_arrays(i) for i in range(lo, min(lo + 64, n))]
             img = np.stack([it["img"] for it in items])
             maps = np.stack([it["map"] for it in items])
             x = normalize_input(img if img.shape[1] else None, maps)
@@ -87,17 +89,28 @@ def _argmax2(a: np.ndarray) -> np.ndarray:
     return np.stack(np.unravel_index(flat, a.shape[1:]), axis=1)
 
 
-def quality(data: Path, weights: Path) -> dict[str, float]:
+def quality(data: Path, weights: Path, limit: int | None = None) -> dict[str, float]:
     out: dict[str, float] = {}
-    pp, pl = _predict(_ckpt(weights, "pick"), data, "pick")
+    pp, pl = _predict(_ckpt(weights, "pick"), data, "pick", limit)
     pa, la = _argmax2(pp), _argmax2(pl)
     n = len(pl)
     at = pl[np.arange(n), pa[:, 0], pa[:, 1]]
     out["pick_top1"] = float(np.mean(np.all(pa == la, axis=1)))
     out["pick_hit"] = float(np.mean(at >= 0.9 * pl.reshape(n, -1).max(axis=1)))
+    # Restricted to the patches of reachable objects (label > 0), as a policy that maps the
+    # heatmap onto perceived objects does: does the best-scored object patch hold the best object?
+    masked = np.where(pl > 0, pp, -np.inf)
+    ma = _argmax2(masked)
+    has = pl.reshape(n, -1).max(axis=1) > 0
+    out["pick_top1_objects"] = float(np.mean(np.all(ma == la, axis=1)[has]))
+    at_m = pl[np.arange(n), ma[:, 0], ma[:, 1]]
+    out["pick_hit_objects"] = float(np.mean((at_m >= 0.9 * pl.reshape(n, -1).max(axis=1))[has]))
+    k = pl.reshape(n, -1)
+    n_obj = (k > 0).sum(axis=1)
+    out["pick_chance_objects"] = float(np.mean(1.0 / np.maximum(n_obj[has], 1)))
     out["pick_val_samples"] = n
-    fp, fl = _predict(_ckpt(weights, "feas"), data, "feas")
-    qp, ql = _predict(_ckpt(weights, "qual"), data, "qual")
+    fp, fl = _predict(_ckpt(weights, "feas"), data, "feas", limit)
+    qp, ql = _predict(_ckpt(weights, "qual"), data, "qual", limit)
     fa = _argmax2(fp)
     m = len(fl)
     out["feas_argmax_feasible"] = float(np.mean(fl[np.arange(m), fa[:, 0], fa[:, 1]] > 0))
@@ -128,12 +141,13 @@ def main(argv: list[str] | None = None) -> int:
     qp.add_argument("--data", type=Path, required=True)
     qp.add_argument("--weights", type=Path, default=Path("maner_agents/weights"))
     qp.add_argument("--json", type=Path, help="also write the figures to this file")
+    qp.add_argument("--limit", type=int, help="evaluate only the first N validation samples")
     args = parser.parse_args(argv)
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)
     if args.cmd == "speed":
         speed(args.states, args.repeats)
         return 0
-    res = quality(args.data, args.weights)
+    res = quality(args.data, args.weights, args.limit)
     for k, v in res.items():
         print(f"{k}: {v:.4f}" if isinstance(v, float) else f"{k}: {v}")
     if args.json:
