@@ -102,18 +102,15 @@ class OraclePolicy(BasePolicy):
     # ------------------------------------------------------------------ planning helpers
     @staticmethod
     def _planning_grid(scene: Any) -> tuple[Any, float]:
-        """The grid the env's planner sees now (static map plus floor-object discs) and the
-        radius it inflates by (see :mod:`maner_env.parallel`, macro-step semantics 4)."""
-        from maner_env.planning import GridMap
+        """The grid the env's planner sees now before any place point is added (static map
+        plus floor-object footprints, :func:`maner_env.tasking.planning_grid`) and the nominal
+        planning radius (see :mod:`maner_env.parallel`, macro-step semantics 4)."""
+        from maner_env.tasking import PLAN_MARGIN, planning_grid
 
-        try:
-            from maner_env.parallel import PLAN_MARGIN, disc_cells
-        except ImportError:  # pragma: no cover - part of this distribution
-            return scene.static_grid(), float(scene.robot.radius)
-        occ = np.asarray(scene.occupancy, dtype=bool)
-        blocked = occ | disc_cells(np.asarray(scene.object_positions), scene.robot.object_radius,
-                                   occ.shape, scene.cell_size)
-        return GridMap(blocked, scene.cell_size), float(scene.robot.radius) + float(PLAN_MARGIN)
+        grid, _ = planning_grid(scene.occupancy, scene.cell_size, scene.robot,
+                                np.asarray(scene.object_positions), None,
+                                np.asarray(scene.robot_poses)[:, :2])
+        return grid, float(scene.robot.radius) + float(PLAN_MARGIN)
 
     def _comp_distance(self, grid: Any, comp: np.ndarray, label: int, key: Any) -> np.ndarray:
         """Distance (m) from every cell to the nearest free cell of component ``label``."""
