@@ -46,6 +46,8 @@ Macro-step semantics (per robot, in robot-index order; the outcome is
        ``[reach region of the object, reach region of the place point]`` (free cells between
        ``radius + object_radius`` and ``RobotSpec.reach`` from the point), dwell
        ``[pick_duration, place_duration]``; waiting robots have no goals and are avoided.
+       Grid, radii and goals come from :mod:`maner_env.tasking` (public: agents that predict
+       σ call the same functions).
        Planning grid: static occupancy ∪ footprints of all floor objects ∪ footprints of all
        accepted place points (robots cannot drive over objects), inflated by the robot radius
        plus :data:`PLAN_MARGIN` (the margin is dropped for a robot it would wall in; a robot's
