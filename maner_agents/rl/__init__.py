@@ -29,7 +29,8 @@ route cannot train with SB3, for two reasons checked in ``tests/test_rl.py``:
    ``PPO("MultiInputPolicy", venv)`` raises an ``AssertionError`` on the action space;
 2. ``concat_vec_envs_v1(..., base_class="stable_baselines3")`` steps a ``Dict`` action space with
    ``gymnasium.vector.utils.iterate`` over a batched dict, but SB3 hands it a list/array of
-   per-env dicts, so ``step`` fails with ``IndexError`` inside ``_iterate_dict``.
+   per-env dicts, so ``step`` fails inside ``_iterate_dict`` (``TypeError`` for a list,
+   ``IndexError`` for an object array: it indexes the batch by the Dict's keys).
 
 Beyond the glue, per-robot parameter sharing would also break the joint semantics: MANER's
 policy is centralised (σ plans all robots jointly, the pick of one robot constrains the others),
