@@ -290,7 +290,8 @@ def _hard_task(k: int = 24, n: int = 48):
 
 
 def test_time_limit_is_honoured() -> None:
-    g, starts, goals = _hard_task()
+    # Big enough that even an idle fast core cannot solve it within the limits below.
+    g, starts, goals = _hard_task(48, 64)
     prepare(g, 0.5)
     for limit in (0.2, 0.4):
         t = time.perf_counter()

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from typing import Any
 
 __all__ = [
     "CONTACT_SLACK",
@@ -364,36 +363,60 @@ class SegmentIndex:
         inv = 1.0 / self.bucket
         return self._cells.get((math.floor(x * inv), math.floor(y * inv)), _EMPTY)
 
-    def near_line(self, ax: float, ay: float, bx: float, by: float, spacing: float) -> Any:
-        """Segments that may come within ``pad - spacing / 2`` of the segment ``ab``.
+    def near_line(
+        self, ax: float, ay: float, bx: float, by: float, spacing: float = 0.0
+    ) -> Sequence[Segment]:
+        """Segments whose padded bounding box may meet the segment ``ab`` (deduplicated).
 
-        Looks up the buckets of points sampled every ``spacing`` along ``ab`` (every point of
-        ``ab`` is within ``spacing / 2`` of a sample), so a long diagonal query touches
-        ``O(length / spacing)`` buckets instead of its whole bounding box.
+        Walks the buckets that ``ab`` crosses (a grid traversal, Amanatides & Woo), so every
+        segment that comes within ``pad`` of some point of ``ab`` is returned and a long
+        diagonal query touches ``O(length / bucket)`` buckets instead of its bounding box.
+        ``spacing`` is accepted for backward compatibility and ignored (the walk is exact).
         """
         inv = 1.0 / self.bucket
-        length = math.hypot(bx - ax, by - ay)
-        n = max(1, math.ceil(length / spacing))
-        keys = []
-        last = None
-        for k in range(n + 1):
-            f = k / n
-            key = (math.floor((ax + f * (bx - ax)) * inv), math.floor((ay + f * (by - ay)) * inv))
-            if key != last:
-                keys.append(key)
-                last = key
+        fx = ax * inv
+        fy = ay * inv
+        gx = bx * inv
+        gy = by * inv
+        i = math.floor(fx)
+        j = math.floor(fy)
+        i1 = math.floor(gx)
+        j1 = math.floor(gy)
         cells = self._cells
-        if len(keys) == 1:
-            return cells.get(keys[0], _EMPTY)
-        seen: set[int] = set()
-        out: list[Segment] = []
-        for key in dict.fromkeys(keys):
-            for s in cells.get(key, _EMPTY):
-                i = id(s)
-                if i not in seen:
-                    seen.add(i)
-                    out.append(s)
-        return out
+        if i == i1 and j == j1:
+            return cells.get((i, j), _EMPTY)
+        dx = gx - fx
+        dy = gy - fy
+        if dx > 0.0:
+            si, tdx = 1, 1.0 / dx
+            tmx = (i + 1 - fx) * tdx
+        elif dx < 0.0:
+            si, tdx = -1, -1.0 / dx
+            tmx = (fx - i) * tdx
+        else:
+            si, tdx, tmx = 0, INF, INF
+        if dy > 0.0:
+            sj, tdy = 1, 1.0 / dy
+            tmy = (j + 1 - fy) * tdy
+        elif dy < 0.0:
+            sj, tdy = -1, -1.0 / dy
+            tmy = (fy - j) * tdy
+        else:
+            sj, tdy, tmy = 0, INF, INF
+        found: dict[int, Segment] = {}
+        get = cells.get
+        for s in get((i, j), _EMPTY):
+            found[id(s)] = s
+        for _ in range(abs(i1 - i) + abs(j1 - j)):
+            if j == j1 or (i != i1 and tmx < tmy):
+                i += si
+                tmx += tdx
+            else:
+                j += sj
+                tmy += tdy
+            for s in get((i, j), _EMPTY):
+                found[id(s)] = s
+        return list(found.values())
 
     def near_box(
         self, xmin: float, xmax: float, ymin: float, ymax: float

@@ -35,7 +35,6 @@ from maner_env.planning.constraints import (
     INF,
     SegmentIndex,
     move_window,
-    stand_window,
 )
 from maner_env.planning.grid import GridMap
 
@@ -43,6 +42,8 @@ __all__ = ["Budget", "BudgetExceeded", "LegGoal", "SippOutcome", "prepare", "sip
 
 _ANY_ANGLE_SCALE = math.cos(math.pi / 8.0)
 _EPS = 1e-9
+_EPS_T = 1e-9  # as in constraints.stand_window
+_ALWAYS: tuple[tuple[float, float], ...] = ((0.0, INF),)  # cells no robot comes near
 
 
 class BudgetExceeded(Exception):
@@ -282,24 +283,54 @@ def sipp(
 
     # ---------------------------------------------------------------- safe intervals
     rel = radius - CONTACT_SLACK
-    iv_cache: dict[int, list[tuple[float, float]]] = {}
+    iv_cache: dict[int, Sequence[tuple[float, float]]] = {}
     near_point = index.near_point
     near_line = index.near_line
     near_point_during = index.near_point_during
 
-    def intervals(loc: int) -> list[tuple[float, float]]:
+    def intervals(loc: int) -> Sequence[tuple[float, float]]:
+        """Safe intervals of a location (cached); the stand windows are inlined from
+        :func:`~maner_env.planning.constraints.stand_window` (same arithmetic)."""
         ivs = iv_cache.get(loc)
         if ivs is not None:
             return ivs
-        x, y = centre(loc)
+        if loc < ncell:
+            x = base_x[loc]
+            y = base_y[loc]
+        else:
+            x = sx[loc - ncell]
+            y = sy[loc - ncell]
         wins = []
         for seg in near_point(x, y):
             rr = rel + seg[6]
-            win = stand_window(x, y, rr * rr, seg)
-            if win is not None:
-                wins.append(win)
+            # Outside the segment's box grown by rr: never within contact.
+            if seg[7] - rr > x or seg[8] + rr < x or seg[9] - rr > y or seg[10] + rr < y:
+                continue
+            t0, t1, px, py, vx, vy = seg[:6]
+            dx = px - x
+            dy = py - y
+            c = dx * dx + dy * dy - rr * rr
+            a = vx * vx + vy * vy
+            if a == 0.0:
+                if c < 0.0:
+                    wins.append((t0, t1))
+                continue
+            b = dx * vx + dy * vy
+            disc = b * b - a * c
+            if disc <= 0.0:
+                continue
+            sq = math.sqrt(disc)
+            lo = t0 + (-b - sq) / a
+            hi = t0 + (-b + sq) / a
+            if lo < t0:
+                lo = t0
+            if hi > t1:
+                hi = t1
+            if hi - lo <= _EPS_T:
+                continue
+            wins.append((lo, hi))
         if not wins:
-            ivs = [(0.0, INF)]
+            ivs = _ALWAYS
         else:
             wins.sort()
             ivs = []
@@ -431,20 +462,21 @@ def sipp(
     ivs0 = intervals(start_loc)
     if not ivs0 or ivs0[0][0] > 0.0:
         return SippOutcome(None, (), "start is in collision with a higher-priority robot at t=0")
-    n_loc: list[int] = [start_loc]
-    n_iv: list[int] = [0]
-    n_leg: list[int] = [0]
-    n_g: list[float] = [0.0]
-    n_par: list[int] = [-1]
-    n_kind: list[int] = [2]  # 0 move, 1 goal (dwell) transition, 2 root
+    # Nodes: (location, safe-interval index, leg, arrival time g, parent node, kind) with kind
+    # 0 move, 1 goal (dwell) transition, 2 root.
+    nodes: list[tuple[int, int, int, float, int, int]] = [(start_loc, 0, 0, 0.0, -1, 2)]
     best: dict[tuple[int, int, int], float] = {(start_loc, 0, 0): 0.0}
     closed: set[tuple[int, int, int]] = set()
     h0 = heur(start_loc, 0)
     if h0 == INF:
         return SippOutcome(None, (), "goal unreachable from the start")
-    heap: list[tuple[float, float, int]] = [(wgt * h0, 0.0, 0)]
+    heap: list[tuple[Any, ...]] = [(wgt * h0, 0.0, 0)]
     push = heapq.heappush
     pop = heapq.heappop
+    iv_get = iv_cache.get
+    best_get = best.get
+    hypot = math.hypot
+    spend = budget.spend
 
     def arrivals(
         src: int, t_src: float, e_src: float, v: int, dist: float
@@ -455,21 +487,29 @@ def sipp(
             ux = base_x[src]
             uy = base_y[src]
         else:
-            ux, uy = sx[src - ncell], sy[src - ncell]
+            ux = sx[src - ncell]
+            uy = sy[src - ncell]
         if v < ncell:
             vxp = base_x[v]
             vyp = base_y[v]
         else:
-            vxp, vyp = sx[v - ncell], sy[v - ncell]
+            vxp = sx[v - ncell]
+            vyp = sy[v - ncell]
         vx = (vxp - ux) / tau
         vy = (vyp - uy) / tau
         t_first = t_src + tau
+        e_tau = e_src + tau
         res = []
         segs = None
-        for j, (js, je) in enumerate(intervals(v)):
+        ivs = iv_get(v)
+        if ivs is None:
+            ivs = intervals(v)
+        j = -1
+        for js, je in ivs:
+            j += 1
             if je < t_first:
                 continue
-            if js > e_src + tau:
+            if js > e_tau:
                 break
             dlo = t_src if js - tau < t_src else js - tau
             dhi = e_src if e_src < je - tau else je - tau
@@ -480,7 +520,7 @@ def sipp(
                 lk = (src, v) if src < v else (v, src)
                 segs = line_cache.get(lk)
                 if segs is None:
-                    segs = near_line(ux, uy, vxp, vyp, step_max)
+                    segs = near_line(ux, uy, vxp, vyp)
                     line_cache[lk] = segs
             # Grid moves (segs None): earliest() queries the space-time buckets itself.
             d = earliest(ux, uy, vx, vy, tau, dlo, dhi, segs)
@@ -490,35 +530,29 @@ def sipp(
 
     # Deferred ("lazy") edges: expanding a node pushes each neighbour with an optimistic key
     # (arrival without any wait); its exact arrivals (dynamic obstacles, any-angle shortcut)
-    # are computed only if that entry reaches the top of the queue. Heap ids >= 0 are nodes,
-    # ids < 0 are deferred edges ``-(k + 1)``.
-    e_v: list[int] = []
-    e_from: list[int] = []
-    e_dist: list[float] = []
+    # are computed only if that entry reaches the top of the queue. Heap entries are
+    # ``(f, h, id)`` for nodes (``id >= 0``) and ``(f, h, -k, node, v, dist)`` for the k-th
+    # deferred edge (``-k < 0``; the unique third field decides every tie).
+    n_edges = 0
 
-    def evaluate(k: int) -> None:
-        v = e_v[k]
-        nid = e_from[k]
-        dist = e_dist[k]
-        loc = n_loc[nid]
-        g = n_g[nid]
-        leg = n_leg[nid]
-        e = iv_cache[loc][n_iv[nid]][1]
+    def evaluate(nid: int, v: int, dist: float) -> None:
+        loc, iv, leg, g, par, kind = nodes[nid]
+        e = iv_cache[loc][iv][1]
         hv = h_lists[leg][v] if v < ncell else heur(v, leg)
-        par = n_par[nid] if (any_angle and n_kind[nid] == 0) else -1
+        if not any_angle or kind != 0:
+            par = -1
         # Theta*-style: try the parent's straight shortcut first; fall back to the move from
         # this node when the shortcut misses the first safe interval this move could reach.
         via_par: list[tuple[int, float]] = []
         if par >= 0:
-            ploc = n_loc[par]
+            ploc, piv, _pl, pg, _pp, _pk = nodes[par]
             if v != ploc and line_of_sight(ploc, v):
                 px_, py_ = centre(ploc)
                 vx_, vy_ = centre(v)
                 via_par = arrivals(
-                    ploc, n_g[par], iv_cache[ploc][n_iv[par]][1], v,
-                    math.hypot(vx_ - px_, vy_ - py_),
+                    ploc, pg, iv_cache[ploc][piv][1], v, hypot(vx_ - px_, vy_ - py_)
                 )
-        if via_par and via_par[0][0] == _first_interval(intervals(v), g + dist * inv_speed):
+        if via_par and via_par[0][0] == _first_interval(iv_cache[v], g + dist * inv_speed):
             cand = [(j, ta, par) for j, ta in via_par]
         else:
             cand = [(j, ta, nid) for j, ta in arrivals(loc, g, e, v, dist)]
@@ -532,52 +566,40 @@ def sipp(
                         cand[i] = (j, ta, par)
         for j, ta, parent in cand:
             k2 = (v, j, leg)
-            if ta >= best.get(k2, INF) or k2 in closed:
+            if ta >= best_get(k2, INF) or k2 in closed:
                 continue
             best[k2] = ta
-            n_loc.append(v)
-            n_iv.append(j)
-            n_leg.append(leg)
-            n_g.append(ta)
-            n_par.append(parent)
-            n_kind.append(0)
-            push(heap, (ta + wgt * hv, hv, len(n_g) - 1))
+            push(heap, (ta + wgt * hv, hv, len(nodes)))
+            nodes.append((v, j, leg, ta, parent, 0))
 
     while heap:
-        _f, _ng, nid = pop(heap)
+        item = pop(heap)
+        nid = item[2]
         if nid < 0:
-            budget.spend()
-            evaluate(-nid - 1)
+            spend()
+            evaluate(item[3], item[4], item[5])
             continue
-        loc = n_loc[nid]
-        iv = n_iv[nid]
-        leg = n_leg[nid]
+        loc, iv, leg, g, par, kind = nodes[nid]
         key = (loc, iv, leg)
         if key in closed:
             continue
         closed.add(key)
-        budget.spend()
-        g = n_g[nid]
+        spend()
         e = iv_cache[loc][iv][1]
         if loc in goal_sets[leg]:
             if leg == n_legs - 1:
                 if e == INF:
-                    return _reconstruct(nid, n_loc, n_g, n_par, n_kind, centre, inv_speed)
+                    return _reconstruct(nid, nodes, centre, inv_speed)
             else:
                 gt = g + dwell[leg]
                 if gt <= e:
                     k2 = (loc, iv, leg + 1)
-                    if gt < best.get(k2, INF):
+                    if gt < best_get(k2, INF):
                         hv = heur(loc, leg + 1)
                         if hv < INF:
                             best[k2] = gt
-                            n_loc.append(loc)
-                            n_iv.append(iv)
-                            n_leg.append(leg + 1)
-                            n_g.append(gt)
-                            n_par.append(nid)
-                            n_kind.append(1)
-                            push(heap, (gt + wgt * hv, hv, len(n_g) - 1))
+                            push(heap, (gt + wgt * hv, hv, len(nodes)))
+                            nodes.append((loc, iv, leg + 1, gt, nid, 1))
         if loc < ncell:
             nb = nbr_lists[loc]
             more = extra.get(loc)
@@ -586,34 +608,53 @@ def sipp(
         else:
             nb = extra[loc]
         hl = h_lists[leg]
-        par = n_par[nid] if (any_angle and n_kind[nid] == 0) else -1
+        if not any_angle or kind != 0:
+            par = -1
         if par >= 0:
-            ploc = n_loc[par]
-            pg = n_g[par]
-            px_, py_ = centre(ploc)
+            ploc = nodes[par][0]
+            pg = nodes[par][3]
+            if ploc < ncell:
+                px_ = base_x[ploc]
+                py_ = base_y[ploc]
+            else:
+                px_ = sx[ploc - ncell]
+                py_ = sy[ploc - ncell]
         for v, dist in nb:
-            hv = hl[v] if v < ncell else heur(v, leg)
-            if hv == INF:
-                continue
+            if v < ncell:
+                hv = hl[v]
+                if hv == INF:
+                    continue
+                vx_ = base_x[v]
+                vy_ = base_y[v]
+            else:
+                hv = heur(v, leg)
+                if hv == INF:
+                    continue
+                vx_ = sx[v - ncell]
+                vy_ = sy[v - ncell]
             t_opt = g + dist * inv_speed
             if par >= 0:
-                vx_, vy_ = centre(v)
-                t_par = pg + math.hypot(vx_ - px_, vy_ - py_) * inv_speed
+                t_par = pg + hypot(vx_ - px_, vy_ - py_) * inv_speed
                 if t_par < t_opt:
                     t_opt = t_par
-            ivs = intervals(v)
-            j0 = _first_interval(ivs, t_opt)
-            if j0 < 0:
+            ivs = iv_get(v)
+            if ivs is None:
+                ivs = intervals(v)
+            # First safe interval still open at t_opt (inlined _first_interval).
+            j0 = 0
+            for _s, e_ in ivs:
+                if e_ >= t_opt:
+                    break
+                j0 += 1
+            else:
                 continue
             if j0 == len(ivs) - 1:
                 # Only one safe interval is left to reach: skip if it cannot be improved.
                 k0 = (v, j0, leg)
-                if k0 in closed or best.get(k0, INF) <= t_opt:
+                if k0 in closed or best_get(k0, INF) <= t_opt:
                     continue
-            e_v.append(v)
-            e_from.append(nid)
-            e_dist.append(dist)
-            push(heap, (t_opt + wgt * hv, hv, -len(e_v)))
+            n_edges += 1
+            push(heap, (t_opt + wgt * hv, hv, -n_edges, nid, v, dist))
     return SippOutcome(None, (), "no collision-free path given the higher-priority robots")
 
 
@@ -627,28 +668,25 @@ def _first_interval(ivs: list[tuple[float, float]], t: float) -> int:
 
 def _reconstruct(
     nid: int,
-    n_loc: list[int],
-    n_g: list[float],
-    n_par: list[int],
-    n_kind: list[int],
+    nodes: list[tuple[int, int, int, float, int, int]],
     centre: Callable[[int], tuple[float, float]],
     inv_speed: float,
 ) -> SippOutcome:
     chain = []
     while nid >= 0:
         chain.append(nid)
-        nid = n_par[nid]
+        nid = nodes[nid][4]
     chain.reverse()
     rows: list[tuple[float, float, float]] = []
     goal_times: list[float] = []
-    x0, y0 = centre(n_loc[chain[0]])
+    x0, y0 = centre(nodes[chain[0]][0])
     rows.append((0.0, x0, y0))
     for a, b in zip(chain[:-1], chain[1:], strict=True):
-        xa, ya = centre(n_loc[a])
-        xb, yb = centre(n_loc[b])
-        gb = n_g[b]
-        if n_kind[b] == 1:
-            goal_times.append(n_g[a])
+        xa, ya = centre(nodes[a][0])
+        xb, yb = centre(nodes[b][0])
+        gb = nodes[b][3]
+        if nodes[b][5] == 1:
+            goal_times.append(nodes[a][3])
             if gb > rows[-1][0] + _EPS:
                 rows.append((gb, xb, yb))
             continue
@@ -656,5 +694,5 @@ def _reconstruct(
         if dep > rows[-1][0] + _EPS:
             rows.append((dep, xa, ya))
         rows.append((gb, xb, yb))
-    goal_times.append(n_g[chain[-1]])
+    goal_times.append(nodes[chain[-1]][3])
     return SippOutcome(np.asarray(rows, dtype=np.float64), tuple(goal_times), "")
