@@ -279,6 +279,8 @@ class Decision:
         The perceived scene (estimates in the env's Scene form).
     geometry : NetGeometry
         Patch <-> pixel <-> world mapping of the heatmaps.
+    offerable : np.ndarray or None
+        ``(m, n)`` bool: the (robot, object) pairs object selection could choose from.
     combinations_ranked : int
         Region combinations that passed the cheap checks.
     plan_calls : int
@@ -304,6 +306,7 @@ class Decision:
     target_estimate: Any
     scene: Any
     geometry: Any
+    offerable: np.ndarray | None = None
     combinations_ranked: int = 0
     plan_calls: int = 0
     plan: Any = None
@@ -1198,6 +1201,7 @@ class ManerPolicy(BasePolicy):
         decision = Decision(self._step, None, None, None, None, robots, ctx.estimate,
                             ctx.target_estimate, ws.scene, ctx.geometry)
         ok = self._offerable(ctx, ws)
+        decision.offerable = ok
         q_pick = None
         if cfg.variant != "no-pick":
             t0 = time.perf_counter()

@@ -1,0 +1,339 @@
+"""MANER Algorithm 1 (maner_agents.maner.policy): oracle episodes, the decision invariants,
+ablation variants, determinism and checkpoint loading. Small configs (240 px images)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import maner_env
+from maner_agents.maner import build_network, preset, save_checkpoint
+from maner_agents.maner.checkpoint import CheckpointError, CheckpointNotFoundError
+from maner_agents.maner.policy import (
+    VARIANTS,
+    ManerOraclePolicy,
+    ManerPolicy,
+    ManerPolicyConfig,
+    _Workspace,
+    find_weights,
+    make_policy,
+)
+from maner_env.planning import validate_paths
+
+SMALL = {"image_size": 240, "task": "random", "n_obstacles": 5, "arena_size": 4.5}
+
+
+def _env(n_agents: int = 2, n_objects: int = 4, **kw):
+    return maner_env.parallel_env(n_agents=n_agents, n_objects=n_objects, **{**SMALL, **kw})
+
+
+def _run(policy, env, seed: int, max_steps: int | None = None):
+    obs, infos = env.reset(seed=seed)
+    policy.reset(infos, seed=seed)
+    info, steps, actions = {}, 0, []
+    while env.agents and (max_steps is None or steps < max_steps):
+        if policy.requires_privileged_scene:
+            policy.set_scene(env.unwrapped.scene.copy())
+        act = policy.act(obs)
+        actions.append(act)
+        obs, _r, _te, _tr, info = env.step(act)
+        steps += 1
+    return info, actions
+
+
+@pytest.fixture(scope="module")
+def random_nets():
+    cfg = preset("cpu").net
+    return {n: build_network(n, cfg, seed=i).eval() for i, n in enumerate(("pick", "feas", "qual"))}
+
+
+@pytest.fixture(scope="module")
+def oracle_decision():
+    """First decision of the oracle on a 3-robot, 8-object scene, with its env."""
+    env = _env(3, 8)
+    obs, infos = env.reset(seed=5)
+    pol = ManerOraclePolicy()
+    pol.reset(infos, seed=5)
+    pol.set_scene(env.unwrapped.scene.copy())
+    actions = pol.act(obs)
+    return pol, env, obs, actions, pol.last_decision
+
+
+def test_oracle_solves_simple_scene():
+    info, _ = _run(ManerOraclePolicy(), _env(), seed=0)
+    final = info[next(iter(info))]
+    assert final["success"] is True
+    assert final["placed"] == final["n_targets"] == 4
+
+
+def test_unique_objects_and_patches_per_robot(oracle_decision):
+    _, _, _, actions, d = oracle_decision
+    picked = [rd.object_index for rd in d.robots if rd.object_index is not None]
+    assert len(picked) >= 2
+    assert len(set(picked)) == len(picked)
+    patches = d.geometry.patch_of_pixel(d.estimate.object_pixels[picked])
+    assert len({tuple(p) for p in patches}) == len(picked)
+    # Pick points are the picked objects' perceived pixel centroids.
+    for a, rd in zip(sorted(actions), d.robots, strict=True):
+        if rd.chosen is not None:
+            np.testing.assert_allclose(actions[a]["pick"], rd.object_uv, atol=1e-3)
+
+
+def test_greedy_pick_serves_the_best_pair_first(oracle_decision):
+    _, _, _, _, d = oracle_decision
+    ij = d.geometry.patch_of_pixel(d.estimate.object_pixels)
+    score = np.where(d.offerable, d.q_pick[:, ij[:, 0], ij[:, 1]], -np.inf)
+    r, o = np.unravel_index(np.argmax(score), score.shape)
+    assert d.robots[r].object_index == o
+    for rd in d.robots:
+        if rd.object_index is not None:
+            assert d.offerable[rd.robot, rd.object_index]
+
+
+def test_alpha_filter_and_kmeans_regions(oracle_decision):
+    pol, _, _, _, d = oracle_decision
+    alpha, k = pol.config.alpha, pol.config.k
+    proposing = [rd for rd in d.robots if rd.filtered is not None]
+    assert proposing
+    for rd in proposing:
+        q = d.q_place[rd.robot]
+        assert not np.any(rd.filtered & ~rd.valid_patches)
+        qmax = q[rd.valid_patches].max()
+        assert np.all(q[rd.filtered] > alpha * qmax)
+        # Every valid patch above the threshold is in S.
+        assert np.all(rd.filtered[rd.valid_patches & (q > alpha * qmax)])
+        n_s = int(rd.filtered.sum())
+        labels = rd.region_labels[rd.filtered]
+        assert set(np.unique(labels)) == set(range(min(k, n_s)))
+        assert np.all(rd.region_labels[~rd.filtered] == -1)
+        assert 1 <= len(rd.place_xy) <= k
+        assert len(rd.region_centers) == len(rd.place_xy) == len(rd.place_target)
+
+
+def test_place_points_respect_place_rule(oracle_decision):
+    _, _, _, _, d = oracle_decision
+    ws = _Workspace(d.scene, 0.02)
+    spec = d.scene.robot
+    for rd in d.robots:
+        if not len(rd.place_xy):
+            continue
+        assert ws.valid_points(rd.place_xy, rd.robot, rd.object_index).all()
+        others = np.delete(d.scene.object_positions, rd.object_index, axis=0)
+        dist = np.linalg.norm(rd.place_xy[:, None] - others[None], axis=-1)
+        assert dist.min() >= 2 * spec.object_radius
+        robots = d.scene.robot_poses[:, :2]
+        assert np.linalg.norm(rd.place_xy[:, None] - robots[None], axis=-1).min() >= (
+            spec.radius + spec.object_radius)
+
+
+def test_chosen_combination_is_feasible(oracle_decision):
+    _, _, _, _, d = oracle_decision
+    assert d.plan is not None and d.plan_calls >= 1
+    chosen = [rd for rd in d.robots if rd.chosen is not None]
+    assert chosen
+    inp = d.plan_inputs
+    paths = [np.asarray(p) for p in d.plan.paths]
+    errors = validate_paths(inp["grid"], paths, inp["radius"], inp["speed"], inp["starts"],
+                            inp["goals"], inp["dwell"])
+    assert errors == []
+    places = np.array([rd.place_xy[rd.chosen] for rd in chosen])
+    if len(places) > 1:
+        gap = np.linalg.norm(places[:, None] - places[None], axis=-1)
+        np.fill_diagonal(gap, np.inf)
+        assert gap.min() >= 2 * d.scene.robot.object_radius
+
+
+def test_timings_reported(oracle_decision):
+    _, _, _, _, d = oracle_decision
+    assert set(d.timings) == {"perception", "networks", "kmeans", "sigma", "total"}
+    assert all(v >= 0 for v in d.timings.values())
+    assert d.timings["total"] >= d.timings["sigma"]
+
+
+def test_determinism_same_seed_same_actions():
+    _, a1 = _run(ManerOraclePolicy(), _env(3, 6), seed=2, max_steps=2)
+    _, a2 = _run(ManerOraclePolicy(), _env(3, 6), seed=2, max_steps=2)
+    assert len(a1) == len(a2)
+    for s1, s2 in zip(a1, a2, strict=True):
+        assert s1.keys() == s2.keys()
+        for a in s1:
+            assert s1[a]["mode"] == s2[a]["mode"]
+            np.testing.assert_array_equal(s1[a]["pick"], s2[a]["pick"])
+            np.testing.assert_array_equal(s1[a]["place"], s2[a]["place"])
+
+
+def test_k1_proposes_one_region():
+    env = _env(3, 8)
+    obs, infos = env.reset(seed=5)
+    pol = ManerOraclePolicy(k=1)
+    assert pol.config.effective_k == 1
+    pol.reset(infos, seed=5)
+    pol.set_scene(env.unwrapped.scene.copy())
+    pol.act(obs)
+    rds = [rd for rd in pol.last_decision.robots if rd.object_index is not None]
+    assert rds and all(len(rd.place_xy) <= 1 for rd in rds)
+    assert all(int(rd.filtered.sum()) == 0 or set(np.unique(rd.region_labels[rd.filtered])) == {0}
+               for rd in rds if rd.filtered is not None)
+
+
+def test_variant_k1_forces_one_region(random_nets):
+    pol = ManerPolicy(random_nets, variant="k1", k=3)
+    assert pol.config.effective_k == 1 and pol.name == "maner-k1"
+
+
+def test_no_pick_picks_random_valid_objects(random_nets):
+    env = _env(3, 8)
+    obs, infos = env.reset(seed=5)
+    chosen = []
+    for seed in range(4):
+        pol = ManerPolicy(random_nets, variant="no-pick")
+        pol.reset(infos, seed=seed)
+        pol.act(obs)
+        d = pol.last_decision
+        assert d.q_pick is None
+        picks = [rd.object_index for rd in d.robots if rd.object_index is not None]
+        assert picks and len(set(picks)) == len(picks)
+        assert all(0 <= o < d.estimate.n_objects for o in picks)
+        chosen.append(tuple(rd.object_index for rd in d.robots))
+    assert len(set(chosen)) > 1  # random, not argmax: differs across seeds
+    ref = ManerOraclePolicy()
+    ref.reset(infos, seed=0)
+    ref.set_scene(env.unwrapped.scene.copy())
+    ref.act(obs)
+    argmax = tuple(rd.object_index for rd in ref.last_decision.robots)
+    assert any(c != argmax for c in chosen)
+
+
+def test_no_place_uses_random_valid_place_points(random_nets):
+    env = _env(3, 8)
+    obs, infos = env.reset(seed=5)
+    points = []
+    for seed in range(3):
+        pol = ManerPolicy(random_nets, variant="no-place")
+        pol.reset(infos, seed=seed)
+        pol.act(obs)
+        d = pol.last_decision
+        assert d.q_place is None and d.q_feas is None and d.q_qual is None
+        ws = _Workspace(d.scene, pol.config.place_margin)
+        for rd in d.robots:
+            if rd.object_index is None or not len(rd.place_xy):
+                continue
+            assert rd.filtered is None
+            cand = ws.candidates(rd.robot, rd.object_index)
+            # Each random point is one of the valid place points (cell centres).
+            assert np.linalg.norm(rd.place_xy[:, None] - cand[None], axis=-1).min(axis=1).max() \
+                < 1e-9
+            points.append(np.round(rd.place_xy, 6).tobytes())
+    assert len(set(points)) > 1
+
+
+def test_network_policy_acts_with_valid_actions(random_nets):
+    env = _env(2, 4)
+    obs, infos = env.reset(seed=1)
+    pol = ManerPolicy(random_nets)
+    pol.reset(infos, seed=1)
+    actions = pol.act(obs)
+    d = pol.last_decision
+    g = preset("cpu").net.grid_size
+    assert d.q_pick.shape == (2, g, g)
+    assert d.q_place.shape == (2, g, g)
+    np.testing.assert_allclose(d.q_place, 0.2 * d.q_feas + 0.8 * d.q_qual)
+    space = env.action_space("robot_0")
+    for a in actions.values():
+        assert space.contains(a)
+    env.step(actions)  # accepted by the env
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="alpha"):
+        ManerPolicyConfig(alpha=1.0)
+    with pytest.raises(ValueError, match="variant"):
+        ManerPolicyConfig(variant="nope")
+    with pytest.raises(ValueError, match="k must be"):
+        ManerPolicyConfig(k=0)
+    with pytest.raises(ValueError, match="w_feas"):
+        ManerPolicyConfig(w_feas=0.0)
+    with pytest.raises(ValueError, match="unknown ManerPolicy options"):
+        ManerOraclePolicy(alpah=0.5)
+    with pytest.raises(ValueError, match="needs the networks"):
+        ManerPolicy(None, variant="maner")
+    with pytest.raises(ValueError, match="variant"):
+        make_policy("bogus")
+    assert set(VARIANTS) == {"maner", "k1", "no-pick", "no-place", "oracle"}
+
+
+def test_oracle_is_privileged_and_needs_scene():
+    pol = make_policy("oracle")
+    assert pol.requires_privileged_scene is True and pol.name == "maner-oracle"
+    env = _env()
+    obs, infos = env.reset(seed=0)
+    pol.reset(infos, seed=0)
+    with pytest.raises(RuntimeError, match="set_scene"):
+        pol.act(obs)
+
+
+def test_act_before_reset_raises():
+    with pytest.raises(RuntimeError, match="reset"):
+        ManerOraclePolicy().act({})
+
+
+# ------------------------------------------------------------------ checkpoints
+def _save_all(folder: Path, cfg, names=("pick", "feas", "qual")) -> None:
+    for i, n in enumerate(names):
+        save_checkpoint(folder / f"{n}.safetensors", build_network(n, cfg, seed=i))
+
+
+def test_from_pretrained_missing(tmp_path):
+    with pytest.raises(CheckpointNotFoundError, match="weights folder not found"):
+        ManerPolicy.from_pretrained(tmp_path / "nowhere")
+    _save_all(tmp_path, preset("cpu").net, names=("pick", "feas"))
+    with pytest.raises(CheckpointNotFoundError, match="'qual'"):
+        ManerPolicy.from_pretrained(tmp_path)
+
+
+def test_from_pretrained_corrupt(tmp_path):
+    _save_all(tmp_path, preset("cpu").net)
+    (tmp_path / "feas.safetensors").write_bytes(b"not a safetensors file at all")
+    with pytest.raises(CheckpointError, match="feas.safetensors"):
+        ManerPolicy.from_pretrained(tmp_path)
+
+
+def test_from_pretrained_wrong_config_or_net(tmp_path):
+    small = preset("cpu").net.__class__(image_size=48, patch_size=4, d_model=16, depth=1,
+                                        heads=2, conv_widths=(8, 8))
+    _save_all(tmp_path, small)
+    with pytest.raises(CheckpointError, match="different NetConfig"):
+        ManerPolicy.from_pretrained(tmp_path)  # preset "cpu" expected
+    # A checkpoint of another network under a network's name.
+    other = tmp_path / "other"
+    _save_all(other, small)
+    (other / "pick.safetensors").write_bytes((other / "qual.safetensors").read_bytes())
+    with pytest.raises(CheckpointError, match="for network 'qual'"):
+        ManerPolicy.from_pretrained(other, preset=None)
+
+
+def test_from_pretrained_tiny_checkpoints_act(tmp_path):
+    small = preset("cpu").net.__class__(image_size=48, patch_size=2, d_model=16, depth=1,
+                                        heads=2, conv_widths=(8,))
+    _save_all(tmp_path, small)
+    files = find_weights(tmp_path)
+    assert set(files) == {"pick", "feas", "qual"}
+    pol = ManerPolicy.from_pretrained(tmp_path, preset=None, variant="maner")
+    assert pol.net_config.grid_size == 24
+    env = _env(2, 4)
+    obs, infos = env.reset(seed=3)
+    pol.reset(infos, seed=3)
+    actions = pol.act(obs)
+    assert set(actions) == set(obs)
+
+
+def test_shipped_weights_solve_simple_scene():
+    try:
+        pol = make_policy("maner")
+    except CheckpointNotFoundError:
+        pytest.skip("shipped MANER weights not present yet (maner_agents/weights/)")
+    info, _ = _run(pol, _env(), seed=0)
+    final = info[next(iter(info))]
+    assert final["success"] is True
