@@ -251,56 +251,29 @@ class SegmentIndex:
         can come within contact of it).
     """
 
-    def __init__(self, bucket: float, pad: float, slot: float = 1.0) -> None:
+    def __init__(self, bucket: float, pad: float) -> None:
         if not (bucket > 0):
             raise ValueError(f"bucket must be > 0, got {bucket!r}")
-        if not (slot > 0):
-            raise ValueError(f"slot must be > 0, got {slot!r}")
         self.bucket = float(bucket)
         self.pad = float(pad)
-        self.slot = float(slot)
+        # Purely spatial buckets: the searches test time spans exactly themselves, which is
+        # cheaper than keeping space-time buckets up to date for the few short-move queries.
         self._cells: dict[tuple[int, int], list[Segment]] = {}
-        # Space-time buckets (i, j, time slot) for finite segments, and per-bucket lists of
-        # segments that last forever (robots resting at their last goal).
-        self._slots: dict[tuple[int, int, int], list[Segment]] = {}
-        self._forever: dict[tuple[int, int], list[Segment]] = {}
         self.segments: list[Segment] = []
 
     def copy(self) -> SegmentIndex:
         """An independent index holding the same segments (segments are shared, immutable)."""
-        out = SegmentIndex(self.bucket, self.pad, self.slot)
+        out = SegmentIndex(self.bucket, self.pad)
         out._cells = {k: list(v) for k, v in self._cells.items()}
-        out._slots = {k: list(v) for k, v in self._slots.items()}
-        out._forever = {k: list(v) for k, v in self._forever.items()}
         out.segments = list(self.segments)
         return out
 
     def near_point_during(self, x: float, y: float, t0: float, t1: float) -> Sequence[Segment]:
-        """Segments whose padded box may contain ``(x, y)`` and that may be active in
-        ``[t0, t1]`` (a superset; callers still test times exactly)."""
-        inv = 1.0 / self.bucket
-        i = math.floor(x * inv)
-        j = math.floor(y * inv)
-        k0 = math.floor(t0 / self.slot) if t0 > 0 else 0
-        k1 = math.floor(t1 / self.slot) if t1 > 0 else 0
-        fv = self._forever.get((i, j))
-        slots = self._slots
-        if k0 == k1:
-            a = slots.get((i, j, k0), _EMPTY)
-            if not fv:
-                return a
-            return [*a, *fv]
-        out: list[Segment] = []
-        seen: set[int] = set()
-        for k in range(k0, k1 + 1):
-            for sg in slots.get((i, j, k), _EMPTY):
-                q = id(sg)
-                if q not in seen:
-                    seen.add(q)
-                    out.append(sg)
-        if fv:
-            out.extend(fv)
-        return out
+        """Segments whose padded box may contain ``(x, y)`` and whose time span meets
+        ``[t0, t1]`` (callers still test times exactly)."""
+        return [
+            s for s in self.near_point(x, y) if s[0] <= t1 and s[1] >= t0
+        ]
 
     def add(self, seg: Segment) -> None:
         """Register one segment."""
@@ -311,17 +284,14 @@ class SegmentIndex:
         j0 = math.floor((seg[9] - p) * inv)
         j1 = math.floor((seg[10] + p) * inv)
         cells = self._cells
-        forever = seg[1] == INF
-        k0 = math.floor(seg[0] / self.slot) if seg[0] > 0 else 0
-        k1 = k0 if forever else (math.floor(seg[1] / self.slot) if seg[1] > 0 else 0)
         for i in range(i0, i1 + 1):
             for j in range(j0, j1 + 1):
-                cells.setdefault((i, j), []).append(seg)
-                if forever:
-                    self._forever.setdefault((i, j), []).append(seg)
+                key = (i, j)
+                lst = cells.get(key)
+                if lst is None:
+                    cells[key] = [seg]
                 else:
-                    for k in range(k0, k1 + 1):
-                        self._slots.setdefault((i, j, k), []).append(seg)
+                    lst.append(seg)
         self.segments.append(seg)
 
     def remove(self, seg: Segment) -> None:
@@ -332,9 +302,6 @@ class SegmentIndex:
         i1 = math.floor((seg[8] + p) * inv)
         j0 = math.floor((seg[9] - p) * inv)
         j1 = math.floor((seg[10] + p) * inv)
-        forever = seg[1] == INF
-        k0 = math.floor(seg[0] / self.slot) if seg[0] > 0 else 0
-        k1 = k0 if forever else (math.floor(seg[1] / self.slot) if seg[1] > 0 else 0)
 
         def drop(lst: list[Segment] | None) -> None:
             if lst is not None:
@@ -346,11 +313,6 @@ class SegmentIndex:
         for i in range(i0, i1 + 1):
             for j in range(j0, j1 + 1):
                 drop(self._cells.get((i, j)))
-                if forever:
-                    drop(self._forever.get((i, j)))
-                else:
-                    for k in range(k0, k1 + 1):
-                        drop(self._slots.get((i, j, k)))
         drop(self.segments)
 
     def extend(self, segs: Iterable[Segment]) -> None:

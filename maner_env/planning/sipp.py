@@ -286,7 +286,6 @@ def sipp(
     iv_cache: dict[int, Sequence[tuple[float, float]]] = {}
     near_point = index.near_point
     near_line = index.near_line
-    near_point_during = index.near_point_during
 
     def intervals(loc: int) -> Sequence[tuple[float, float]]:
         """Safe intervals of a location (cached); the stand windows are inlined from
@@ -348,7 +347,8 @@ def sipp(
     step_max = math.sqrt(2.0) * cs + 1e-9
 
     def earliest(
-        ux: float, uy: float, vx: float, vy: float, tau: float, d: float, dhi: float, segs: Any
+        ux: float, uy: float, vx: float, vy: float, tau: float, d: float, dhi: float,
+        segs: Sequence[Any],
     ) -> float:
         """Earliest collision-free departure ``>= d`` and ``<= dhi`` (``INF`` if none).
 
@@ -358,12 +358,9 @@ def sipp(
         ex, ey = ux + vx * tau, uy + vy * tau
         xmin, xmax = (ux, ex) if ux <= ex else (ex, ux)
         ymin, ymax = (uy, ey) if uy <= ey else (ey, uy)
-        timed = segs is None
         while d <= dhi:
             tend = d + tau
             nd = d
-            if timed:
-                segs = near_point_during(ux, uy, d, tend)
             for seg in segs:
                 t0 = seg[0]
                 t1 = seg[1]
@@ -515,14 +512,18 @@ def sipp(
             dhi = e_src if e_src < je - tau else je - tau
             if dhi < dlo:
                 continue
-            if segs is None and dist > step_max:
-                # Long (any-angle) move: all-time segments along the line, cached per pair.
-                lk = (src, v) if src < v else (v, src)
-                segs = line_cache.get(lk)
-                if segs is None:
-                    segs = near_line(ux, uy, vxp, vyp)
-                    line_cache[lk] = segs
-            # Grid moves (segs None): earliest() queries the space-time buckets itself.
+            if segs is None:
+                if dist > step_max:
+                    # Long (any-angle) move: segments along the line, cached per pair.
+                    lk = (src, v) if src < v else (v, src)
+                    segs = line_cache.get(lk)
+                    if segs is None:
+                        segs = near_line(ux, uy, vxp, vyp)
+                        line_cache[lk] = segs
+                else:
+                    # Grid move: the bucket of its start holds every segment that can come
+                    # within contact of it (the hash's pad includes one grid move).
+                    segs = near_point(ux, uy)
             d = earliest(ux, uy, vx, vy, tau, dlo, dhi, segs)
             if d <= dhi:
                 res.append((j, d + tau))
