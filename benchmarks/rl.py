@@ -36,6 +36,7 @@ import torch
 
 from maner_agents.bench.runner import EpisodeTask, run_episode
 from maner_agents.maner.checkpoint import CheckpointNotFoundError
+from maner_agents.maner.policy import find_weights
 from maner_agents.registry import resolve
 from maner_agents.rl.train import (
     EpisodeLogCallback,
@@ -78,13 +79,24 @@ def train_arm(arm: str, args: argparse.Namespace, env_kwargs: dict[str, Any],
             "episodes": log.episodes}
 
 
-def evaluate(token: str, label: str, config: dict[str, Any], seeds: list[int]) -> list[dict]:
-    """Run ``token`` on the evaluation seeds through the benchmark harness."""
+def evaluate(token: str, label: str, config: dict[str, Any], seeds: list[int],
+             **policy_kwargs: Any) -> list[dict]:
+    """Run ``token`` on the evaluation seeds through the benchmark harness.
+
+    Raises
+    ------
+    RuntimeError
+        If the harness reports that the policy could not be built.
+    """
     spec = resolve(token)
+    if policy_kwargs:
+        spec = spec.with_kwargs(**policy_kwargs)
     rows = []
     for i, seed in enumerate(seeds):
         rec = run_episode(EpisodeTask(spec, config, seed, i, time_limit_s=600.0,
                                       lower_bound=False))
+        if str(rec.get("failure_reason") or "").startswith("policy_init_error"):
+            raise RuntimeError(f"{label}: {rec['failure_reason']}")
         rows.append({"arm": label, "seed": seed, "success": bool(rec.get("success")),
                      "placed_frac": rec.get("placed", 0) / max(rec.get("n_targets", 1), 1),
                      "steps": rec.get("steps"), "distance_m": rec.get("distance_m"),
@@ -161,12 +173,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         evals += evaluate(f"{res['arm']}=sb3:{res['model']}", res["arm"], eval_config, seeds)
         res["eval_wall_s"] = time.perf_counter() - t0
     if not args.no_reference:
+        ref = "maner (pretrained, no RL)"
+        kw = {} if args.weights is None else {"weights": args.weights}
         try:
-            evals += evaluate("maner", "maner (pretrained, no RL)", eval_config, seeds)
-            results.append({"arm": "maner (pretrained, no RL)", "steps": 0})
-        except Exception as exc:  # missing weights surface when the policy is built
-            results.append({"arm": "maner (pretrained, no RL)", "skipped": str(exc)})
-            print(f"[maner reference] skipped: {exc}")
+            find_weights(args.weights)
+            evals += evaluate("maner", ref, eval_config, seeds, **kw)
+            results.append({"arm": ref, "steps": 0})
+        except (CheckpointNotFoundError, RuntimeError) as exc:
+            results.append({"arm": ref, "skipped": str(exc)})
+            print(f"[{ref}] skipped: {exc}")
 
     with open(out / "curves.csv", "w", newline="") as f:
         w = csv.DictWriter(f, ["arm", "timesteps", "return", "length", "success", "placed"])

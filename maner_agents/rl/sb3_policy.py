@@ -48,7 +48,7 @@ def read_model_meta(path: str | Path) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``policy_module`` and ``policy_name`` (from the serialised policy class), and
+        ``policy_module`` (module of the serialised policy class) and
         ``policy_kwargs`` when it is stored as plain JSON (else ``None``).
 
     Raises
@@ -68,7 +68,6 @@ def read_model_meta(path: str | Path) -> dict[str, Any]:
     pk = data.get("policy_kwargs")
     plain = isinstance(pk, dict) and ":serialized:" not in pk
     return {"policy_module": str(pc.get("__module__", "")),
-            "policy_name": str(pc.get("__name__", pc.get("__qualname__", ""))),
             "policy_kwargs": pk if plain else None}
 
 
@@ -107,7 +106,8 @@ class SB3Policy(BasePolicy):
     algo : {"auto", "ppo", "maskable_ppo"}
         Algorithm class used to load it.
     deterministic : bool
-        Argmax actions (default) or sampled ones.
+        Argmax actions (default, reproducible) or sampled ones (drawn from torch's global RNG,
+        which this adapter does not seed).
     use_masks : bool
         Pass perception-based masks to MaskablePPO models.
     device : str
@@ -155,8 +155,6 @@ class SB3Policy(BasePolicy):
         self._camera = first["camera"]
         self._robot = first.get("robot", DEFAULT_ROBOT)
         self._target_small = None
-        if self.model.get_env() is None and hasattr(self.model, "set_random_seed") and seed:
-            self.model.set_random_seed(int(seed))
 
     # ------------------------------------------------------------------ conversion
     def _resize(self, image: np.ndarray) -> np.ndarray:
