@@ -121,7 +121,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--time-limit", type=float, default=1.0)
     ap.add_argument("--max-expansions", type=int, default=200_000)
-    ap.add_argument("--weight", type=float, default=5.0, help="heuristic weight")
+    ap.add_argument("--weight", type=float, default=8.0, help="heuristic weight")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     kw = dict(time_limit=args.time_limit, max_expansions=args.max_expansions,
@@ -188,6 +188,7 @@ def main() -> None:
         "w=1 any-angle": dict(kw, heuristic_weight=1.0),
         "w=2 any-angle": dict(kw, heuristic_weight=2.0),
         "w=3 any-angle": dict(kw, heuristic_weight=3.0),
+        "w=5 any-angle": dict(kw, heuristic_weight=5.0),
     }
     out: dict[str, list[tuple[float, float, float, bool]]] = {}
     for name, opt in variants.items():

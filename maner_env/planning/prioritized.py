@@ -395,7 +395,7 @@ def plan(
     *,
     dwell: float | Sequence[Any] = 0.0,
     any_angle: bool = True,
-    heuristic_weight: float = 5.0,
+    heuristic_weight: float = 8.0,
     ordering: str = "longest-first",
     max_expansions: int | None = None,
     partial: bool = False,
@@ -426,7 +426,7 @@ def plan(
         robot a float or one float per goal.
     any_angle : bool, default True
         Theta*-style parent shortcuts (line of sight widened by the radius).
-    heuristic_weight : float, default 5.0
+    heuristic_weight : float, default 8.0
         Weight ``w >= 1`` of the heuristic (``1``: optimal per robot for fixed priorities).
     ordering : {"longest-first", "shortest-first", "fifo", "random"}
         Initial priorities by the robots' solo lower-bound cost, input order or random.
