@@ -5,7 +5,7 @@ agent controlling every robot with a ``MultiDiscrete`` (pick patch, place patch)
 and sb3-contrib action masks. It works with ``make_vec_env`` / ``SubprocVecEnv``, ``PPO``
 (``"MultiInputPolicy"``) and ``MaskablePPO``; an ``obs_size=96`` observation is 55.3 kB (uint8),
 so a 2048-step x 8-env rollout buffer holds 0.91 GB of observations (+ 0.15 GB of masks for 2
-robots), under 2 GB.
+robots, float32; 0.30 GB for 4), under 2 GB.
 
 Modules
 -------
