@@ -553,7 +553,7 @@ def sipp(
                 via_par = arrivals(
                     ploc, pg, iv_cache[ploc][piv][1], v, hypot(vx_ - px_, vy_ - py_)
                 )
-        if via_par and via_par[0][0] == _first_interval(iv_cache[v], g + dist * inv_speed):
+        if via_par and via_par[0][0] == _first_interval(intervals(v), g + dist * inv_speed):
             cand = [(j, ta, par) for j, ta in via_par]
         else:
             cand = [(j, ta, nid) for j, ta in arrivals(loc, g, e, v, dist)]
@@ -639,21 +639,21 @@ def sipp(
                 if t_par < t_opt:
                     t_opt = t_par
             ivs = iv_get(v)
-            if ivs is None:
-                ivs = intervals(v)
-            # First safe interval still open at t_opt (inlined _first_interval).
-            j0 = 0
-            for _s, e_ in ivs:
-                if e_ >= t_opt:
-                    break
-                j0 += 1
-            else:
-                continue
-            if j0 == len(ivs) - 1:
-                # Only one safe interval is left to reach: skip if it cannot be improved.
-                k0 = (v, j0, leg)
-                if k0 in closed or best_get(k0, INF) <= t_opt:
+            if ivs is not None:
+                # v has been reached before (its safe intervals are known): skip the edge if
+                # no interval is open at t_opt, or if only one is left and it cannot improve.
+                # Unseen locations get their intervals computed only if the edge is evaluated.
+                j0 = 0
+                for _s, e_ in ivs:
+                    if e_ >= t_opt:
+                        break
+                    j0 += 1
+                else:
                     continue
+                if j0 == len(ivs) - 1:
+                    k0 = (v, j0, leg)
+                    if k0 in closed or best_get(k0, INF) <= t_opt:
+                        continue
             n_edges += 1
             push(heap, (t_opt + wgt * hv, hv, -n_edges, nid, v, dist))
     return SippOutcome(None, (), "no collision-free path given the higher-priority robots")
