@@ -15,10 +15,10 @@ Each macro-step :meth:`ManerPolicy.act` runs, from the observations only:
    others); patches without objects are ignored. Objects a robot cannot reach (no free cell
    within reach of it in the robot's free-space component) are never offered to it, nor are
    objects perceived to be at a target already, nor a (robot, object) pair whose last
-   pick-place did not move the object (tabu for ``tabu_steps`` decisions: σ in the env or the
-   physics may have refused it), nor an object this policy *parked* (put off any target) while
-   the suitable target closest to it is still not a valid place point (lifted after
-   ``stall_steps`` decisions without progress). A robot left without an object waits.
+   pick-place did not move the object or that σ could not plan (tabu for ``tabu_steps``
+   decisions: σ or the physics refused it), nor an object this policy *parked* (put off any
+   target) while the suitable target closest to it is still not a valid place point (lifted
+   after ``stall_steps`` decisions without progress). A robot left without an object waits.
 3. **Region proposal** (lines 12-24): one batched call each of Φ_feas (``B_t`` + ``M_f``) and
    Φ_qual (``Z_t``, ``Z_T``, ``M_seg``) for the (robot, object) pairs, ``Q_place = w_f Q_feas +
    w_q Q_qual``. The filtered set is ``S = {(u, v) in V_r : Q_place(u, v) > alpha *
@@ -125,9 +125,9 @@ class ManerPolicyConfig:
     max_plan_calls : int
         Most σ calls per decision (>= 1).
     plan_budget : int or None
-        σ expansion budget per call (deterministic); ``None`` uses the env's
-        ``planner_budget`` from the reset infos. The default keeps a failing call near a
-        second; the env re-plans the chosen actions with its own budget.
+        σ expansion budget per call (deterministic); ``None`` (default) uses the env's
+        ``planner_budget`` from the reset infos, so σ accepts what the env's σ would (a
+        smaller budget is faster but rejects long multi-robot plans the env could execute).
     heuristic_weight : float
         σ heuristic weight (the planner's default, 2.0).
     place_margin : float
@@ -138,8 +138,8 @@ class ManerPolicyConfig:
     stall_steps : int
         Decisions without a newly placed object after which ``hold_parked`` is lifted (>= 1).
     tabu_steps : int
-        Decisions during which a (robot, object) pair that made no progress is not offered
-        again (>= 0; 0 disables).
+        Decisions during which a (robot, object) pair that made no progress, or that σ could
+        not plan (the robot waited), is not offered again (>= 0; 0 disables).
     avoid_targets : bool
         Snap region centres only to place points clear of the targets the object cannot fill
         (an intermediate spot must not block another object's target); suitable targets stay
@@ -159,8 +159,8 @@ class ManerPolicyConfig:
     w_feas: float = 0.2
     w_qual: float = 0.8
     kmeans_n_init: int = 2
-    max_plan_calls: int = 6
-    plan_budget: int | None = 30_000
+    max_plan_calls: int = 4
+    plan_budget: int | None = None
     heuristic_weight: float = 2.0
     place_margin: float = 0.02
     skip_placed: bool = True
@@ -929,6 +929,12 @@ class ManerPolicy(BasePolicy):
                       for rd in decision.robots if rd.chosen is not None]
         self._parked.extend(rd.place_xy[rd.chosen].copy() for rd in decision.robots
                             if rd.chosen is not None and rd.place_target[rd.chosen] < 0)
+        # A pair σ could not plan is not offered again for tabu_steps decisions either.
+        self._tabu.extend((rd.robot, np.asarray(rd.object_xy, dtype=np.float64).copy(),
+                           self._step + 1 + self.config.tabu_steps)
+                          for rd in decision.robots
+                          if rd.object_index is not None and rd.chosen is None
+                          and self.config.tabu_steps > 0)
         decision.actions = actions
         timings["total"] = time.perf_counter() - t_start
         decision.timings = timings
