@@ -190,6 +190,48 @@ def test_region_goals_and_dwell() -> None:
     assert (int(end[1] // 0.25), int(end[0] // 0.25)) in {(17, 2), (17, 3)}
 
 
+@pytest.mark.parametrize("form", ["list", "tuple", "object-array", "arrays"])
+def test_ragged_dwell_robot_without_goals_beside_two_goals(form: str) -> None:
+    # Robot 0 has no goals (dwell []), robot 1 has two (dwell [2, 2]): a ragged table that
+    # numpy 2 refuses to stack. Every way the env can hand it over must plan the same.
+    g = GridMap(np.zeros((10, 10), dtype=bool), 0.5)
+    starts = [(0.75, 0.75), (3.75, 3.75)]
+    goals = [[], [(4.25, 0.75), (0.75, 4.25)]]
+    ragged: object
+    if form == "list":
+        ragged = [[], [2, 2]]
+    elif form == "tuple":
+        ragged = ((), (2.0, 2.0))
+    elif form == "object-array":
+        ragged = np.empty(2, dtype=object)
+        ragged[0] = []
+        ragged[1] = [2.0, 2.0]
+    else:
+        ragged = [np.zeros(0), np.array([2.0, 2.0])]
+    res = plan(g, starts, goals, 0.2, 1.0, dwell=ragged, time_limit=None, max_expansions=20000)
+    assert res.success, res.reason
+    assert validate_paths(g, res.paths, 0.2, 1.0, starts, goals, dwell=ragged) == []
+    assert res.goal_times[0] == ()
+    assert res.goal_times[1][1] >= res.goal_times[1][0] + 2.0
+    assert res.finish_times[1] == pytest.approx(res.goal_times[1][1] + 2.0)
+    assert len(res.paths[0]) == 1  # the goal-less robot stays at its start
+
+
+def test_bad_dwell_entries_raise_naming_the_robot() -> None:
+    g = GridMap(np.zeros((10, 10), dtype=bool), 0.5)
+    starts = [(0.75, 0.75), (3.75, 3.75)]
+    goals = [[], [(4.25, 0.75), (0.75, 4.25)]]
+    for bad, match in (
+        ([[], [2.0]], r"dwell\[1\]"),
+        ([[1.0], [2.0, 2.0]], r"dwell\[0\]"),
+        ([[], [2.0, [1.0, 2.0]]], r"dwell\[1\]"),
+        ([[], ["x", 2.0]], r"dwell\[1\]"),
+        ([[]], "dwell"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            plan(g, starts, goals, 0.2, 1.0, dwell=bad, time_limit=None)
+
+
 def test_robot_without_goals_is_an_obstacle() -> None:
     b = np.ones((3, 9), dtype=bool)
     b[1, :] = False

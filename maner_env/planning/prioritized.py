@@ -98,18 +98,32 @@ def _is_scalar(x: Any) -> bool:
 
 
 def _parse_dwell(dwell: Any, goals: Sequence[Sequence[Any]]) -> list[list[float]]:
+    """Per robot, one dwell per goal. ``dwell`` is a float, or one entry per robot (a float or
+    one float per goal); the per-robot entries may be ragged (a robot without goals beside one
+    with two: ``[[], [2, 2]]``), given as a list, tuple or a 1-D object array. Entries are never
+    stacked into one array, so numpy 2's refusal of ragged arrays cannot trigger."""
     m = len(goals)
     out: list[list[float]] = []
     if _is_scalar(dwell):
         per = [dwell] * m
     else:
-        per = list(dwell)
+        try:
+            per = list(dwell)
+        except TypeError as exc:
+            raise ValueError(
+                f"dwell must be a float or have one entry per robot ({m}), got {dwell!r}"
+            ) from exc
         if len(per) != m:
             raise ValueError(
                 f"dwell must be a float or have one entry per robot ({m}), got {dwell!r}"
             )
     for i, (d, gl) in enumerate(zip(per, goals, strict=True)):
-        arr = np.asarray(d, dtype=np.float64)
+        try:
+            arr = np.asarray(d, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(
+                f"dwell[{i}] must be a float or one float per goal ({len(gl)}), got {d!r}"
+            ) from exc
         if arr.ndim == 0:
             arr = np.full(len(gl), float(arr))
         if arr.shape != (len(gl),):

@@ -37,9 +37,15 @@ def _dwell_table(dwell: Any, goals: Sequence[Sequence[Any]]) -> list[np.ndarray]
     if len(per) != m:
         raise ValueError(f"dwell must be a float or one entry per path ({m}), got {dwell!r}")
     out = []
-    for d, g in zip(per, goals, strict=True):
-        arr = np.asarray(d, dtype=np.float64)
-        out.append(np.full(len(g), float(arr)) if arr.ndim == 0 else arr.reshape(len(g)))
+    for i, (d, g) in enumerate(zip(per, goals, strict=True)):
+        # Per-path entries one at a time: ragged dwell ([[], [2, 2]]) never becomes one array.
+        try:
+            arr = np.asarray(d, dtype=np.float64)
+            out.append(np.full(len(g), float(arr)) if arr.ndim == 0 else arr.reshape(len(g)))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(
+                f"dwell[{i}] must be a float or one float per goal ({len(g)}), got {d!r}"
+            ) from exc
     return out
 
 
