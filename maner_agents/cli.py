@@ -50,7 +50,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("maner_agents.maner.commands:configure_train", "train MANER's networks"),
     "datagen": ("maner_agents.maner.commands:configure_datagen",
                 "generate MANER training data (inputs + paper IV-B labels)"),
-    "render": ("maner_env.video:configure", "render episodes to images or video"),
+    "render": (
+        "maner_agents.maner.render_cmd:configure",
+        "render an episode video with MANER's decision heatmaps",
+    ),
 }
 
 ENTRY_POINT_GROUP = "maner.commands"
