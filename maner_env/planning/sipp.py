@@ -262,8 +262,10 @@ def sipp(
         nxt = dist_maps[k + 1][goal_arrays[k]]
         hop = float(nxt.min()) if nxt.size else INF
         tail[k] = tail[k + 1] + dwell[k] + hop * scale
+    # Flat float64 heuristic arrays read through memoryviews: indexing one yields a Python
+    # float (as a list would) without converting the whole map to a list on every call.
     h_lists = [
-        ((np.asarray(dm, dtype=np.float64) * scale) + tail[k]).tolist()
+        memoryview(np.ascontiguousarray(np.asarray(dm, dtype=np.float64) * scale + tail[k]))
         for k, dm in enumerate(dist_maps)
     ]
     wgt = float(heuristic_weight)
