@@ -238,6 +238,124 @@ def move_window(
     return (lo, hi)
 
 
+def move_window_end(
+    ux: float,
+    uy: float,
+    vx_: float,
+    vy_: float,
+    tau: float,
+    r2: float,
+    seg: Segment,
+) -> float:
+    """End of :func:`move_window`'s interval, or ``-inf`` where it returns ``None``.
+
+    Same arithmetic as :func:`move_window` (so the same floats), with the four chord
+    computations inlined and no candidate list: the earliest-departure search only needs how
+    long a colliding departure must be postponed.
+    """
+    t1 = seg[1]
+    if t1 == INF:
+        win = move_window(ux, uy, vx_, vy_, tau, r2, seg)
+        return -INF if win is None else win[1]
+    t0, _t1, px, py, svx, svy = seg[:6]
+    kx = ux - px + t0 * svx
+    ky = uy - py + t0 * svy
+    wx = vx_ - svx
+    wy = vy_ - svy
+    lo = INF
+    hi = -INF
+    # The four parallelogram edges as chords {d in [dlo, dhi] : |A - d B|^2 < R^2}
+    # (see _chord): edges t = d and t = d + tau share B = seg velocity, t = t0 and t = t1
+    # share B = our velocity.
+    bb = svx * svx + svy * svy
+    for ax, ay, dlo, dhi in (
+        (kx, ky, t0, t1),
+        (kx + tau * wx, ky + tau * wy, t0 - tau, t1 - tau),
+    ):
+        if dhi < dlo:
+            continue
+        aa = ax * ax + ay * ay - r2
+        if bb == 0.0:
+            if aa < 0.0:
+                if dlo < lo:
+                    lo = dlo
+                if dhi > hi:
+                    hi = dhi
+            continue
+        ab = ax * svx + ay * svy
+        disc = ab * ab - bb * aa
+        if disc <= 0.0:
+            continue
+        sq = math.sqrt(disc)
+        clo = (ab - sq) / bb
+        chi = (ab + sq) / bb
+        if clo < dlo:
+            clo = dlo
+        if chi > dhi:
+            chi = dhi
+        if clo < chi:
+            if clo < lo:
+                lo = clo
+            if chi > hi:
+                hi = chi
+    bb = vx_ * vx_ + vy_ * vy_
+    for ax, ay, dlo, dhi in (
+        (kx + t0 * wx, ky + t0 * wy, t0 - tau, t0),
+        (kx + t1 * wx, ky + t1 * wy, t1 - tau, t1),
+    ):
+        if dhi < dlo:
+            continue
+        aa = ax * ax + ay * ay - r2
+        if bb == 0.0:
+            if aa < 0.0:
+                if dlo < lo:
+                    lo = dlo
+                if dhi > hi:
+                    hi = dhi
+            continue
+        ab = ax * vx_ + ay * vy_
+        disc = ab * ab - bb * aa
+        if disc <= 0.0:
+            continue
+        sq = math.sqrt(disc)
+        clo = (ab - sq) / bb
+        chi = (ab + sq) / bb
+        if clo < dlo:
+            clo = dlo
+        if chi > dhi:
+            chi = dhi
+        if clo < chi:
+            if clo < lo:
+                lo = clo
+            if chi > hi:
+                hi = chi
+    ww = wx * wx + wy * wy
+    if ww > 0.0:
+        kw = (kx * wx + ky * wy) / ww
+        vw = (vx_ * wx + vy_ * wy) / ww
+        kpx = kx - kw * wx
+        kpy = ky - kw * wy
+        vpx = vx_ - vw * wx
+        vpy = vy_ - vw * wy
+        aa = vpx * vpx + vpy * vpy
+        if aa > 1e-18:
+            bb = kpx * vpx + kpy * vpy
+            cc = kpx * kpx + kpy * kpy - r2
+            disc = bb * bb - aa * cc
+            if disc > 0.0:
+                sq = math.sqrt(disc)
+                for d in ((bb - sq) / aa, (bb + sq) / aa):
+                    t = d * vw - kw
+                    if t0 <= t <= t1 and d <= t <= d + tau:
+                        if d < lo:
+                            lo = d
+                        if d > hi:
+                            hi = d
+    if hi < lo or hi - lo <= _EPS_T:
+        return -INF
+    return hi
+
+
 class SegmentIndex:
     """Spatial hash of timed segments (higher-priority robots), queried by bounding box.
 

@@ -34,7 +34,7 @@ from maner_env.planning.constraints import (
     CONTACT_SLACK,
     INF,
     SegmentIndex,
-    move_window,
+    move_window_end,
 )
 from maner_env.planning.grid import GridMap
 
@@ -347,6 +347,7 @@ def sipp(
         return ivs
 
     step_max = math.sqrt(2.0) * cs + 1e-9
+    window_end = move_window_end
 
     def earliest(
         ux: float, uy: float, vx: float, vy: float, tau: float, d: float, dhi: float,
@@ -393,9 +394,9 @@ def sipp(
                 qy = ay_ + t * wy
                 if qx * qx + qy * qy >= rr * rr:
                     continue
-                win = move_window(ux, uy, vx, vy, tau, rr * rr, seg)
-                if win is not None and win[1] > nd:
-                    nd = win[1]
+                we = window_end(ux, uy, vx, vy, tau, rr * rr, seg)
+                if we > nd:
+                    nd = we
             if nd == d:
                 return d
             if nd == INF:
@@ -540,24 +541,48 @@ def sipp(
 
     def evaluate(nid: int, v: int, dist: float) -> None:
         loc, iv, leg, g, par, kind = nodes[nid]
-        e = iv_cache[loc][iv][1]
         hv = h_lists[leg][v] if v < ncell else heur(v, leg)
-        if not any_angle or kind != 0:
-            par = -1
         # Theta*-style: try the parent's straight shortcut first; fall back to the move from
         # this node when the shortcut misses the first safe interval this move could reach.
         via_par: list[tuple[int, float]] = []
-        if par >= 0:
+        if par >= 0 and kind == 0 and any_angle:
             ploc, piv, _pl, pg, _pp, _pk = nodes[par]
-            if v != ploc and line_of_sight(ploc, v):
-                px_, py_ = centre(ploc)
-                vx_, vy_ = centre(v)
-                via_par = arrivals(
-                    ploc, pg, iv_cache[ploc][piv][1], v, hypot(vx_ - px_, vy_ - py_)
-                )
-        if via_par and via_par[0][0] == _first_interval(intervals(v), g + dist * inv_speed):
+            if v != ploc:
+                res = los_cache.get((ploc, v) if ploc < v else (v, ploc))
+                if res is None:
+                    res = line_of_sight(ploc, v)
+                if res:
+                    if ploc < ncell:
+                        px_ = base_x[ploc]
+                        py_ = base_y[ploc]
+                    else:
+                        px_ = sx[ploc - ncell]
+                        py_ = sy[ploc - ncell]
+                    if v < ncell:
+                        vx_ = base_x[v]
+                        vy_ = base_y[v]
+                    else:
+                        vx_ = sx[v - ncell]
+                        vy_ = sy[v - ncell]
+                    via_par = arrivals(
+                        ploc, pg, iv_cache[ploc][piv][1], v, hypot(vx_ - px_, vy_ - py_)
+                    )
+        else:
+            par = -1
+        if via_par:
+            # First safe interval of v still open when the move from this node could arrive.
+            t_here = g + dist * inv_speed
+            j_first = 0
+            for _s, e_ in iv_cache[v]:
+                if e_ >= t_here:
+                    break
+                j_first += 1
+            else:
+                j_first = -1
+        if via_par and via_par[0][0] == j_first:
             cand = [(j, ta, par) for j, ta in via_par]
         else:
+            e = iv_cache[loc][iv][1]
             cand = [(j, ta, nid) for j, ta in arrivals(loc, g, e, v, dist)]
             if via_par:
                 have = {c[0]: i for i, c in enumerate(cand)}
