@@ -483,10 +483,14 @@ class SegmentIndex:
             tmy = (fy - j) * tdy
         else:
             sj, tdy, tmy = 0, INF, INF
+        # Deduplicate by identity; dict.update over zip(map(id, ...)) runs the loop in C and
+        # keeps first-seen order, like assigning found[id(s)] = s one by one.
         found: dict[int, Segment] = {}
         get = cells.get
-        for s in get((i, j), _EMPTY):
-            found[id(s)] = s
+        upd = found.update
+        lst = get((i, j))
+        if lst:
+            upd(zip(map(id, lst), lst))
         for _ in range(abs(i1 - i) + abs(j1 - j)):
             if j == j1 or (i != i1 and tmx < tmy):
                 i += si
@@ -494,8 +498,9 @@ class SegmentIndex:
             else:
                 j += sj
                 tmy += tdy
-            for s in get((i, j), _EMPTY):
-                found[id(s)] = s
+            lst = get((i, j))
+            if lst:
+                upd(zip(map(id, lst), lst))
         return list(found.values())
 
     def near_box(
