@@ -490,7 +490,7 @@ class SegmentIndex:
         upd = found.update
         lst = get((i, j))
         if lst:
-            upd(zip(map(id, lst), lst))
+            upd(zip(map(id, lst), lst, strict=True))
         for _ in range(abs(i1 - i) + abs(j1 - j)):
             if j == j1 or (i != i1 and tmx < tmy):
                 i += si
@@ -500,7 +500,7 @@ class SegmentIndex:
                 tmy += tdy
             lst = get((i, j))
             if lst:
-                upd(zip(map(id, lst), lst))
+                upd(zip(map(id, lst), lst, strict=True))
         return list(found.values())
 
     def near_box(
