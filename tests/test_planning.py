@@ -402,3 +402,41 @@ def test_partial_with_exhausted_budget_is_still_valid() -> None:
     assert validate_paths(g, res.paths, 0.5, 1.0, starts, kept) == []
     for i in res.failed_robots:
         assert res.paths[i].shape == (1, 3) and res.goal_times[i] == ()
+
+
+def test_goal_map_lru_matches_dijkstra_and_is_bounded(monkeypatch: pytest.MonkeyPatch) -> None:
+    from maner_env.planning import prioritized
+
+    b = np.zeros((12, 12), dtype=bool)
+    b[3:9, 6] = True
+    g = GridMap(b, 0.5)
+    region = g.reach_region((4.5, 4.5), reach=0.8, radius=0.2)
+    cells = np.flatnonzero(region)
+    m1 = prioritized.goal_distance_map(g, cells, 0.2)
+    np.testing.assert_array_equal(m1, g.distance_map(region, 0.2).ravel())
+    assert not m1.flags.writeable
+    # same goal (any order, repeats) -> the stored map, no new Dijkstra
+    assert prioritized.goal_distance_map(g, np.concatenate([cells[::-1], cells[:3]]), 0.2) is m1
+    # a re-plan of the same task reuses the maps and gives the same plan
+    starts = [(0.75, 0.75), (5.25, 0.75)]
+    goals = [[region, (0.75, 5.25)], [(5.25, 5.25)]]
+    r1 = plan(g, starts, goals, 0.2, 1.0, dwell=[[1.0, 1.0], 0.5], time_limit=None)
+    calls = []
+    orig = GridMap.distance_map
+    monkeypatch.setattr(GridMap, "distance_map", lambda self, *a, **k: calls.append(a) or orig(
+        self, *a, **k))
+    r2 = plan(g, starts, goals, 0.2, 1.0, dwell=[[1.0, 1.0], 0.5], time_limit=None)
+    assert r1.success and calls == []
+    for p, q in zip(r1.paths, r2.paths, strict=True):
+        np.testing.assert_array_equal(p, q)
+    # bounded: the oldest maps are evicted
+    monkeypatch.setattr(prioritized, "GOAL_MAP_CACHE_BYTES", 4 * 8 * 144)
+    g2 = GridMap(b, 0.5)
+    free = np.flatnonzero(g2.free_mask(0.2))
+    first = prioritized.goal_distance_map(g2, free[:1], 0.2)
+    for c in free[1:8]:
+        prioritized.goal_distance_map(g2, [c], 0.2)
+    again = prioritized.goal_distance_map(g2, free[:1], 0.2)
+    assert again is not first
+    np.testing.assert_array_equal(again, first)
+    assert len(g2.cached("maner_env.planning.goal_map_lru", 0.2, lambda _r: None).maps) == 4

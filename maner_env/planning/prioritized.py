@@ -15,6 +15,7 @@ through a robot that has had no chance to get out of the way.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -302,9 +303,7 @@ def _reachability(grid: GridMap, rob: _Robot) -> None:
     maps = []
     for goal in pruned:
         cells = goal.cells if goal.point is None else _point_cells(grid, goal, rob.radius)
-        mask = np.zeros(grid.shape, dtype=bool)
-        mask.flat[cells] = True
-        maps.append(grid.distance_map(mask, rob.radius).ravel())
+        maps.append(goal_distance_map(grid, cells, rob.radius))
     rob.dist_maps = maps
     # Lower bound of the robot's solo arrival time at its last goal (for the orderings).
     lb = min((maps[0][c] for c in links), default=INF)
@@ -312,6 +311,70 @@ def _reachability(grid: GridMap, rob: _Robot) -> None:
         prev = pruned[k - 1].cells
         lb += float(maps[k][prev].min())
     rob.lower_bound = lb / rob.speed + sum(rob.dwell[:-1])
+
+
+GOAL_MAP_CACHE_BYTES = 16 * 2**20
+"""Memory bound of the per-grid, per-radius LRU of goal distance maps (``goal_distance_map``)."""
+
+
+class _MapLRU:
+    """Bounded least-recently-used store of flat goal distance maps (private to this module;
+    lives in :meth:`GridMap.cached`, one per grid and radius)."""
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self.maps: OrderedDict[bytes, np.ndarray] = OrderedDict()
+
+    def get(self, key: bytes) -> np.ndarray | None:
+        value = self.maps.get(key)
+        if value is not None:
+            self.maps.move_to_end(key)
+        return value
+
+    def put(self, key: bytes, value: np.ndarray) -> None:
+        self.maps[key] = value
+        self.maps.move_to_end(key)
+        while len(self.maps) > self.capacity:
+            self.maps.popitem(last=False)
+
+
+def goal_distance_map(grid: GridMap, cells: Any, radius: float) -> np.ndarray:
+    """Flat driving-distance map (metres) to the nearest of ``cells`` (flat cell indices).
+
+    Same values as ``grid.distance_map(mask_of(cells), radius).ravel()``, read-only, kept in a
+    bounded LRU on the grid (per radius, at most :data:`GOAL_MAP_CACHE_BYTES`), so planning
+    the same goal again on the same map (the env re-plans a robot whose step failed, the
+    policies query σ repeatedly) skips the Dijkstra.
+
+    Parameters
+    ----------
+    grid : GridMap
+    cells : array_like of int
+        Flat indices of the goal cells (order and repeats do not matter).
+    radius : float
+        Robot radius in metres.
+
+    Returns
+    -------
+    np.ndarray
+        ``(H * W,)`` float64, ``inf`` where unreachable.
+    """
+    idx = np.unique(np.asarray(cells, dtype=np.int64))
+    n = grid.shape[0] * grid.shape[1]
+    lru: _MapLRU = grid.cached(
+        "maner_env.planning.goal_map_lru",
+        radius,
+        lambda _r: _MapLRU(max(4, GOAL_MAP_CACHE_BYTES // (8 * n))),
+    )
+    key = idx.tobytes()
+    out = lru.get(key)
+    if out is None:
+        mask = np.zeros(n, dtype=bool)
+        mask[idx] = True
+        out = grid.distance_map(mask.reshape(grid.shape), radius).ravel()
+        out.setflags(write=False)
+        lru.put(key, out)
+    return out
 
 
 def _final_conflicts(robots: list[_Robot]) -> None:
