@@ -535,7 +535,7 @@ def sipp(
     # Deferred ("lazy") edges: expanding a node pushes each neighbour with an optimistic key
     # (arrival without any wait); its exact arrivals (dynamic obstacles, any-angle shortcut)
     # are computed only if that entry reaches the top of the queue. Heap entries are
-    # ``(f, h, id)`` for nodes (``id >= 0``) and ``(f, h, -k, node, v, dist)`` for the k-th
+    # ``(f, h, id)`` for nodes (``id >= 0``) and ``(f, h, -k, node, v, dist, t_opt)`` for the k-th
     # deferred edge (``-k < 0``; the unique third field decides every tie).
     n_edges = 0
 
@@ -605,7 +605,26 @@ def sipp(
         nid = item[2]
         if nid < 0:
             spend()
-            evaluate(item[3], item[4], item[5])
+            v = item[4]
+            ivs = iv_get(v)
+            if ivs is not None:
+                # Exact skip: every safe interval of v still open at the optimistic arrival
+                # t_opt is closed or already reached by t_opt, so the evaluation could not
+                # push anything (its arrivals are >= t_opt). The pop still counts as work,
+                # so budgets and plans are unchanged.
+                t_opt = item[6]
+                leg_v = nodes[item[3]][2]
+                useless = True
+                for j in range(len(ivs) - 1, -1, -1):
+                    if ivs[j][1] < t_opt:
+                        break
+                    k0 = (v, j, leg_v)
+                    if k0 not in closed and best_get(k0, INF) > t_opt:
+                        useless = False
+                        break
+                if useless:
+                    continue
+            evaluate(item[3], v, item[5])
             continue
         loc, iv, leg, g, par, kind = nodes[nid]
         key = (loc, iv, leg)
@@ -682,7 +701,7 @@ def sipp(
                     if k0 in closed or best_get(k0, INF) <= t_opt:
                         continue
             n_edges += 1
-            push(heap, (t_opt + wgt * hv, hv, -n_edges, nid, v, dist))
+            push(heap, (t_opt + wgt * hv, hv, -n_edges, nid, v, dist, t_opt))
     return SippOutcome(None, (), "no collision-free path given the higher-priority robots")
 
 
