@@ -180,6 +180,17 @@ def main() -> None:
         base = medians[(n, 2)]
         print(f"  grid {n}: robots 2->3->4->8: " +
               " ".join(f"x{medians[(n, k)] / base:.1f}" for k in robots))
+    # Re-planning the same goals on the same grid (as the env does after a failed step): the
+    # goal distance maps come from the grid's LRU instead of new Dijkstras.
+    for k in (3, 4):
+        warm = []
+        for inst in kept[(100, k)]:
+            _took, cpu, _res = run(inst, check=False, **kw)  # the table's call filled the LRU
+            warm.append(cpu * 1000)
+        w = np.asarray(warm)
+        print(f"re-plan of the same goals, grid 100 x {k} robots (goal maps cached): median cpu "
+              f"{np.median(w):.1f} ms, p95 {np.percentile(w, 95):.1f} ms (first call: median "
+              f"{medians[(100, k)]:.1f} ms)")
     # Effect of any-angle and of the heuristic weight on the 100-cell, 4-robot instances.
     insts = kept[(100, 4)][: (4 if args.quick else 12)]
     variants = {
@@ -200,7 +211,8 @@ def main() -> None:
         out[name] = rows
     both = [i for i in range(len(insts)) if all(out[v][i][3] for v in out)]
     ref = f"w={args.weight:g} any-angle"
-    print(f"variants on grid 100 x 4 robots ({len(both)}/{len(insts)} instances solved by all):")
+    print(f"variants on grid 100 x 4 robots ({len(both)}/{len(insts)} instances solved by all; "
+          "goal maps cached, so times exclude the Dijkstras):")
     for name, rows in out.items():
         med = np.median([r[0] for r in rows])
         soc = np.sum([rows[i][1] for i in both]) / max(np.sum([out[ref][i][1] for i in both]),
