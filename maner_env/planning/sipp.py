@@ -114,12 +114,17 @@ class SippOutcome:
     reason: str
 
 
-def _neighbour_lists(grid: GridMap, radius: float) -> list[list[tuple[int, float]]]:
-    """Per flat cell, its grid-graph neighbours as ``(cell, length)`` tuples."""
+def _neighbour_lists(
+    grid: GridMap, radius: float
+) -> list[list[tuple[int, float, float, float]]]:
+    """Per flat cell, its grid-graph neighbours as ``(cell, length, x, y)`` tuples (``x, y``:
+    the neighbour's centre, the same floats as :func:`_centre_lists`)."""
     g = grid.graph(radius)
     ptr = g.indptr.tolist()
-    pairs = list(zip(g.indices.tolist(), g.data.tolist(), strict=True))
-    return [pairs[ptr[i] : ptr[i + 1]] for i in range(len(ptr) - 1)]
+    xs, ys = _centre_lists(grid)
+    idx = g.indices.tolist()
+    quads = [(v, d, xs[v], ys[v]) for v, d in zip(idx, g.data.tolist(), strict=True)]
+    return [quads[ptr[i] : ptr[i + 1]] for i in range(len(ptr) - 1)]
 
 
 def _centre_lists(grid: GridMap) -> tuple[list[float], list[float]]:
@@ -143,7 +148,9 @@ def prepare(grid: GridMap, radius: float) -> None:
     one-off cost out of the first :func:`~maner_env.planning.plan` call and its time limit.
     """
     grid.components(radius)
-    grid.cached("maner_env.planning.neighbour_lists", radius, lambda r: _neighbour_lists(grid, r))
+    grid.cached(
+        "maner_env.planning.neighbour_lists_xy", radius, lambda r: _neighbour_lists(grid, r)
+    )
     grid.cached("maner_env.planning.centre_lists", 1.0, lambda _r: _centre_lists(grid))
     grid.cached(
         "maner_env.planning.clearance_list", 1.0, lambda _r: grid.clearance().ravel().tolist()
@@ -195,8 +202,8 @@ def sipp(
     h_, w_ = grid.shape
     ncell = h_ * w_
     cs = grid.cell_size
-    nbr_lists: list[list[tuple[int, float]]] = grid.cached(
-        "maner_env.planning.neighbour_lists", radius, lambda r: _neighbour_lists(grid, r)
+    nbr_lists: list[list[tuple[int, float, float, float]]] = grid.cached(
+        "maner_env.planning.neighbour_lists_xy", radius, lambda r: _neighbour_lists(grid, r)
     )
     base_x, base_y = grid.cached(
         "maner_env.planning.centre_lists", 1.0, lambda _r: _centre_lists(grid)
@@ -208,7 +215,7 @@ def sipp(
     # ---------------------------------------------------------------- locations
     sx: list[float] = []  # coordinates of special (non-centre) locations
     sy: list[float] = []
-    extra: dict[int, list[tuple[int, float]]] = {}
+    extra: dict[int, list[tuple[int, float, float, float]]] = {}
 
     def centre(loc: int) -> tuple[float, float]:
         if loc < ncell:
@@ -225,7 +232,7 @@ def sipp(
         loc = ncell + len(sx)
         sx.append(x)
         sy.append(y)
-        links: list[tuple[int, float]] = []
+        links: list[tuple[int, float, float, float]] = []
         for dr in (-1, 0, 1):
             for dc in (-1, 0, 1):
                 r, c = cr + dr, cc + dc
@@ -234,8 +241,8 @@ def sipp(
                     if grid.segment_clear((x, y), (px, py), radius):
                         v = r * w_ + c
                         d = math.hypot(px - x, py - y)
-                        links.append((v, d))
-                        extra.setdefault(v, []).append((loc, d))
+                        links.append((v, d, base_x[v], base_y[v]))
+                        extra.setdefault(v, []).append((loc, d, x, y))
         extra[loc] = links
         return loc
 
@@ -666,19 +673,10 @@ def sipp(
             else:
                 px_ = sx[ploc - ncell]
                 py_ = sy[ploc - ncell]
-        for v, dist in nb:
-            if v < ncell:
-                hv = hl[v]
-                if hv == INF:
-                    continue
-                vx_ = base_x[v]
-                vy_ = base_y[v]
-            else:
-                hv = heur(v, leg)
-                if hv == INF:
-                    continue
-                vx_ = sx[v - ncell]
-                vy_ = sy[v - ncell]
+        for v, dist, vx_, vy_ in nb:
+            hv = hl[v] if v < ncell else heur(v, leg)
+            if hv == INF:
+                continue
             t_opt = g + dist * inv_speed
             if par >= 0:
                 t_par = pg + hypot(vx_ - px_, vy_ - py_) * inv_speed
