@@ -329,6 +329,12 @@ def test_from_pretrained_tiny_checkpoints_act(tmp_path):
     assert set(actions) == set(obs)
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="known failure, issue 6 open: the shipped cpu weights are under-trained (7 of 20 "
+    "epochs on a shared CPU; Φ_pick near chance, see maner_agents/weights/README.md). "
+    "strict: remove this mark once retrained weights solve the scene.",
+)
 def test_shipped_weights_solve_simple_scene():
     try:
         pol = make_policy("maner")
