@@ -8,7 +8,7 @@ tensorboard events when ``tensorboard`` is installed) go to ``--log-dir``; the m
 Run::
 
     python examples/sb3_ppo.py --algo maskable_ppo --steps 2000 --out runs/mppo.zip
-    maner bench --policies sb3:runs/mppo.zip --episodes 5 --n-agents 2 --n-objects 8
+    maner bench --policies sb3:runs/mppo.zip --episodes 5 --agents 2 --objects 8
 
 (SB3 zips contain pickled objects: only load models from trusted sources.)
 """
