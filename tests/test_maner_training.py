@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -24,7 +25,7 @@ from maner_agents.maner import (
     train,
     train_step,
 )
-from maner_agents.maner.training import make_optimizer
+from maner_agents.maner.training import heatmap_loss, make_optimizer, top1_hits
 
 SIZE, GRID = 16, 4
 TINY = NetConfig(image_size=SIZE, patch_size=4, d_model=16, depth=1, heads=2, mlp_ratio=2.0)
@@ -289,9 +290,13 @@ def test_train_writes_checkpoints_log_and_resumes(tmp_path) -> None:
     # all epochs done: returns at once, nothing appended
     train("pick", data, out, _cfg(3), progress=False)
     assert len(read_log(out, "pick")) == 3
-    # resume with another config or net mismatch is refused
+    # more epochs extend the run; another recipe or net mismatch is refused
+    train("pick", data, out, _cfg(4), progress=False)
+    assert [r["epoch"] for r in read_log(out, "pick")] == [1, 2, 3, 4]
+    other = _cfg(5)
+    other = dataclasses.replace(other, train=dataclasses.replace(other.train, lr_scale=1.0))
     with pytest.raises(ValueError, match="different config"):
-        train("pick", data, out, _cfg(4), progress=False)
+        train("pick", data, out, other, progress=False)
     with pytest.raises(ValueError, match="is for network 'pick', not 'feas'"):
         train("feas", data, tmp_path / "o2", _cfg(1), progress=False)
 
@@ -318,3 +323,52 @@ def test_train_rejects_mismatched_shapes(tmp_path) -> None:
         train("pick", tmp_path / "d", tmp_path / "o", cfg, progress=False)
     with pytest.raises(ValueError, match="unknown preset"):
         train("pick", tmp_path / "d", tmp_path / "o", "huge", progress=False)
+
+
+def test_label_weighted_loss_and_top1_hits() -> None:
+    y = torch.zeros(2, 4, 4)
+    y[:, 1, 2] = 1.0
+    y[1, 3, 3] = 0.5
+    pred = torch.zeros(2, 4, 4)
+    # plain L2 = MSE; weighting scales the error on labelled patches by (1 + λ y)
+    assert float(heatmap_loss(pred, y)) == pytest.approx(float(((pred - y) ** 2).mean()))
+    w = float(heatmap_loss(pred, y, label_weight=9.0))
+    assert w == pytest.approx(float(((1 + 9 * y) * y**2).mean()))
+    assert w > float(heatmap_loss(pred, y))
+    # top-1 among the labelled patches: sample 0 trivially right (one labelled patch),
+    # sample 1 wrong when the 0.5 patch is predicted higher than the 1.0 patch
+    pred[1, 3, 3] = 0.9
+    pred[1, 0, 0] = 5.0  # an unlabelled patch is ignored
+    assert top1_hits(pred, y).tolist() == [True, False]
+    pred[1, 1, 2] = 1.0
+    assert top1_hits(pred, y).tolist() == [True, True]
+    with pytest.raises(ValueError, match="label_weight"):
+        TrainConfig(label_weight=-1.0)
+
+
+def test_train_warm_start_from_checkpoint(tmp_path) -> None:
+    data = tmp_path / "data"
+    _write(data, 24, shard_size=8)
+    first = train("pick", data, tmp_path / "a", _cfg(1), progress=False)
+    init = tmp_path / "init"
+    init.mkdir()
+    (init / "pick.safetensors").write_bytes(first.read_bytes())
+    cfg = _cfg(1)
+    # lr_scale tiny: one epoch barely moves the weights, so the warm start must show
+    tiny = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, lr_scale=1e-6))
+    warm = train("pick", data, tmp_path / "b", tiny, progress=False, init_from=init)
+    cold = train("pick", data, tmp_path / "c", tiny, progress=False)
+    m0, _ = load_checkpoint(first)
+    mw, _ = load_checkpoint(warm)
+    mc, _ = load_checkpoint(cold)
+    dw = sum(float((a - b).detach().abs().max()) for a, b in zip(m0.parameters(), mw.parameters(),
+                                                        strict=True))
+    dc = sum(float((a - b).detach().abs().max()) for a, b in zip(m0.parameters(), mc.parameters(),
+                                                        strict=True))
+    assert dw < 1e-3 < dc
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="holds neither"):
+        train("pick", data, tmp_path / "d", tiny, progress=False, init_from=tmp_path / "empty")
+    with pytest.raises(ValueError, match="not found"):
+        train("pick", data, tmp_path / "d", tiny, progress=False,
+              init_from=tmp_path / "missing.safetensors")

@@ -39,6 +39,12 @@ def configure_train(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, metavar="N", help="override the preset's epochs")
     parser.add_argument("--threads", type=int, metavar="N", help="torch threads per network")
     parser.add_argument("--device", help="auto / cpu / cuda[:N]")
+    parser.add_argument("--label-weight", type=float, metavar="L",
+                        help="override the preset's label_weight (0 = the paper's plain L2)")
+    parser.add_argument("--init-from", metavar="PATH",
+                        help="warm start (fine-tune) from checkpoints: a directory with "
+                             "{net}.safetensors or {net}_best.safetensors, e.g. "
+                             "maner_agents/weights; ignored when OUT holds a resume state")
     parser.add_argument("--parallel", action="store_true",
                         help="train the networks at the same time, one process each")
     parser.add_argument("--export", metavar="DIR",
@@ -49,7 +55,7 @@ def configure_train(parser: argparse.ArgumentParser) -> None:
 
 
 def _config(preset_name: str, epochs: int | None, threads: int | None,
-            device: str | None) -> Any:
+            device: str | None, label_weight: float | None = None) -> Any:
     from .config import preset
 
     cfg = preset(preset_name)
@@ -60,14 +66,16 @@ def _config(preset_name: str, epochs: int | None, threads: int | None,
         over["num_threads"] = threads
     if device is not None:
         over["device"] = device
+    if label_weight is not None:
+        over["label_weight"] = label_weight
     return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, **over))
 
 
-def _train_one(job: tuple[str, str, str, Any, bool]) -> str:
+def _train_one(job: tuple[str, str, str, Any, bool, str | None]) -> str:
     from .training import train
 
-    net, data, out, cfg, progress = job
-    return str(train(net, Path(data) / net, out, cfg, progress=progress))
+    net, data, out, cfg, progress, init_from = job
+    return str(train(net, Path(data) / net, out, cfg, progress=progress, init_from=init_from))
 
 
 def train_all(
@@ -80,8 +88,13 @@ def train_all(
     device: str | None = None,
     parallel: bool = False,
     progress: bool = True,
+    label_weight: float | None = None,
+    init_from: str | Path | None = None,
 ) -> dict[str, Path]:
     """Train several networks on ``data_dir/{net}``; returns net -> best checkpoint path.
+
+    ``label_weight`` overrides the preset's; ``init_from`` warm-starts every network (see
+    :func:`.training.train`).
 
     Raises
     ------
@@ -95,8 +108,9 @@ def train_all(
     for n in nets:
         if not (Path(data_dir) / n).is_dir():
             raise ValueError(f"dataset {Path(data_dir) / n} not found (run `maner datagen`)")
-    cfg = _config(preset_name, epochs, threads, device)
-    jobs = [(n, str(data_dir), str(out_dir), cfg, progress and not parallel) for n in nets]
+    cfg = _config(preset_name, epochs, threads, device, label_weight)
+    init = None if init_from is None else str(init_from)
+    jobs = [(n, str(data_dir), str(out_dir), cfg, progress and not parallel, init) for n in nets]
     if parallel and len(jobs) > 1:
         with mp.get_context("spawn").Pool(len(jobs)) as pool:
             paths = pool.map(_train_one, jobs)
@@ -108,7 +122,8 @@ def train_all(
 def _run_train(args: argparse.Namespace) -> int:
     try:
         best = train_all(args.data, args.out, args.preset, args.nets, args.epochs, args.threads,
-                         args.device, args.parallel, not args.no_progress)
+                         args.device, args.parallel, not args.no_progress,
+                         args.label_weight, args.init_from)
     except ValueError as exc:
         print(f"maner train: error: {exc}")
         return 2

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -196,7 +197,8 @@ class TrainConfig:
     The learning rate follows the Transformer ("Noam") schedule
     ``lr(step) = lr_scale * d_model**-0.5 * min(step**-0.5, step * warmup**-1.5)`` (step counted
     from 1), see :func:`noam_lr`. Adam uses ``betas`` and ``eps``; the loss is the mean squared
-    (L2) error between predicted and label heatmaps.
+    (L2) error between predicted and label heatmaps, optionally weighted per patch by
+    ``1 + label_weight * label`` (see :func:`~maner_agents.maner.training.heatmap_loss`).
 
     Attributes
     ----------
@@ -233,6 +235,11 @@ class TrainConfig:
     max_cached_shards : int
         LRU size of decoded shards per dataset (0 = decode every shard once and keep it; set a
         small number for datasets larger than memory, e.g. paper-resolution data).
+    label_weight : float
+        ``λ >= 0`` of the label-weighted L2 loss ``mean((1 + λ y) (ŷ - y)²)``. ``0`` is the
+        paper's plain L2. A positive ``λ`` stops a sparse label (Φ_pick's is non-zero only on
+        the few patches holding objects) from being fitted by an all-zero map: the patches the
+        policy reads (high label values) weigh up to ``1 + λ`` times more.
     """
 
     batch_size: int = 120
@@ -251,6 +258,7 @@ class TrainConfig:
     num_threads: int | None = None
     num_workers: int = 0
     max_cached_shards: int = 0
+    label_weight: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "epochs", "warmup_steps"):
@@ -294,6 +302,10 @@ class TrainConfig:
                 f"TrainConfig.num_workers must be an int >= 0, got {self.num_workers!r}"
             )
 
+        if not (math.isfinite(self.label_weight) and self.label_weight >= 0):
+            raise ValueError(
+                f"TrainConfig.label_weight must be a finite float >= 0, got {self.label_weight!r}"
+            )
         if not (isinstance(self.max_cached_shards, int) and self.max_cached_shards >= 0):
             raise ValueError(
                 f"TrainConfig.max_cached_shards must be an int >= 0, got {self.max_cached_shards!r}"
@@ -376,8 +388,12 @@ _PRESETS: dict[str, ManerConfig] = {
             dropout=0.1,
             conv_widths=(16, 32),
         ),
+        # label_weight = 10: with the plain L2 the sparse pick label was fitted by an all-zero
+        # map for the first 5 epochs (val top-1 at chance); weighting the labelled patches
+        # makes the object patches, the only ones the policy reads, dominate the loss.
         train=TrainConfig(
-            batch_size=32, epochs=20, warmup_steps=300, lr_scale=0.2, num_threads=2
+            batch_size=32, epochs=20, warmup_steps=300, lr_scale=0.2, num_threads=2,
+            label_weight=10.0,
         ),
     ),
 }

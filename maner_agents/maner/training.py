@@ -9,11 +9,14 @@ Noam learning-rate schedule, evaluates the validation loss after every epoch and
 * ``{net}_last.safetensors`` -- end of the latest epoch;
 * ``{net}_resume.pt`` -- model, optimiser, scheduler, epoch, step, best loss, RNG state and configs
   (``torch.save``; read back with ``torch.load(weights_only=True)``);
-* ``{net}_log.jsonl`` -- one JSON line per epoch (epoch, step, train_loss, val_loss, lr, seconds).
+* ``{net}_log.jsonl`` -- one JSON line per epoch (epoch, step, train_loss, val_loss, val_top1,
+  lr, seconds); ``val_top1`` is the fraction of validation samples whose predicted best patch
+  (among the label's non-zero patches) is a best patch of the label (:func:`top1_hits`).
 
 Re-running :func:`train` with the same arguments resumes after the last completed epoch; a run
-whose epochs are all done returns the best checkpoint at once. Resuming with a different config
-or dataset raises ``ValueError``.
+whose epochs are all done returns the best checkpoint at once. More ``epochs`` (or another
+device / thread count, :data:`RUNTIME_FIELDS`) extend a run; resuming with a different network,
+recipe or dataset raises ``ValueError``.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from .checkpoint import save_checkpoint
+from .checkpoint import CheckpointError, load_weights, save_checkpoint
 from .config import (
     NET_NAMES,
     PRESET_NAMES,
@@ -74,9 +77,29 @@ def make_optimizer(
     return opt, sched
 
 
-def heatmap_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """L2 loss: mean squared error over patches and batch."""
-    return torch.nn.functional.mse_loss(pred, target)
+def heatmap_loss(pred: torch.Tensor, target: torch.Tensor,
+                 label_weight: float = 0.0) -> torch.Tensor:
+    """L2 loss over patches and batch: ``mean((1 + label_weight * y) * (pred - y)**2)``.
+
+    ``label_weight = 0`` is the paper's plain mean squared error.
+    """
+    if label_weight == 0.0:
+        return torch.nn.functional.mse_loss(pred, target)
+    return ((1.0 + label_weight * target) * (pred - target).square()).mean()
+
+
+def top1_hits(pred: torch.Tensor, target: torch.Tensor, rel: float = 0.95) -> torch.Tensor:
+    """Per sample: whether the predicted best patch among the label's non-zero patches has a
+    label within ``rel`` of the label's maximum (what the policy's argmax relies on).
+
+    Samples whose label is all zero count as hits. Returns a ``(B,)`` bool tensor.
+    """
+    p = pred.flatten(1)
+    y = target.flatten(1)
+    masked = torch.where(y > 0, p, torch.full_like(p, -torch.inf))
+    idx = masked.argmax(dim=1, keepdim=True)
+    ymax = y.max(dim=1).values
+    return (y.gather(1, idx).squeeze(1) >= rel * ymax) | (ymax <= 0)
 
 
 def train_step(
@@ -85,14 +108,16 @@ def train_step(
     optimizer: torch.optim.Optimizer,
     scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
     grad_clip: float | None = None,
+    label_weight: float = 0.0,
 ) -> float:
-    """One optimiser step on a batch of stored-format tensors; returns the loss before the step."""
+    """One optimiser step on a batch of stored-format tensors; returns the loss before the step
+    (:func:`heatmap_loss` with ``label_weight``)."""
     device = next(model.parameters()).device
     model.train()
     x = normalize_input(batch["img"], batch["map"], device=device)
     y = batch["y"].to(device=device, dtype=torch.float32)
     optimizer.zero_grad(set_to_none=True)
-    loss = heatmap_loss(model(x), y)
+    loss = heatmap_loss(model(x), y, label_weight)
     loss.backward()
     if grad_clip is not None:
         torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
@@ -103,19 +128,26 @@ def train_step(
 
 
 @torch.no_grad()
-def evaluate(model: HeatmapNet, loader: DataLoader) -> float:
-    """Mean L2 loss over a loader (eval mode, sample-weighted)."""
+def evaluate(model: HeatmapNet, loader: DataLoader, label_weight: float = 0.0,
+             with_top1: bool = False) -> float | tuple[float, float]:
+    """Mean loss over a loader (eval mode, sample-weighted; :func:`heatmap_loss`).
+
+    With ``with_top1`` also returns the fraction of :func:`top1_hits`.
+    """
     device = next(model.parameters()).device
     was_training = model.training
     model.eval()
-    total, n = 0.0, 0
+    total, n, hits = 0.0, 0, 0
     for batch in loader:
         x = normalize_input(batch["img"], batch["map"], device=device)
         y = batch["y"].to(device=device, dtype=torch.float32)
-        total += float(heatmap_loss(model(x), y)) * y.shape[0]
+        pred = model(x)
+        total += float(heatmap_loss(pred, y, label_weight)) * y.shape[0]
+        hits += int(top1_hits(pred, y).sum())
         n += y.shape[0]
     model.train(was_training)
-    return total / max(n, 1)
+    loss = total / max(n, 1)
+    return (loss, hits / max(n, 1)) if with_top1 else loss
 
 
 def _rng_state() -> dict[str, Any]:
@@ -144,6 +176,7 @@ def train(
     config: ManerConfig | str = "cpu",
     progress: bool = True,
     max_epochs: int | None = None,
+    init_from: str | os.PathLike[str] | None = None,
 ) -> Path:
     """Train one heatmap network; resumable.
 
@@ -163,6 +196,11 @@ def train(
     max_epochs : int, optional
         Stop after this many epochs *in this call* (the run stays resumable); ``None`` runs to
         ``config.train.epochs``.
+    init_from : path, optional
+        Warm start (fine-tuning): a ``.safetensors`` checkpoint of this network and NetConfig,
+        or a directory holding ``{net}.safetensors`` (e.g. the shipped weights) or
+        ``{net}_best.safetensors``. Used only when ``out_dir`` has no resume state; the
+        optimiser and schedule start fresh.
 
     Returns
     -------
@@ -185,7 +223,37 @@ def train(
     devices = list(range(torch.cuda.device_count())) if torch.cuda.is_available() else []
     with torch.random.fork_rng(devices=devices):
         torch.manual_seed(config.train.seed)
-        return _train(net_name, data_dir, out_dir, config, progress, max_epochs)
+        return _train(net_name, data_dir, out_dir, config, progress, max_epochs, init_from)
+
+
+#: TrainConfig fields that may change between a run and its resumption: how long and where
+#: it runs, not what it learns.
+RUNTIME_FIELDS: tuple[str, ...] = ("epochs", "device", "num_threads", "num_workers",
+                                   "max_cached_shards")
+
+
+def _recipe(cfg_text: str) -> dict[str, Any]:
+    """A stored config without :data:`RUNTIME_FIELDS` (what must match to resume)."""
+    data = json.loads(cfg_text)
+    train = data.get("train", {})
+    for name in RUNTIME_FIELDS:
+        train.pop(name, None)
+    return data
+
+
+def _init_path(init_from: str | os.PathLike[str], net_name: str) -> Path:
+    path = Path(init_from)
+    if path.is_dir():
+        for name in (f"{net_name}.safetensors", f"{net_name}_best.safetensors"):
+            if (path / name).is_file():
+                return path / name
+        raise ValueError(
+            f"init_from directory {path} holds neither {net_name}.safetensors nor "
+            f"{net_name}_best.safetensors"
+        )
+    if not path.is_file():
+        raise ValueError(f"init_from checkpoint {path} not found")
+    return path
 
 
 def _train(
@@ -195,6 +263,7 @@ def _train(
     config: ManerConfig,
     progress: bool,
     max_epochs: int | None,
+    init_from: str | os.PathLike[str] | None = None,
 ) -> Path:
     if max_epochs is not None and not (isinstance(max_epochs, int) and max_epochs >= 1):
         raise ValueError(f"max_epochs must be an int >= 1 or None, got {max_epochs!r}")
@@ -253,7 +322,7 @@ def _train(
             raise ValueError(f"resume state {resume_path} is unreadable: {exc}") from None
         if state.get("format_version") != RESUME_FORMAT_VERSION:
             raise ValueError(f"resume state {resume_path} has an unsupported format_version")
-        if state["config"] != cfg_text:
+        if _recipe(state["config"]) != _recipe(cfg_text):
             raise ValueError(
                 f"cannot resume from {resume_path}: it was trained with a different config "
                 f"(delete {out_dir} or use another out_dir)"
@@ -269,6 +338,11 @@ def _train(
         start_epoch, step, best_val = state["epoch"], state["step"], state["best_val"]
     else:
         log_path.unlink(missing_ok=True)  # a fresh run starts a fresh log
+        if init_from is not None:
+            try:
+                load_weights(model, _init_path(init_from, net_name))
+            except CheckpointError as exc:
+                raise ValueError(f"cannot warm-start {net_name}: {exc}") from None
 
     end_epoch = tcfg.epochs if max_epochs is None else min(tcfg.epochs, start_epoch + max_epochs)
     tqdm = _tqdm(progress)
@@ -283,10 +357,11 @@ def _train(
         losses: list[float] = []
         batch_bar = tqdm(train_loader, desc=f"epoch {epoch + 1}", leave=False, unit="batch")
         for batch in batch_bar:
-            losses.append(train_step(model, batch, optimizer, scheduler, tcfg.grad_clip))
+            losses.append(train_step(model, batch, optimizer, scheduler, tcfg.grad_clip,
+                                     tcfg.label_weight))
             step += 1
             batch_bar.set_postfix(loss=f"{losses[-1]:.4f}")
-        val_loss = evaluate(model, val_loader)
+        val_loss, val_top1 = evaluate(model, val_loader, tcfg.label_weight, with_top1=True)
         train_loss = float(np.mean(losses)) if losses else float("nan")
         improved = val_loss < best_val
         if improved:
@@ -315,6 +390,7 @@ def _train(
             "step": step,
             "train_loss": train_loss,
             "val_loss": val_loss,
+            "val_top1": val_top1,
             "best": improved,
             "lr": scheduler.get_last_lr()[0],
             "seconds": round(time.perf_counter() - t0, 3),
@@ -394,6 +470,7 @@ __all__ = [
     "make_optimizer",
     "read_log",
     "resolve_device",
+    "top1_hits",
     "train",
     "train_step",
 ]
