@@ -27,7 +27,11 @@ Command-line tokens (:func:`resolve`)
 ``module.path:attr``     an ad-hoc factory, labelled ``attr``;
 ``LABEL=module.path:attr`` the same with an explicit label;
 ``sb3:PATH.zip``         a stable-baselines3 model through the RL adapter
-                         (:data:`SB3_ENTRY_POINT`), labelled ``sb3:<file stem>``.
+                         (:data:`SB3_ENTRY_POINT`), labelled ``sb3:<file stem>``;
+``NAME[key=value,...]``  any of the above with keyword arguments for its factory (values
+                         are JSON where they parse, else strings), e.g.
+                         ``mine=maner[weights=runs/cpu]`` (retrained weights) or
+                         ``maner[alpha=0.7]``; labelled ``NAME_<hash>`` unless given a label.
 
 Third-party packages can also publish policies through the ``maner_agents.policies`` entry-point
 group (``name = "module:factory"``); explicit :func:`register` calls take precedence.
@@ -35,6 +39,7 @@ group (``name = "module:factory"``); explicit :func:`register` calls take preced
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.metadata
 import json
@@ -269,10 +274,20 @@ class PolicyRegistry:
             raise PolicyError(f"policy token must be a non-empty string, got {token!r}")
         token = token.strip()
         label: str | None = None
-        if "=" in token:
+        head = token.split("[", 1)[0]
+        if "=" in head:
             label, _, token = token.partition("=")
             label = label.strip()
             token = token.strip()
+        if token.endswith("]") and "[" in token:
+            base, _, args = token[:-1].partition("[")
+            kwargs = _parse_kwargs(args, token)
+            spec = self.resolve(base)
+            if label is None:
+                digest = hashlib.sha1(json.dumps(kwargs, sort_keys=True).encode()).hexdigest()
+                label = f"{spec.name}_{digest[:6]}"
+            return PolicySpec(label, spec.entry_point,
+                              _freeze_kwargs({**spec.kwargs_dict, **kwargs}), spec.description)
         if token.startswith("sb3:"):
             path = token[len("sb3:"):]
             if not path.endswith(".zip"):
@@ -287,6 +302,27 @@ class PolicyRegistry:
         if label and label != found.name:
             return PolicySpec(label, found.entry_point, found.kwargs, found.description)
         return found
+
+
+def _parse_kwargs(text: str, token: str) -> dict[str, Any]:
+    """``key=value,key=value`` of a ``NAME[...]`` token; values are JSON where they parse
+    (numbers, true/false/null, quoted strings), else plain strings (paths)."""
+    out: dict[str, Any] = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        key, eq, value = item.partition("=")
+        key = key.strip()
+        if not eq or not key.isidentifier():
+            raise PolicyError(
+                f"policy token {token!r}: expected NAME[key=value,...], got item {item!r}"
+            )
+        value = value.strip()
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    if not out:
+        raise PolicyError(f"policy token {token!r}: empty keyword list in [...]")
+    return out
 
 
 def _builtin_registry() -> PolicyRegistry:

@@ -101,10 +101,16 @@ def test_alpha_filter_and_kmeans_regions(oracle_decision):
         q = d.q_place[rd.robot]
         assert not np.any(rd.filtered & ~rd.valid_patches)
         qmax = q[rd.valid_patches].max()
-        assert np.all(q[rd.filtered] > alpha * qmax)
-        # Every valid patch above the threshold is in S.
-        assert np.all(rd.filtered[rd.valid_patches & (q > alpha * qmax)])
+        above = rd.valid_patches & (q > alpha * qmax)
+        # Every valid patch above the threshold is in S ...
+        assert np.all(rd.filtered[above])
+        # ... and S is padded with the next-best valid patches up to k, no further.
         n_s = int(rd.filtered.sum())
+        assert n_s == max(int(above.sum()), min(k, int(rd.valid_patches.sum())))
+        extra = rd.filtered & ~above
+        if extra.any():
+            rest = rd.valid_patches & ~rd.filtered
+            assert not rest.any() or q[extra].min() >= q[rest].max()
         labels = rd.region_labels[rd.filtered]
         assert set(np.unique(labels)) == set(range(min(k, n_s)))
         assert np.all(rd.region_labels[~rd.filtered] == -1)
@@ -329,17 +335,52 @@ def test_from_pretrained_tiny_checkpoints_act(tmp_path):
     assert set(actions) == set(obs)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known failure, issue 6 open: the shipped cpu weights are under-trained (7 of 20 "
-    "epochs on a shared CPU; Φ_pick near chance, see maner_agents/weights/README.md). "
-    "strict: remove this mark once retrained weights solve the scene.",
-)
 def test_shipped_weights_solve_simple_scene():
-    try:
-        pol = make_policy("maner")
-    except CheckpointNotFoundError:
-        pytest.skip("shipped MANER weights not present yet (maner_agents/weights/)")
+    pol = make_policy("maner")  # the weights ship with the package: missing ones fail here
     info, _ = _run(pol, _env(), seed=0)
     final = info[next(iter(info))]
     assert final["success"] is True
+
+
+def _corridor_scene(object_xy):
+    """4 m x 4 m arena split at x = 2 m by a wall with one 0.8 m gap (y in [1.6, 2.4]); one
+    robot on the left, one object at ``object_xy``."""
+    from maner_env.scene import Scene
+
+    cs, n = 0.05, 80
+    occ = np.zeros((n, n), dtype=bool)
+    occ[:, 39:41] = True
+    occ[32:48, 39:41] = False
+    return Scene(
+        arena_size=4.0, robot_poses=np.array([[0.8, 2.0, 0.0]]),
+        object_positions=np.array([object_xy], dtype=np.float64),
+        object_colors=np.array([0]), object_rgb=np.array([[255, 0, 0]], dtype=np.uint8),
+        target_positions=np.array([[3.2, 3.2]]), target_colors=np.array([0]),
+        obstacles=(), occupancy=occ, cell_size=cs, floor_gray=180, task="random",
+    )
+
+
+def test_cuts_access_detects_a_place_that_walls_off_a_key_point():
+    ws = _Workspace(_corridor_scene((3.0, 1.0)), 0.02)
+    ws.set_key_points(np.array([[3.0, 1.0], [3.2, 3.2]]))  # the object and its target
+    assert ws.key_reach.tolist() == [True, True]
+    assert ws.cuts_access(np.array([2.0, 2.0]))  # an object in the gap walls the right half
+    # ... unless the only key point behind it is ignored
+    assert not ws.cuts_access(np.array([2.0, 2.0]), ignore=np.array([True, True]))
+    assert not ws.cuts_access(np.array([1.0, 3.2]))  # open floor on the robot's side
+    assert ws.opens_access(0) == 0  # lifting the object opens nothing new
+
+
+def test_opens_access_counts_what_a_blocking_object_frees():
+    ws = _Workspace(_corridor_scene((2.0, 2.0)), 0.02)  # the object sits in the gap
+    ws.set_key_points(np.array([[3.2, 3.2], [3.0, 1.0]]))
+    assert ws.key_reach.tolist() == [False, False]
+    assert ws.opens_access(0) == 2
+    # with the object lifted, putting it back in the gap would cut both again
+    assert ws.cuts_access(np.array([2.0, 2.0]), lifted=0)
+    assert not ws.cuts_access(np.array([1.0, 3.2]), lifted=0)
+
+
+def test_relocate_distance_validated():
+    with pytest.raises(ValueError, match="relocate_distance"):
+        ManerPolicyConfig(relocate_distance=0.0)

@@ -12,24 +12,39 @@ Each macro-step :meth:`ManerPolicy.act` runs, from the observations only:
    ``Q_pick`` ``(m, H_l, W_l)``. An object's score for robot ``r`` is ``Q_pick[r]`` at the patch
    holding its centre. Robots are served greedily by the highest remaining (robot, object)
    score, *one object per robot and one patch per object* (a taken patch is masked for the
-   others); patches without objects are ignored. Objects a robot cannot reach (no free cell
-   within reach of it in the robot's free-space component) are never offered to it, nor are
-   objects perceived to be at a target already, nor a (robot, object) pair whose last
-   pick-place did not move the object or that σ could not plan (tabu for ``tabu_steps``
-   decisions: σ or the physics refused it), nor an object this policy *parked* (put off any
-   target) while the suitable target closest to it is still not a valid place point (lifted
-   after ``stall_steps`` decisions without progress). A robot left without an object waits.
+   others); patches without objects are ignored. Offered to robot ``r`` are the objects it can
+   reach (a free cell within reach in its free-space component), not perceived at a target
+   already, not tabu (a (robot, object) pair whose last pick-place did not move the object or
+   that σ could not plan, for ``tabu_steps`` decisions) and, with ``hold_parked``, only
+   *purposeful* moves: objects with a suitable target (a target of their colour not matched by
+   another object) that is a valid place point for ``r`` ("ready"), or objects standing on a
+   target an unplaced object still needs ("blocking": they must make room). When no robot has
+   a purposeful move the policy is in *recovery*: it offers the objects, placed ones included,
+   whose removal brings unreachable *key points* (unplaced objects, unfilled targets) back
+   within reach, else any reachable unplaced object. Idle robots *step aside*
+   (:meth:`ManerPolicy._step_aside`): one standing where it blocks a target still to fill, or
+   any idle robot after a decision in which σ found no path (idle robots are σ's static
+   obstacles), moves an unplaced object, or relocates by re-placing a placed object where it
+   lies. A robot left without an object waits.
 3. **Region proposal** (lines 12-24): one batched call each of Φ_feas (``B_t`` + ``M_f``) and
    Φ_qual (``Z_t``, ``Z_T``, ``M_seg``) for the (robot, object) pairs, ``Q_place = w_f Q_feas +
    w_q Q_qual``. The filtered set is ``S = {(u, v) in V_r : Q_place(u, v) > alpha *
-   max_{V_r} Q_place}`` where ``V_r`` are the patches holding at least one *valid place
-   point* for this robot and object (the env's place rule with a safety margin: the object
-   disc clear of obstacles, of the arena border, of the other objects and of every robot's
-   disc, and a free cell of the robot's component within reach). ``S`` is clustered by k-means
+   max_{V_r} Q_place}``, padded with the next-best patches of ``V_r`` when fewer than ``k``
+   pass, where ``V_r`` are the patches holding at least one *valid place point* for this robot
+   and object (the env's place rule with a safety margin: the object disc clear of obstacles,
+   of the arena border, of the other objects and of every robot's disc, and a free cell of the
+   robot's component within reach). For a ready object (not blocking) the valid place points
+   are its valid suitable targets only -- a parking move would be wasted; when none of them
+   fits (below) and the team made no progress in the last decision, it is parked instead. A
+   parking move's points keep the robot from ending where it would stand on a target still to
+   fill, and avoid the targets the object cannot fill. ``S`` is clustered by k-means
    (scikit-learn, seeded, weights ``Q_place``) into ``k`` regions (fewer when ``|S| < k``).
-   Each region centre is **snapped** to a place point: the closest valid *suitable target*
-   (a perceived target of the object's colour not matched by another object) whose patch is in
-   the region, else the nearest valid place point (cell centre) to the centre.
+   Each region centre is **snapped** to a place point that *fits*: the closest valid suitable
+   target in the region, else the nearest valid place point (cell centre), where a point fits
+   when σ's goals stay connected to the robot's start with its footprint blocked
+   (``keeps_route``) and putting the object there takes no key point out of every robot's reach
+   (``cuts_access``, lifted object removed; waived after ``2 * stall_steps`` decisions without
+   progress outside recovery).
 4. **σ selects the regions** (line 25): the ``prod_r k_r`` region combinations are ranked
    cheaply -- first by the number of distinct suitable targets they fill (descending), then by
    the summed driving distance robot -> pick region -> place point from the distance maps
@@ -136,7 +151,8 @@ class ManerPolicyConfig:
         Do not pick objects perceived at a target (Φ_pick's label scores them x0.1; moving them
         only costs time).
     stall_steps : int
-        Decisions without a newly placed object after which ``hold_parked`` is lifted (>= 1).
+        Decisions without a newly placed object after which the ``cuts_access`` check is
+        waived (at ``2 * stall_steps``, outside recovery) (>= 1).
     tabu_steps : int
         Decisions during which a (robot, object) pair that made no progress, or that σ could
         not plan (the robot waited), is not offered again (>= 0; 0 disables).
@@ -145,9 +161,12 @@ class ManerPolicyConfig:
         (an intermediate spot must not block another object's target); suitable targets stay
         allowed.
     hold_parked : bool
-        An object this policy parked (placed off any target) is not offered again until the
-        suitable target closest to it is free, or the team stalls (``stall_steps``): stops
-        objects hopping around an occupied target.
+        Offer only purposeful moves (ready or blocking objects, see the module docstring),
+        with recovery, step-aside and relocation when none exists; ``False`` offers every
+        reachable unplaced object (the plain reading of Algorithm 1).
+    relocate_distance : float
+        Metres (> 0): an idle robot that relocates after a σ failure re-places a placed object
+        at least this far away (see :meth:`ManerPolicy._step_aside`).
     num_threads : int or None
         ``torch.set_num_threads`` value applied when the policy is created (``None``: leave
         torch's setting).
@@ -168,6 +187,7 @@ class ManerPolicyConfig:
     tabu_steps: int = 3
     avoid_targets: bool = True
     hold_parked: bool = True
+    relocate_distance: float = 1.0
     num_threads: int | None = 1
 
     def __post_init__(self) -> None:
@@ -191,6 +211,10 @@ class ManerPolicyConfig:
             raise ValueError(f"plan_budget must be None or an int >= 1, got {self.plan_budget!r}")
         if not (math.isfinite(self.heuristic_weight) and self.heuristic_weight >= 1.0):
             raise ValueError(f"heuristic_weight must be >= 1, got {self.heuristic_weight!r}")
+        if not (math.isfinite(self.relocate_distance) and self.relocate_distance > 0):
+            raise ValueError(
+                f"relocate_distance must be > 0 metres, got {self.relocate_distance!r}"
+            )
         if not (math.isfinite(self.place_margin) and self.place_margin >= 0):
             raise ValueError(f"place_margin must be >= 0 metres, got {self.place_margin!r}")
         if self.num_threads is not None and (
@@ -414,6 +438,7 @@ class _Workspace:
         starts = np.asarray(scene.robot_poses[:, :2], dtype=np.float64)
         m, n = scene.n_robots, scene.n_objects
         found = np.all(np.isfinite(starts), axis=1)
+        self.starts_found = starts[found]
         blocked = planning_blocked(occ, self.cell, spec, scene.object_positions, None,
                                    starts[found])
         self.base = GridMap(blocked, self.cell)
@@ -424,9 +449,11 @@ class _Workspace:
         self.robot_radius = radii
         # Start links, components and distance maps per robot (at its planning radius).
         self.robot_comps: list[set[int]] = []
+        self.robot_links: list[list[int]] = []
         self.dmaps = np.full((m, *occ.shape), np.inf)
         for r in range(m):
             comps: set[int] = set()
+            links: list[int] = []
             if found[r] and radii[r] >= spec.radius - START_SHRINK_MAX:
                 links = self._links(starts[r], float(radii[r]))
                 labels = self.base.components(float(radii[r]))
@@ -436,6 +463,7 @@ class _Workspace:
                     src.flat[links] = True
                     self.dmaps[r] = self.base.distance_map(src, float(radii[r]))
             self.robot_comps.append(comps)
+            self.robot_links.append(links)
         # Pick cost: robot -> nearest free cell within reach of each object.
         self._regions: dict[tuple[int, float], np.ndarray] = {}
         self.pick_cost = np.full((m, n), np.inf)
@@ -457,6 +485,89 @@ class _Workspace:
         self._cand_reach: dict[int, np.ndarray] = {}
         self._obj_d = (np.linalg.norm(self.cand[:, None, :] - scene.object_positions[None], axis=-1)
                        if n else np.zeros((len(self.cand), 0)))
+        self._access: tuple[np.ndarray, Any, np.ndarray, np.ndarray] | None = None
+        self._lifted_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    # -- access: what a placed (or removed) object does to the team's reach --------------------
+    def set_key_points(self, points: np.ndarray) -> None:
+        """Points whose reachability a place must not take away (``(P, 2)``: the pick points of
+        the unplaced objects and the targets still to fill)."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        rr, cc, ring = self._window(pts)
+        free = self.base.free_mask(self.radius)
+        self._access = (pts, (rr, cc, ring), free, self._key_reach(free, rr, cc, ring))
+
+    def _key_reach(self, free: np.ndarray, rr: np.ndarray, cc: np.ndarray,
+                   ring: np.ndarray) -> np.ndarray:
+        """Per key point: a free cell of some robot's component in its reach annulus."""
+        import scipy.ndimage as ndi
+
+        labels, _ = ndi.label(free, structure=np.ones((3, 3), dtype=bool))
+        ids = {int(labels.flat[c]) for links in self.robot_links for c in links} - {0}
+        if not ids or not len(rr):
+            return np.zeros(len(rr), dtype=bool)
+        return np.any(ring & np.isin(labels[rr, cc], list(ids)), axis=1)
+
+    @property
+    def key_reach(self) -> np.ndarray:
+        """Whether each key point (:meth:`set_key_points`) is reachable now."""
+        if self._access is None:
+            return np.zeros(0, dtype=bool)
+        return self._access[3]
+
+    def _lifted(self, obj: int | None) -> tuple[np.ndarray, np.ndarray]:
+        """Free mask and key reach with object ``obj`` lifted off the floor (cached)."""
+        assert self._access is not None
+        _, (rr, cc, ring), free, before = self._access
+        if obj is None:
+            return free, before
+        if obj not in self._lifted_cache:
+            from maner_env.planning import GridMap
+            from maner_env.tasking import planning_blocked
+
+            keep = np.ones(self.scene.n_objects, dtype=bool)
+            keep[obj] = False
+            blocked = planning_blocked(self.occ, self.cell, self.spec,
+                                       self.scene.object_positions[keep], None,
+                                       self.starts_found)
+            free_o = GridMap(blocked, self.cell).free_mask(self.radius)
+            self._lifted_cache[obj] = (free_o, self._key_reach(free_o, rr, cc, ring))
+        return self._lifted_cache[obj]
+
+    def cuts_access(self, place: np.ndarray, ignore: np.ndarray | None = None,
+                    lifted: int | None = None) -> bool:
+        """Whether object ``lifted`` put down at ``place`` leaves a key point unreachable that
+        is reachable with it lifted (key points where ``ignore`` is True do not count: the
+        moved object's own pick point, the target being filled)."""
+        if self._access is None or not len(self._access[0]):
+            return False
+        _, (rr, cc, ring), _, _ = self._access
+        free, before = self._lifted(lifted)
+        p = np.asarray(place, dtype=np.float64).reshape(2)
+        inner = self._ring()[0]
+        h, w = free.shape
+        span = int(math.ceil(inner / self.cell)) + 1
+        r0, c0 = int(p[1] // self.cell), int(p[0] // self.cell)
+        rs, cs_ = slice(max(r0 - span, 0), min(r0 + span + 1, h)), slice(max(c0 - span, 0),
+                                                                         min(c0 + span + 1, w))
+        rows = (np.arange(rs.start, rs.stop) + 0.5) * self.cell
+        cols = (np.arange(cs_.start, cs_.stop) + 0.5) * self.cell
+        disc = np.hypot(cols[None, :] - p[0], rows[:, None] - p[1]) < inner
+        if not (free[rs, cs_] & disc).any():
+            return False
+        after_free = free.copy()
+        after_free[rs, cs_] &= ~disc
+        after = self._key_reach(after_free, rr, cc, ring)
+        lost = before & ~after
+        if ignore is not None:
+            lost &= ~np.asarray(ignore, dtype=bool)
+        return bool(lost.any())
+
+    def opens_access(self, obj: int) -> int:
+        """How many unreachable key points become reachable once object ``obj`` is lifted."""
+        if self._access is None or not len(self._access[0]):
+            return 0
+        return int((self._lifted(obj)[1] & ~self._access[3]).sum())
 
     # -- helpers ------------------------------------------------------------------------------
     def _links(self, xy: np.ndarray, radius: float) -> list[int]:
@@ -804,6 +915,8 @@ class ManerPolicy(BasePolicy):
             used = {n: nets[n] for n in needed}
             self._source = _NetworkHeatmaps(used)
             self.net_config = self._source.net_config
+        if cfg.effective_k > 1 and cfg.variant != "no-place":
+            import sklearn.cluster  # noqa: F401 - import cost (~0.6 s) belongs to set-up, not IT
         if cfg.num_threads is not None:
             import torch
 
@@ -866,7 +979,12 @@ class ManerPolicy(BasePolicy):
         self._agents: list[str] = []
         self._last: list[tuple[int, np.ndarray]] = []
         self._tabu: list[tuple[int, np.ndarray, int]] = []
-        self._parked: list[np.ndarray] = []
+        self._key_owner: np.ndarray | None = None
+        self._blocking_mask: np.ndarray | None = None
+        self._open_needed: np.ndarray | None = None
+        self._movable: np.ndarray | None = None
+        self._sigma_stuck = False
+        self._recovery = False
         self._best_placed = -1
         self._since_progress = 0
         self.last_decision = None
@@ -927,8 +1045,6 @@ class ManerPolicy(BasePolicy):
                                            np.clip(place_uv, 0.0, size))
         self._last = [(rd.robot, np.asarray(rd.object_xy, dtype=np.float64).copy())
                       for rd in decision.robots if rd.chosen is not None]
-        self._parked.extend(rd.place_xy[rd.chosen].copy() for rd in decision.robots
-                            if rd.chosen is not None and rd.place_target[rd.chosen] < 0)
         # A pair σ could not plan is not offered again for tabu_steps decisions either.
         self._tabu.extend((rd.robot, np.asarray(rd.object_xy, dtype=np.float64).copy(),
                            self._step + 1 + self.config.tabu_steps)
@@ -936,6 +1052,7 @@ class ManerPolicy(BasePolicy):
                           if rd.object_index is not None and rd.chosen is None
                           and self.config.tabu_steps > 0)
         decision.actions = actions
+        self._sigma_stuck = any(rd.status == "wait: σ found no path" for rd in decision.robots)
         timings["total"] = time.perf_counter() - t_start
         decision.timings = timings
         self.last_decision = decision
@@ -976,7 +1093,8 @@ class ManerPolicy(BasePolicy):
 
         est = ctx.estimate
         m, n = ws.pick_cost.shape
-        ok = np.isfinite(ws.pick_cost)
+        reach = np.isfinite(ws.pick_cost)
+        ok = reach.copy()
         tgt = ctx.target_estimate
         match = match_targets(est.object_positions, est.object_colors, tgt.object_positions,
                               tgt.object_colors, tolerance=self._tol)
@@ -988,6 +1106,11 @@ class ManerPolicy(BasePolicy):
         else:
             self._since_progress += 1
         self._placed_mask = placed
+        # Key points whose reach no place may take away: unplaced objects, unfilled targets.
+        open_t = np.flatnonzero(match.target_object < 0)
+        self._key_owner = np.concatenate([np.flatnonzero(~placed), -1 - open_t])
+        ws.set_key_points(np.concatenate([est.object_positions[~placed],
+                                          tgt.object_positions[open_t]]).reshape(-1, 2))
         if self.config.skip_placed:
             ok &= ~placed[None, :]
         # Tabu: pairs whose last pick-place left the object where it was.
@@ -996,34 +1119,76 @@ class ManerPolicy(BasePolicy):
             if n and np.min(np.linalg.norm(est.object_positions - xy, axis=1)) < 0.02:
                 self._tabu.append((r, xy, step + self.config.tabu_steps))
         self._tabu = [(r, xy, until) for r, xy, until in self._tabu if until > step]
+        tabu = np.zeros((m, n), dtype=bool)
         for r, xy, _ in self._tabu:
             if r < m and n:
-                ok[r] &= np.linalg.norm(est.object_positions - xy, axis=1) >= 0.02
-        # Parked objects wait until one of their suitable targets is free.
-        stalled = self._since_progress >= self.config.stall_steps
-        if self.config.hold_parked and n and not stalled:
-            alive = []
-            for xy in self._parked:
-                d = np.linalg.norm(est.object_positions - xy, axis=1)
-                o = int(np.argmin(d))
-                if d[o] >= 0.03:
-                    continue  # moved since (by us or pushed): forget the spot
-                alive.append(xy)
-                if placed[o] or not self._has_free_target(ctx, ws, o):
-                    ok[:, o] = False
-            self._parked = alive
-        return ok
+                tabu[r] |= np.linalg.norm(est.object_positions - xy, axis=1) < 0.02
+        ok &= ~tabu
+        self._movable = ok & ~placed[None, :]
+        self._recovery = False
+        self._blocking_mask = None
+        self._open_needed = None
+        if not self.config.hold_parked or not n:
+            return ok
+        # Purposeful moves: an object is offered when a free suitable target of it can be
+        # reached now ("ready"), or when it stands on a target another object still needs
+        # ("blocking": it must make room). Any other move only parks an object.
+        ready = np.zeros((m, n), dtype=bool)
+        for o in np.flatnonzero(~placed):
+            ready[:, o] = self._ready_robots(ctx, ws, int(o))
+        blocking = self._blocking(ctx, ws, match, placed)
+        self._blocking_mask = blocking
+        purposeful = ok & (ready | blocking[None, :])
+        if purposeful.any():
+            return purposeful
+        if placed.all():
+            return purposeful
+        # Nothing purposeful is reachable: free the way. Offer the objects (placed ones too)
+        # whose removal brings unreachable key points back within reach, most gain first.
+        self._recovery = True
+        gain = np.array([ws.opens_access(o) if reach[:, o].any() else 0 for o in range(n)])
+        opener = reach & ~tabu & (gain > 0)[None, :]
+        if opener.any():
+            return opener
+        return ok  # last resort: any reachable unplaced object (parking moves)
 
-    def _has_free_target(self, ctx: _Context, ws: _Workspace, obj: int) -> bool:
-        """Whether the suitable target closest to ``obj`` (the one Φ_qual's label aims at) is a
-        valid place point for some robot (robots standing near it do not count: they move)."""
+    def _blocking(self, ctx: _Context, ws: _Workspace, match: Any,
+                  placed: np.ndarray) -> np.ndarray:
+        """``(n,)`` bool: unplaced objects too close to a target (not theirs) that an unplaced
+        object of that target's colour still needs."""
+        est, tgt = ctx.estimate, ctx.target_estimate
+        n = est.n_objects
+        out = np.zeros(n, dtype=bool)
+        open_t = np.flatnonzero(match.target_object < 0)
+        if not len(open_t):
+            return out
+        need_col = set(est.object_colors[~placed].tolist())
+        needed = open_t[np.isin(tgt.object_colors[open_t], list(need_col))]
+        self._open_needed = np.asarray(tgt.object_positions[needed], dtype=np.float64)
+        if not len(needed):
+            return out
+        sep = 2.0 * ws.spec.object_radius + ws.margin
+        d = np.linalg.norm(est.object_positions[:, None] - tgt.object_positions[needed][None],
+                           axis=-1)
+        near = d < sep
+        for o in np.flatnonzero(~placed):
+            hits = needed[near[o]]
+            # Its own colour's target next to it is its own work (ready), not a blockage --
+            # unless another object of that colour could use it.
+            if any(tgt.object_colors[t] != est.object_colors[o] for t in hits):
+                out[o] = True
+        return out
+
+    def _ready_robots(self, ctx: _Context, ws: _Workspace, obj: int) -> np.ndarray:
+        """``(m,)`` bool: robots for which some suitable target of ``obj`` is a valid place
+        point (robots standing near it do not count: they move)."""
+        m = ws.scene.n_robots
         targets = self._suitable_targets(ctx, obj)
         if not targets.size:
-            return False
+            return np.zeros(m, dtype=bool)
         tpos = ctx.target_estimate.object_positions[targets]
-        t = tpos[int(np.argmin(np.linalg.norm(tpos - ctx.estimate.object_positions[obj], axis=1)))]
-        return any(bool(ws.valid_points(t, r, obj, check_robots=False)[0])
-                   for r in range(ws.scene.n_robots))
+        return np.array([bool(ws.valid_points(tpos, r, obj, check_robots=False).any())
+                         for r in range(m)], dtype=bool)
 
     def _select_objects(self, q_pick: np.ndarray | None, ok: np.ndarray, ctx: _Context,
                         ws: _Workspace) -> list[int | None]:
@@ -1053,6 +1218,74 @@ class ManerPolicy(BasePolicy):
                 break
         return choice
 
+    def _step_aside(self, choice: list[int | None], ctx: _Context,
+                    ws: _Workspace) -> dict[int, int]:
+        """Move idle robots that may stand in the way (see the module docs).
+
+        A robot left without an object while standing on a target still to fill (the env
+        refuses place points under a robot), or any idle robot after a decision in which σ
+        found no path for some robot (idle robots are σ's static obstacles), moves the nearest
+        unplaced object it can reach (parking moves end away from such targets). When none is
+        free, after a σ failure it *relocates*: it picks a placed object at least
+        ``relocate_distance`` away and puts it back where it lies. Returns ``{robot: target}``
+        of the relocating robots (``choice`` is updated in place).
+        """
+        from maner_env.matching import match_targets
+        from maner_env.parallel import under_robot_distance
+
+        relocate: dict[int, int] = {}
+        need = self._open_needed
+        if not self.config.hold_parked or need is None or not len(need) or self._movable is None:
+            return relocate
+        limit = under_robot_distance(ws.spec) + ws.margin
+        taken = {c for c in choice if c is not None}
+        for r, c in enumerate(choice):
+            pos = ctx.robot_positions[r]
+            if c is not None or not np.all(np.isfinite(pos)):
+                continue
+            # Idle robots are static obstacles to σ: after a decision in which σ found no path
+            # for some robot, every idle robot moves too (one of them may stand in the way).
+            if not self._sigma_stuck and np.linalg.norm(need - pos, axis=1).min() >= limit:
+                continue
+            free = [o for o in np.flatnonzero(self._movable[r]) if int(o) not in taken]
+            if free:
+                o = int(min(free, key=lambda j: ws.pick_cost[r, j]))
+                choice[r] = o
+                taken.add(o)
+                continue
+            # Every movable object is taken: take over one that needs the target this robot
+            # blocks (its robot waits), and park it away from the target.
+            blocked_t = need[np.linalg.norm(need - pos, axis=1) < limit]
+            if not len(blocked_t):
+                continue
+            for q, o in enumerate(choice):
+                if q == r or o is None or not self._movable[r, o]:
+                    continue
+                tpos = ctx.target_estimate.object_positions[self._suitable_targets(ctx, o)]
+                if len(tpos) and np.linalg.norm(tpos[:, None] - blocked_t[None],
+                                                axis=-1).min() < 1e-6:
+                    choice[r], choice[q] = o, None
+                    break
+        if not self._sigma_stuck:
+            return relocate
+        est, tgt = ctx.estimate, ctx.target_estimate
+        match = match_targets(est.object_positions, est.object_colors, tgt.object_positions,
+                              tgt.object_colors, tolerance=self._tol)
+        taken = {c for c in choice if c is not None}
+        for r, c in enumerate(choice):
+            if c is not None or not np.all(np.isfinite(ctx.robot_positions[r])):
+                continue
+            cost = ws.pick_cost[r]
+            far = [o for o in np.flatnonzero(match.object_target >= 0)
+                   if int(o) not in taken and self.config.relocate_distance <= cost[o] < np.inf
+                   and ws.valid_points(est.object_positions[o], r, int(o))[0]]
+            if far:
+                o = int(min(far, key=lambda j: cost[j]))
+                choice[r] = o
+                taken.add(o)
+                relocate[r] = int(match.object_target[o])
+        return relocate
+
     def _suitable_targets(self, ctx: _Context, obj: int) -> np.ndarray:
         """Perceived targets of ``obj``'s colour not matched by another object."""
         from maner_env.matching import match_targets
@@ -1073,9 +1306,6 @@ class ManerPolicy(BasePolicy):
         """Lines 17-24: filter, k-means, snap to place points (or random points: no-place)."""
         obj = int(rd.object_index)  # type: ignore[arg-type]
         cand = ws.candidates(rd.robot, obj)
-        k = self.config.effective_k
-        geom = ctx.geometry
-        g = geom.grid_size
         if not len(cand):
             rd.status = "wait: no valid place point"
             return
@@ -1099,6 +1329,39 @@ class ManerPolicy(BasePolicy):
         if len(tpos):  # a target under the object itself would be a no-op move
             tvalid &= np.linalg.norm(tpos - here, axis=1) >= 2.0 * ws.spec.object_radius
         targets, tpos = targets[tvalid], tpos[tvalid]
+        blocking = self._blocking_mask is not None and bool(self._blocking_mask[obj])
+        if q_place is not None and len(tpos) and not blocking and not self._recovery:
+            # The object can fill a target now: propose among its valid suitable targets only
+            # (a parking move would be wasted; Q_place still ranks and clusters them).
+            if self._propose(rd, obj, q_place, ctx, ws, timings, tpos.copy(), targets, tpos):
+                return
+            if self._since_progress < 1:
+                rd.status = "wait: no target fits now"
+                return
+            # No target fits in one macro-step (σ keeps the place footprint blocked all along,
+            # so a target in the robot's own corridor walls it off): park it first.
+        if self._open_needed is not None and len(self._open_needed) and len(cand):
+            # A parking move: keep the robot from ending it where it would stand on a target
+            # still to fill (the env refuses place points under a robot).
+            from maner_env.parallel import under_robot_distance
+
+            far = ws.spec.reach + under_robot_distance(ws.spec)
+            d = np.linalg.norm(cand[:, None] - self._open_needed[None], axis=-1).min(axis=1)
+            if (d >= far).any():
+                cand = cand[d >= far]
+        if not self._propose(rd, obj, q_place, ctx, ws, timings, cand, targets, tpos):
+            rd.status = "wait: no valid place point"
+
+    def _propose(self, rd: RobotDecision, obj: int, q_place: np.ndarray | None, ctx: _Context,
+                 ws: _Workspace, timings: dict[str, float], cand: np.ndarray,
+                 targets: np.ndarray, tpos: np.ndarray) -> bool:
+        """Lines 17-24 on the place points ``cand``: filter, k-means, snap; fills ``rd``'s
+        regions and returns whether any place point was found."""
+        k = self.config.effective_k
+        geom = ctx.geometry
+        g = geom.grid_size
+        if not len(cand):
+            return False
         if q_place is None:  # no-place: k random valid place points
             order = self._rng.permutation(len(cand))
             chosen: list[np.ndarray] = []
@@ -1108,14 +1371,13 @@ class ManerPolicy(BasePolicy):
                     if len(chosen) == k:
                         break
             if not chosen:
-                rd.status = "wait: no valid place point"
-                return
+                return False
             places = np.array(chosen)
             ptarget = np.array([self._target_at(p, targets, tpos) for p in places],
                                dtype=np.int64)
             rd.region_centers, rd.place_xy, rd.place_target = places.copy(), places, ptarget
             rd.place_cost = ws.pick_cost[rd.robot, obj] + ws.place_cost(rd.robot, obj, places)
-            return
+            return True
         valid = np.zeros((g, g), dtype=bool)
         ij = geom.patch_of_world(cand)
         valid[ij[:, 0], ij[:, 1]] = True
@@ -1124,6 +1386,11 @@ class ManerPolicy(BasePolicy):
         sel = valid & (q_place > self.config.alpha * qmax)
         if not sel.any():  # qmax <= 0: keep the best valid patches
             sel = valid & (q_place >= qmax)
+        short = min(k, int(valid.sum())) - int(sel.sum())
+        if short > 0:  # pad S with the next-best valid patches so k regions exist
+            rest = np.flatnonzero((valid & ~sel).ravel())
+            best = rest[np.argsort(-q_place.ravel()[rest], kind="stable")[:short]]
+            sel.flat[best] = True
         rd.filtered = sel
         si, sj = np.nonzero(sel)
         pts = geom.patch_center_world(np.column_stack([si, sj]))
@@ -1156,8 +1423,7 @@ class ManerPolicy(BasePolicy):
             ptarget.append(snapped[1])
             kept.append(j)
         if not places:
-            rd.status = "wait: no valid place point"
-            return
+            return False
         centers = centers[kept]
         places = np.array(places)
         ptarget = np.array(ptarget, dtype=np.int64)
@@ -1167,6 +1433,7 @@ class ManerPolicy(BasePolicy):
         rd.region_centers, rd.place_xy, rd.place_target = centers[keep], places[keep], ptarget[keep]
         rd.place_cost = ws.pick_cost[rd.robot, obj] + ws.place_cost(rd.robot, obj,
                                                                      rd.place_xy)
+        return True
 
     def _target_at(self, p: np.ndarray, targets: np.ndarray, tpos: np.ndarray) -> int:
         """Index of the suitable target within tolerance of ``p`` (closest), else -1."""
@@ -1182,8 +1449,19 @@ class ManerPolicy(BasePolicy):
         nearest valid place point, skipping points that would wall the robot off its own route
         (:meth:`_Workspace.keeps_route`; at most ``tries`` failures, each excluding points
         within one object diameter of it)."""
+        owner = self._key_owner
+        relax = not self._recovery and self._since_progress >= 2 * self.config.stall_steps
+
+        def fits(p: np.ndarray, target: int) -> bool:
+            if not ws.keeps_route(robot, obj, p):
+                return False
+            if relax or owner is None:
+                return True
+            ignore = (owner == obj) | ((owner == -1 - target) if target >= 0 else False)
+            return not ws.cuts_access(p, ignore, lifted=obj)
+
         for t in inside[np.argsort(np.linalg.norm(tpos[inside] - center, axis=1))]:
-            if ws.keeps_route(robot, obj, tpos[t]):
+            if fits(tpos[t], int(targets[t])):
                 return tpos[t].copy(), int(targets[t])
         order = np.argsort(np.linalg.norm(cand - center, axis=1), kind="stable")
         failed: list[np.ndarray] = []
@@ -1192,8 +1470,9 @@ class ManerPolicy(BasePolicy):
             p = cand[idx]
             if any(np.linalg.norm(p - f) < sep for f in failed):
                 continue
-            if ws.keeps_route(robot, obj, p):
-                return p.copy(), self._target_at(p, targets, tpos)
+            t = self._target_at(p, targets, tpos)
+            if fits(p, t):
+                return p.copy(), t
             failed.append(p)
             if len(failed) >= tries:
                 break
@@ -1215,6 +1494,7 @@ class ManerPolicy(BasePolicy):
             timings["networks"] += time.perf_counter() - t0
             decision.q_pick = q_pick
         choice = self._select_objects(q_pick, ok, ctx, ws)
+        relocate = self._step_aside(choice, ctx, ws)
         active = [r for r in range(m) if choice[r] is not None]
         est = ctx.estimate
         for r in active:
@@ -1237,6 +1517,13 @@ class ManerPolicy(BasePolicy):
             q_place_all = cfg.w_feas * decision.q_feas + cfg.w_qual * decision.q_qual
             decision.q_place = q_place_all
         for r in active:
+            if r in relocate:  # re-place a placed object where it lies: the robot just moves
+                rd = robots[r]
+                rd.place_xy = rd.object_xy.reshape(1, 2).copy()
+                rd.region_centers = rd.place_xy.copy()
+                rd.place_target = np.array([relocate[r]], dtype=np.int64)
+                rd.place_cost = ws.pick_cost[r, choice[r]] + np.zeros(1)
+                continue
             self._regions(robots[r], None if q_place_all is None else q_place_all[r], ctx, ws,
                           timings)
         t0 = time.perf_counter()

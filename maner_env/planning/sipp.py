@@ -288,6 +288,11 @@ def sipp(
         if loc in goal_sets[leg]:
             return tail[leg]
         base = h_lists[leg][cr * w_ + cc]
+        if base == INF:
+            # The point's own cell is blocked at this radius (a start off the cell centres,
+            # in clutter): estimate through the free cells it links to.
+            hl = h_lists[leg]
+            base = min((hl[v] for v, *_ in extra.get(loc, ()) if v < ncell), default=INF)
         return max(tail[leg], base - cs * scale)
 
     # ---------------------------------------------------------------- safe intervals
