@@ -83,8 +83,8 @@ DISC_VERTICES: int = 16
 _SORT_PATTERNS: tuple[str, ...] = ("row", "block", "arc")
 
 
-class _Retry(Exception):
-    """Internal: this attempt could not be completed; redraw the scene."""
+class SamplingError(Exception):
+    """One draw could not be completed (no room for the points asked for); redraw."""
 
 
 # ---------------------------------------------------------------------------------- shapes
@@ -234,8 +234,18 @@ def rasterize(
 
 
 # ---------------------------------------------------------------------------------- sampler
-class _Sampler:
-    """Vectorized validity tests for one attempt (static map fixed)."""
+class PlacementSampler:
+    """Vectorized validity tests of object and robot positions on one static map.
+
+    ``object_ok(pts)`` / ``robot_ok(pts)`` take ``(K, 2)`` points (m) and return ``(K,)`` bool:
+    clearance from walls and obstacles, and reachability (within ``robot.reach``) from the main
+    free component, as :func:`generate_scene` requires.
+
+    Raises
+    ------
+    SamplingError
+        If the map has no free cell for a robot.
+    """
 
     def __init__(self, obstacles: tuple[Obstacle, ...], grid: GridMap, robot: RobotSpec) -> None:
         self.edges = _Edges(obstacles)
@@ -245,7 +255,7 @@ class _Sampler:
         counts = np.bincount(labels.ravel())
         counts[0] = 0
         if counts.max(initial=0) == 0:
-            raise _Retry("no free cell for a robot")
+            raise SamplingError("no free cell for a robot")
         self.main = labels == int(np.argmax(counts))
         cs = grid.cell_size
         # Exact distance from every cell centre to the nearest centre of a robot-component cell
@@ -342,7 +352,7 @@ def _greedy_pick(cand: np.ndarray, n: int, sep: float) -> np.ndarray:
     return cand[chosen]
 
 
-def _sample_points(
+def sample_points(
     rng: np.random.Generator,
     n: int,
     valid: Callable[[np.ndarray], np.ndarray],
@@ -354,7 +364,14 @@ def _sample_points(
     batches: int = 8,
 ) -> np.ndarray:
     """Rejection-sample ``n`` points in ``[0, hi]^2`` that pass ``valid``, are pairwise
-    ``>= sep`` apart and ``>= avoid_sep`` from every point of ``avoid``."""
+    ``>= sep`` apart and ``>= avoid_sep`` from every point of ``avoid`` (``(n, 2)`` float64).
+
+    Raises
+    ------
+    SamplingError
+        If ``batches`` rounds of candidates did not yield ``n`` points (``what`` names them in
+        the message).
+    """
     got = np.zeros((0, 2))
     for _ in range(batches):
         need = n - len(got)
@@ -364,7 +381,7 @@ def _sample_points(
         got = np.vstack([got, _greedy_pick(cand, need, sep)])
         if len(got) >= n:
             return got
-    raise _Retry(f"could not place {n} {what} (placed {len(got)})")
+    raise SamplingError(f"could not place {n} {what} (placed {len(got)})")
 
 
 def _balanced_colors(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -390,7 +407,7 @@ def _pattern(kind: str, k: int) -> np.ndarray:
 
 
 def _sort_targets(
-    rng: np.random.Generator, colors: np.ndarray, sampler: _Sampler, lo: float, hi: float
+    rng: np.random.Generator, colors: np.ndarray, sampler: PlacementSampler, lo: float, hi: float
 ) -> tuple[np.ndarray, np.ndarray]:
     positions: list[np.ndarray] = []
     tcolors: list[np.ndarray] = []
@@ -419,7 +436,7 @@ def _sort_targets(
                 placed = np.vstack([placed, chosen])
                 break
         else:
-            raise _Retry(f"no room for a sort pattern of {k} targets")
+            raise SamplingError(f"no room for a sort pattern of {k} targets")
     return np.concatenate(positions), np.concatenate(tcolors)
 
 
@@ -438,6 +455,37 @@ def _shuffle_targets(
     return tpos[order].copy(), tcol[order].copy()
 
 
+def _populate(rng: np.random.Generator, sampler: PlacementSampler, ext: float, n_agents: int,
+              n_objects: int, task: str) -> tuple[np.ndarray, ...]:
+    """Robots, objects (colours, RGB) and targets on a fixed static map."""
+    robot = sampler.robot
+    empty = np.zeros((0, 2))
+    robots_xy = sample_points(
+        rng, n_agents, sampler.robot_ok, ext, 2 * robot.radius + ROBOT_CLEARANCE,
+        empty, 0.0, "robots",
+    )
+    obj_sep = 2 * robot.object_radius + OBJECT_GAP
+    robot_obj = robot.radius + robot.object_radius + ROBOT_CLEARANCE
+    n = n_objects
+    objects_xy = sample_points(
+        rng, n, sampler.object_ok, ext, obj_sep, robots_xy, robot_obj, "objects"
+    )
+    colors = _balanced_colors(n, rng)
+    noise = rng.normal(0.0, OBJECT_COLOR_NOISE_STD, size=(n, 3))
+    rgb = np.clip(np.rint(np.asarray(OBJECT_CLASS_RGB, dtype=np.float64)[colors] + noise), 0, 255)
+    if task == "shuffle" and n >= 2:
+        tpos, tcol = _shuffle_targets(rng, objects_xy, colors)
+    elif task == "sort":
+        tpos, tcol = _sort_targets(rng, colors, sampler, 0.0, ext)
+    else:
+        tpos = sample_points(rng, n, sampler.object_ok, ext, obj_sep, empty, 0.0, "targets")
+        tcol = rng.permutation(colors)
+    heading = rng.uniform(-np.pi, np.pi, size=(n_agents, 1))
+    return (np.hstack([robots_xy, heading]), objects_xy, colors, rgb.astype(np.uint8),
+            np.ascontiguousarray(tpos, dtype=np.float64),
+            np.ascontiguousarray(tcol, dtype=np.int64))
+
+
 def _attempt(config: EnvConfig, spec: EpisodeSpec, rng: np.random.Generator) -> Scene:
     robot = config.robot
     arena = spec.arena_size
@@ -447,50 +495,90 @@ def _attempt(config: EnvConfig, spec: EpisodeSpec, rng: np.random.Generator) -> 
     n_cells = int(math.floor(arena / cs + 1e-9))
     occupancy = rasterize(obstacles, (n_cells, n_cells), cs)
     grid = GridMap(occupancy, cs)
-    sampler = _Sampler(obstacles, grid, robot)
-    ext = n_cells * cs
-
-    empty = np.zeros((0, 2))
-    robots_xy = _sample_points(
-        rng, spec.n_agents, sampler.robot_ok, ext, 2 * robot.radius + ROBOT_CLEARANCE,
-        empty, 0.0, "robots",
-    )
-    obj_sep = 2 * robot.object_radius + OBJECT_GAP
-    robot_obj = robot.radius + robot.object_radius + ROBOT_CLEARANCE
-    n = spec.n_objects
-    objects_xy = _sample_points(
-        rng, n, sampler.object_ok, ext, obj_sep, robots_xy, robot_obj, "objects"
-    )
-    colors = _balanced_colors(n, rng)
-    noise = rng.normal(0.0, OBJECT_COLOR_NOISE_STD, size=(n, 3))
-    rgb = np.clip(np.rint(np.asarray(OBJECT_CLASS_RGB, dtype=np.float64)[colors] + noise), 0, 255)
-
-    task = spec.task
-    if task == "shuffle" and n >= 2:
-        tpos, tcol = _shuffle_targets(rng, objects_xy, colors)
-    elif task == "sort":
-        tpos, tcol = _sort_targets(rng, colors, sampler, 0.0, ext)
-    else:
-        tpos = _sample_points(rng, n, sampler.object_ok, ext, obj_sep, empty, 0.0, "targets")
-        tcol = rng.permutation(colors)
-
-    heading = rng.uniform(-np.pi, np.pi, size=(spec.n_agents, 1))
+    sampler = PlacementSampler(obstacles, grid, robot)
+    poses, objects_xy, colors, rgb, tpos, tcol = _populate(
+        rng, sampler, n_cells * cs, spec.n_agents, spec.n_objects, spec.task)
     occupancy.setflags(write=False)
     return Scene(
         arena_size=float(arena),
-        robot_poses=np.hstack([robots_xy, heading]),
+        robot_poses=poses,
         object_positions=objects_xy,
         object_colors=colors,
-        object_rgb=rgb.astype(np.uint8),
-        target_positions=np.ascontiguousarray(tpos, dtype=np.float64),
-        target_colors=np.ascontiguousarray(tcol, dtype=np.int64),
+        object_rgb=rgb,
+        target_positions=tpos,
+        target_colors=tcol,
         obstacles=obstacles,
         occupancy=occupancy,
         cell_size=cs,
         floor_gray=floor_gray,
-        task=task,
+        task=spec.task,
         robot=robot,
         _grid=grid,
+    )
+
+
+def generate_configuration(scene: Scene, rng: np.random.Generator, *,
+                           n_objects: int | None = None, task: str | None = None,
+                           attempts: int = 20) -> Scene:
+    """A new configuration of ``scene``'s environment: same arena, obstacles and floor, new
+    robots, objects and targets drawn by the rules of :func:`generate_scene` (paper IV-B draws
+    20 configurations per environment).
+
+    Parameters
+    ----------
+    scene : Scene
+        The environment (its obstacles, occupancy and robot spec are kept; not modified).
+    rng : np.random.Generator
+        Random generator of the draw.
+    n_objects : int, optional
+        Objects of the new configuration (default: as many as ``scene``).
+    task : {"random", "sort", "shuffle"}, optional
+        Target layout (default ``scene.task``).
+    attempts : int
+        Draws tried before giving up (>= 1).
+
+    Returns
+    -------
+    Scene
+        A new scene (``scene.copy()`` with the moving parts redrawn).
+
+    Raises
+    ------
+    ValueError
+        Bad arguments.
+    RuntimeError
+        If every attempt failed (no room for that many objects on this map).
+    """
+    if not isinstance(scene, Scene):
+        raise ValueError(f"scene must be a Scene, got {type(scene).__name__}")
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    n = scene.n_objects if n_objects is None else n_objects
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n_objects must be an int >= 1, got {n_objects!r}")
+    task = scene.task if task is None else task
+    if task not in ("random", "sort", "shuffle"):
+        raise ValueError(f"task must be 'random', 'sort' or 'shuffle', got {task!r}")
+    if isinstance(attempts, bool) or not isinstance(attempts, int) or attempts < 1:
+        raise ValueError(f"attempts must be an int >= 1, got {attempts!r}")
+    grid = scene.static_grid()
+    reasons: dict[str, int] = {}
+    for _ in range(attempts):
+        try:
+            sampler = PlacementSampler(scene.obstacles, grid, scene.robot)
+            parts = _populate(rng, sampler, grid.width * grid.cell_size, scene.n_robots,
+                              int(n), task)
+        except SamplingError as exc:
+            reasons[str(exc)] = reasons.get(str(exc), 0) + 1
+            continue
+        out = scene.copy()
+        (out.robot_poses, out.object_positions, out.object_colors, out.object_rgb,
+         out.target_positions, out.target_colors) = parts
+        out.task = task
+        return out
+    raise RuntimeError(
+        f"generate_configuration: no configuration of {n} objects fits this map in {attempts} "
+        f"attempts; failures: {reasons}"
     )
 
 
@@ -527,7 +615,7 @@ def generate_scene(config: EnvConfig, rng: np.random.Generator) -> Scene:
         spec = config.sample(rng)
         try:
             return _attempt(config, spec, rng)
-        except _Retry as exc:
+        except SamplingError as exc:
             reasons[str(exc)] = reasons.get(str(exc), 0) + 1
     raise RuntimeError(
         f"generate_scene: no feasible scene in {MAX_SCENE_ATTEMPTS} attempts for "

@@ -16,7 +16,7 @@ import scipy.ndimage as ndi
 from matplotlib.path import Path
 
 from maner_env.config import EnvConfig
-from maner_env.generator import OBSTACLE_KINDS, generate_scene
+from maner_env.generator import OBSTACLE_KINDS, generate_configuration, generate_scene
 from maner_env.matching import match_targets
 from maner_env.palette import FLOOR_GRAY_RANGE, OBJECT_CLASS_RGB, OBJECT_COLOR_NOISE_STD
 
@@ -285,3 +285,35 @@ def test_copy_shares_static_parts_only(scenes) -> None:
     assert not np.array_equal(c.object_positions, s.object_positions)
     assert c.static_grid() is s.static_grid() and c.occupancy is s.occupancy
     assert not s.occupancy.flags.writeable
+
+
+def test_generate_configuration_keeps_the_map_and_redraws_the_rest(scenes) -> None:
+    s = scenes[0]
+    before = s.object_positions.copy()
+    c = generate_configuration(s, np.random.default_rng(7), n_objects=10, task="sort")
+    assert np.array_equal(s.object_positions, before)  # the input is not modified
+    assert c.occupancy is s.occupancy and c.obstacles == s.obstacles
+    assert c.n_objects == 10 and c.n_robots == s.n_robots and c.task == "sort"
+    assert len(c.target_positions) == 10 and sorted(c.target_colors) == sorted(c.object_colors)
+    # generator rules: objects apart, reachable (reach region meets the robots' component)
+    d = np.linalg.norm(c.object_positions[:, None] - c.object_positions[None], axis=-1)
+    assert d[~np.eye(10, dtype=bool)].min() >= 2 * c.robot.object_radius
+    grid = c.static_grid()
+    comp = grid.components(c.robot.radius)
+    for p in np.vstack([c.object_positions, c.target_positions]):
+        region = grid.reach_region(p, c.robot.reach, c.robot.radius)
+        assert region.any() and (comp[region] > 0).any()
+    again = generate_configuration(s, np.random.default_rng(7), n_objects=10, task="sort")
+    assert np.array_equal(again.object_positions, c.object_positions)  # seeded
+
+
+def test_generate_configuration_errors(scenes) -> None:
+    s = scenes[0]
+    with pytest.raises(ValueError, match="n_objects"):
+        generate_configuration(s, np.random.default_rng(0), n_objects=0)
+    with pytest.raises(ValueError, match="task"):
+        generate_configuration(s, np.random.default_rng(0), task="mixed")
+    with pytest.raises(ValueError, match="rng"):
+        generate_configuration(s, 0)  # type: ignore[arg-type]
+    with pytest.raises(RuntimeError, match="no configuration of 500 objects"):
+        generate_configuration(s, np.random.default_rng(0), n_objects=500, attempts=2)

@@ -49,7 +49,6 @@ import numpy as np
 from maner_env.camera import Camera
 from maner_env.config import MIXED_TASK_PROBS, TASKS, EnvConfig
 from maner_env.generator import OBJECT_GAP, ROBOT_CLEARANCE, generate_scene
-from maner_env.palette import OBJECT_CLASS_RGB, OBJECT_COLOR_NOISE_STD
 from maner_env.render import SceneRenderer
 from maner_env.scene import Scene
 
@@ -223,50 +222,16 @@ def datagen_preset(name: str, **overrides: Any) -> DatagenConfig:
 # ============================================================================ scenes
 def _configuration(env_scene: Scene, n_objects: int, task: str,
                    rng: np.random.Generator) -> Scene | None:
-    """Objects, targets and robots redrawn on ``env_scene``'s obstacles (None if it fails).
+    """Objects, targets and robots redrawn on ``env_scene``'s obstacles (None if it fails):
+    one draw of :func:`maner_env.generator.generate_configuration`, so every rule of the
+    generator (clearances, reachability, balanced noisy colours, task semantics) holds."""
+    from maner_env.generator import generate_configuration
 
-    Uses the generator's own samplers, so every rule of :mod:`maner_env.generator` (clearances,
-    reachability, balanced noisy colours, task semantics) holds.
-    """
-    from maner_env import generator as gen
-
-    robot = env_scene.robot
-    grid = env_scene.static_grid()
     try:
-        sampler = gen._Sampler(env_scene.obstacles, grid, robot)
-        ext = grid.width * grid.cell_size
-        empty = np.zeros((0, 2))
-        m = env_scene.n_robots
-        robots_xy = gen._sample_points(rng, m, sampler.robot_ok, ext,
-                                       2 * robot.radius + ROBOT_CLEARANCE, empty, 0.0, "robots")
-        obj_sep = 2 * robot.object_radius + OBJECT_GAP
-        robot_obj = robot.radius + robot.object_radius + ROBOT_CLEARANCE
-        objects_xy = gen._sample_points(rng, n_objects, sampler.object_ok, ext, obj_sep,
-                                        robots_xy, robot_obj, "objects")
-        colors = gen._balanced_colors(n_objects, rng)
-        noise = rng.normal(0.0, OBJECT_COLOR_NOISE_STD, size=(n_objects, 3))
-        rgb = np.clip(np.rint(np.asarray(OBJECT_CLASS_RGB, dtype=np.float64)[colors] + noise),
-                      0, 255).astype(np.uint8)
-        if task == "shuffle" and n_objects >= 2:
-            tpos, tcol = gen._shuffle_targets(rng, objects_xy, colors)
-        elif task == "sort":
-            tpos, tcol = gen._sort_targets(rng, colors, sampler, 0.0, ext)
-        else:
-            tpos = gen._sample_points(rng, n_objects, sampler.object_ok, ext, obj_sep, empty,
-                                      0.0, "targets")
-            tcol = rng.permutation(colors)
-    except gen._Retry:
+        return generate_configuration(env_scene, rng, n_objects=n_objects, task=task,
+                                      attempts=1)
+    except RuntimeError:
         return None
-    heading = rng.uniform(-np.pi, np.pi, size=(m, 1))
-    scene = env_scene.copy()
-    scene.robot_poses = np.hstack([robots_xy, heading])
-    scene.object_positions = objects_xy
-    scene.object_colors = colors
-    scene.object_rgb = rgb
-    scene.target_positions = np.ascontiguousarray(tpos, dtype=np.float64)
-    scene.target_colors = np.ascontiguousarray(tcol, dtype=np.int64)
-    scene.task = task
-    return scene
 
 
 def _assignment(scene: Scene) -> np.ndarray:
@@ -305,26 +270,26 @@ def make_state(scene: Scene, config: DatagenConfig, rng: np.random.Generator) ->
             out.object_positions[i] = t
             moved[i] = True
     grid = out.static_grid()
-    sampler = gen._Sampler(out.obstacles, grid, robot)
+    sampler = gen.PlacementSampler(out.obstacles, grid, robot)
     ext = grid.width * grid.cell_size
     for i in np.flatnonzero(~moved):
         if rng.random() >= config.displaced_prob:
             continue
         others = np.delete(out.object_positions, i, axis=0)
         try:
-            p = gen._sample_points(rng, 1, sampler.object_ok, ext, sep, others, sep, "object",
-                                   batches=2)
-        except gen._Retry:
+            p = gen.sample_points(rng, 1, sampler.object_ok, ext, sep, others, sep, "object",
+                                  batches=2)
+        except gen.SamplingError:
             continue
         out.object_positions[i] = p[0]
     robot_obj = robot.radius + robot.object_radius + ROBOT_CLEARANCE
     try:
-        xy = gen._sample_points(rng, out.n_robots, sampler.robot_ok, ext,
-                                2 * robot.radius + ROBOT_CLEARANCE, out.object_positions,
-                                robot_obj, "robots")
+        xy = gen.sample_points(rng, out.n_robots, sampler.robot_ok, ext,
+                               2 * robot.radius + ROBOT_CLEARANCE, out.object_positions,
+                               robot_obj, "robots")
         heading = rng.uniform(-np.pi, np.pi, size=(out.n_robots, 1))
         out.robot_poses = np.hstack([xy, heading])
-    except gen._Retry:
+    except gen.SamplingError:
         pass  # keep the configuration's robots (they are clear of the original objects)
     return out
 

@@ -530,7 +530,21 @@ class _Workspace:
             blocked = planning_blocked(self.occ, self.cell, self.spec,
                                        self.scene.object_positions[keep], None,
                                        self.starts_found)
-            free_o = GridMap(blocked, self.cell).free_mask(self.radius)
+            # Only cells within radius + object radius of the lifted disc can change: redo the
+            # inflation on a window around it (padded by more than the radius, so the
+            # window's own border cannot matter) instead of the whole grid.
+            h, w = free.shape
+            p = self.scene.object_positions[obj]
+            roi = int(math.ceil((self.spec.object_radius + self.radius) / self.cell)) + 2
+            pad = int(math.ceil(self.radius / self.cell)) + 2
+            r0, c0 = int(p[1] // self.cell), int(p[0] // self.cell)
+            a0, a1 = max(r0 - roi, 0), min(r0 + roi + 1, h)
+            b0, b1 = max(c0 - roi, 0), min(c0 + roi + 1, w)
+            w0, w1 = max(a0 - pad, 0), min(a1 + pad, h)
+            v0, v1 = max(b0 - pad, 0), min(b1 + pad, w)
+            local = GridMap(blocked[w0:w1, v0:v1], self.cell).free_mask(self.radius)
+            free_o = free.copy()
+            free_o[a0:a1, b0:b1] = local[a0 - w0:a1 - w0, b0 - v0:b1 - v0]
             self._lifted_cache[obj] = (free_o, self._key_reach(free_o, rr, cc, ring))
         return self._lifted_cache[obj]
 
