@@ -372,3 +372,18 @@ def test_train_warm_start_from_checkpoint(tmp_path) -> None:
     with pytest.raises(ValueError, match="not found"):
         train("pick", data, tmp_path / "d", tiny, progress=False,
               init_from=tmp_path / "missing.safetensors")
+
+
+def test_train_cli_overrides_reach_the_config() -> None:
+    import argparse
+
+    from maner_agents.maner.commands import _config, configure_train
+
+    parser = argparse.ArgumentParser()
+    configure_train(parser)
+    args = parser.parse_args(["--data", "d", "--out", "o", "--label-weight", "0",
+                              "--init-from", "maner_agents/weights", "--epochs", "3"])
+    assert args.init_from == "maner_agents/weights"
+    cfg = _config("cpu", args.epochs, None, None, args.label_weight)
+    assert cfg.train.label_weight == 0.0 and cfg.train.epochs == 3
+    assert _config("cpu", None, None, None).train.label_weight == 10.0  # the preset's
