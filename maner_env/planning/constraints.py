@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
+from itertools import accumulate
+from operator import itemgetter
 
 __all__ = [
     "CONTACT_SLACK",
@@ -30,6 +32,7 @@ __all__ = [
     "SegmentIndex",
     "move_window",
     "stand_window",
+    "time_view",
 ]
 
 INF = math.inf
@@ -40,6 +43,8 @@ _EPS_T = 1e-9
 
 # (t0, t1, x0, y0, vx, vy, radius, xmin, xmax, ymin, ymax)
 Segment = tuple[float, float, float, float, float, float, float, float, float, float, float]
+# (segments sorted by t0, their t0s, running max of their t1s): see time_view
+TimeView = tuple[list[Segment], list[float], list[float]]
 
 
 def make_segment(
@@ -378,6 +383,7 @@ class SegmentIndex:
         # cheaper than keeping space-time buckets up to date for the few short-move queries.
         self._cells: dict[tuple[int, int], list[Segment]] = {}
         self.segments: list[Segment] = []
+        self._by_time: TimeView | None = None
 
     def copy(self) -> SegmentIndex:
         """An independent index holding the same segments (segments are shared, immutable)."""
@@ -411,6 +417,7 @@ class SegmentIndex:
                 else:
                     lst.append(seg)
         self.segments.append(seg)
+        self._by_time = None
 
     def remove(self, seg: Segment) -> None:
         """Unregister a segment added earlier (the very same tuple object)."""
@@ -432,11 +439,33 @@ class SegmentIndex:
             for j in range(j0, j1 + 1):
                 drop(self._cells.get((i, j)))
         drop(self.segments)
+        self._by_time = None
 
     def extend(self, segs: Iterable[Segment]) -> None:
         """Register several segments."""
         for s in segs:
             self.add(s)
+
+    def by_time(self) -> tuple[TimeView, TimeView]:
+        """Every segment, for queries selected by time rather than by place (cached until the
+        next :meth:`add` / :meth:`remove`).
+
+        Returns two disjoint ``(segments, t0s, t1max)`` views whose union is
+        :attr:`segments`: the segments lasting at most :data:`SHORT_SPAN` seconds, then the
+        longer ones (waits, final rests). Each is sorted by start time, with the start times
+        and the running maximum of the end times, so the segments whose time span can meet
+        ``[ta, tb]`` form the slice ``[bisect_right(t1max, ta), bisect_left(t0s, tb))``.
+        Splitting keeps the running maximum of the short view close to its start times.
+        """
+        view = self._by_time
+        if view is None:
+            short: list[Segment] = []
+            long_: list[Segment] = []
+            for s in self.segments:
+                (short if s[1] - s[0] <= SHORT_SPAN else long_).append(s)
+            view = (time_view(short), time_view(long_))
+            self._by_time = view
+        return view
 
     def near_point(self, x: float, y: float) -> Sequence[Segment]:
         """Segments whose padded bounding box may contain ``(x, y)``."""
@@ -528,3 +557,18 @@ class SegmentIndex:
 
 
 _EMPTY: tuple[Segment, ...] = ()
+
+SHORT_SPAN = 2.5
+"""Seconds; segments lasting longer go to the second view of :meth:`SegmentIndex.by_time`."""
+
+_by_t0 = itemgetter(0)
+
+
+def time_view(segs: Iterable[Segment]) -> TimeView:
+    """``(segments sorted by start time, their start times, running max of their end times)``.
+
+    The segments whose time span can meet ``[ta, tb]`` (``t1 > ta`` and ``t0 < tb``) all lie
+    in the slice ``[bisect_right(t1max, ta), bisect_left(t0s, tb))`` (callers still test each).
+    """
+    srt = sorted(segs, key=_by_t0)
+    return srt, [q[0] for q in srt], list(accumulate([q[1] for q in srt], max))

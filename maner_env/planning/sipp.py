@@ -24,6 +24,7 @@ from __future__ import annotations
 import heapq
 import math
 import time
+from bisect import bisect_left, bisect_right
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -34,7 +35,9 @@ from maner_env.planning.constraints import (
     CONTACT_SLACK,
     INF,
     SegmentIndex,
+    TimeView,
     move_window_end,
+    time_view,
 )
 from maner_env.planning.grid import GridMap
 
@@ -299,7 +302,6 @@ def sipp(
     rel = radius - CONTACT_SLACK
     iv_cache: dict[int, Sequence[tuple[float, float]]] = {}
     near_point = index.near_point
-    near_line = index.near_line
 
     def intervals(loc: int) -> Sequence[tuple[float, float]]:
         """Safe intervals of a location (cached); the stand windows are inlined from
@@ -361,54 +363,65 @@ def sipp(
     step_max = math.sqrt(2.0) * cs + 1e-9
     window_end = move_window_end
 
+    # id(bucket list) -> time_view(bucket); the index (hence every bucket) is fixed during
+    # the search, so the ids stay unique.
+    bucket_cache: dict[int, TimeView] = {}
+    # Long moves select their segments by time from every segment of the index.
+    all_by_time = index.by_time()
+
     def earliest(
         ux: float, uy: float, vx: float, vy: float, tau: float, d: float, dhi: float,
-        segs: Sequence[Any],
+        parts: Sequence[TimeView],
     ) -> float:
         """Earliest collision-free departure ``>= d`` and ``<= dhi`` (``INF`` if none).
 
         Only segments overlapping ``[d, d + tau]`` in time can forbid departing at ``d``; when
-        some do, jump to the end of their forbidden windows and look again.
+        some do, jump to the end of their forbidden windows and look again. ``parts`` are
+        disjoint time views (:func:`~maner_env.planning.constraints.time_view`): only the
+        slice of each whose time span can meet ``[d, d + tau]`` is scanned.
         """
+        if not parts:
+            return d if d <= dhi else INF
         ex, ey = ux + vx * tau, uy + vy * tau
         xmin, xmax = (ux, ex) if ux <= ex else (ex, ux)
         ymin, ymax = (uy, ey) if uy <= ey else (ey, uy)
         while d <= dhi:
             tend = d + tau
             nd = d
-            for seg in segs:
-                t0 = seg[0]
-                t1 = seg[1]
-                if t1 <= d or t0 >= tend:
-                    continue
-                rr = rel + seg[6]
-                if seg[7] - rr > xmax or seg[8] + rr < xmin:
-                    continue
-                if seg[9] - rr > ymax or seg[10] + rr < ymin:
-                    continue
-                # Does departing exactly at d collide? Closest approach of the two linear
-                # motions over their common time [ta, tb] (one clamped quadratic minimum).
-                ta = t0 if t0 > d else d
-                tb = t1 if t1 < tend else tend
-                svx = seg[4]
-                svy = seg[5]
-                ax_ = ux - d * vx - seg[2] + t0 * svx
-                ay_ = uy - d * vy - seg[3] + t0 * svy
-                wx = vx - svx
-                wy = vy - svy
-                ww = wx * wx + wy * wy
-                t = ta if ww == 0.0 else -(ax_ * wx + ay_ * wy) / ww
-                if t < ta:
-                    t = ta
-                elif t > tb:
-                    t = tb
-                qx = ax_ + t * wx
-                qy = ay_ + t * wy
-                if qx * qx + qy * qy >= rr * rr:
-                    continue
-                we = window_end(ux, uy, vx, vy, tau, rr * rr, seg)
-                if we > nd:
-                    nd = we
+            for segs, t0s, t1max in parts:
+                for seg in segs[bisect_right(t1max, d) : bisect_left(t0s, tend)]:
+                    t1 = seg[1]
+                    if t1 <= d:
+                        continue
+                    t0 = seg[0]
+                    rr = rel + seg[6]
+                    if seg[7] - rr > xmax or seg[8] + rr < xmin:
+                        continue
+                    if seg[9] - rr > ymax or seg[10] + rr < ymin:
+                        continue
+                    # Does departing exactly at d collide? Closest approach of the two linear
+                    # motions over their common time [ta, tb] (one clamped quadratic minimum).
+                    ta = t0 if t0 > d else d
+                    tb = t1 if t1 < tend else tend
+                    svx = seg[4]
+                    svy = seg[5]
+                    ax_ = ux - d * vx - seg[2] + t0 * svx
+                    ay_ = uy - d * vy - seg[3] + t0 * svy
+                    wx = vx - svx
+                    wy = vy - svy
+                    ww = wx * wx + wy * wy
+                    t = ta if ww == 0.0 else -(ax_ * wx + ay_ * wy) / ww
+                    if t < ta:
+                        t = ta
+                    elif t > tb:
+                        t = tb
+                    qx = ax_ + t * wx
+                    qy = ay_ + t * wy
+                    if qx * qx + qy * qy >= rr * rr:
+                        continue
+                    we = window_end(ux, uy, vx, vy, tau, rr * rr, seg)
+                    if we > nd:
+                        nd = we
             if nd == d:
                 return d
             if nd == INF:
@@ -468,7 +481,6 @@ def sipp(
         return res
 
     los_cache: dict[tuple[int, int], bool] = {}
-    line_cache: dict[tuple[int, int], Any] = {}
 
     # ---------------------------------------------------------------- search
     ivs0 = intervals(start_loc)
@@ -529,16 +541,19 @@ def sipp(
                 continue
             if segs is None:
                 if dist > step_max:
-                    # Long (any-angle) move: segments along the line, cached per pair.
-                    lk = (src, v) if src < v else (v, src)
-                    segs = line_cache.get(lk)
-                    if segs is None:
-                        segs = near_line(ux, uy, vxp, vyp)
-                        line_cache[lk] = segs
+                    # Long (any-angle) move: every segment whose time span meets the move's
+                    # (no bucket walk along the line; the box test does the spatial part).
+                    segs = all_by_time
                 else:
                     # Grid move: the bucket of its start holds every segment that can come
-                    # within contact of it (the hash's pad includes one grid move).
-                    segs = near_point(ux, uy)
+                    # within contact of it (the hash's pad includes one grid move). Sort it
+                    # by time once per search.
+                    bucket = near_point(ux, uy)
+                    tb = bucket_cache.get(id(bucket))
+                    if tb is None:
+                        tb = time_view(bucket)
+                        bucket_cache[id(bucket)] = tb
+                    segs = (tb,)
             d = earliest(ux, uy, vx, vy, tau, dlo, dhi, segs)
             if d <= dhi:
                 res.append((j, d + tau))
@@ -550,6 +565,8 @@ def sipp(
     # ``(f, h, id)`` for nodes (``id >= 0``) and ``(f, h, -k, node, v, dist, t_opt)`` for the k-th
     # deferred edge (``-k < 0``; the unique third field decides every tie).
     n_edges = 0
+    n_loc = ncell + len(sx)  # every location exists before the search starts
+    via_cache: dict[int, list[tuple[int, float]]] = {}
 
     def evaluate(nid: int, v: int, dist: float) -> None:
         loc, iv, leg, g, par, kind = nodes[nid]
@@ -558,27 +575,35 @@ def sipp(
         # this node when the shortcut misses the first safe interval this move could reach.
         via_par: list[tuple[int, float]] = []
         if par >= 0 and kind == 0 and any_angle:
-            ploc, piv, _pl, pg, _pp, _pk = nodes[par]
-            if v != ploc:
-                res = los_cache.get((ploc, v) if ploc < v else (v, ploc))
-                if res is None:
-                    res = line_of_sight(ploc, v)
-                if res:
-                    if ploc < ncell:
-                        px_ = base_x[ploc]
-                        py_ = base_y[ploc]
-                    else:
-                        px_ = sx[ploc - ncell]
-                        py_ = sy[ploc - ncell]
-                    if v < ncell:
-                        vx_ = base_x[v]
-                        vy_ = base_y[v]
-                    else:
-                        vx_ = sx[v - ncell]
-                        vy_ = sy[v - ncell]
-                    via_par = arrivals(
-                        ploc, pg, iv_cache[ploc][piv][1], v, hypot(vx_ - px_, vy_ - py_)
-                    )
+            # The shortcut depends only on (parent node, v), and a parent's children share
+            # most neighbours: evaluate it once per pair.
+            vk = par * n_loc + v
+            cached_via = via_cache.get(vk)
+            if cached_via is not None:
+                via_par = cached_via
+            else:
+                ploc, piv, _pl, pg, _pp, _pk = nodes[par]
+                if v != ploc:
+                    res = los_cache.get((ploc, v) if ploc < v else (v, ploc))
+                    if res is None:
+                        res = line_of_sight(ploc, v)
+                    if res:
+                        if ploc < ncell:
+                            px_ = base_x[ploc]
+                            py_ = base_y[ploc]
+                        else:
+                            px_ = sx[ploc - ncell]
+                            py_ = sy[ploc - ncell]
+                        if v < ncell:
+                            vx_ = base_x[v]
+                            vy_ = base_y[v]
+                        else:
+                            vx_ = sx[v - ncell]
+                            vy_ = sy[v - ncell]
+                        via_par = arrivals(
+                            ploc, pg, iv_cache[ploc][piv][1], v, hypot(vx_ - px_, vy_ - py_)
+                        )
+                via_cache[vk] = via_par
         else:
             par = -1
         if via_par:
