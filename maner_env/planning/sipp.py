@@ -298,6 +298,22 @@ def sipp(
             base = min((hl[v] for v, *_ in extra.get(loc, ()) if v < ncell), default=INF)
         return max(tail[leg], base - cs * scale)
 
+    # Every location's coordinates and heuristic in flat sequences (cell centres, then the
+    # special points), so the hot loops index them without branching on ``loc < ncell``.
+    xs = base_x + sx
+    ys = base_y + sy
+    if sx:
+        h_all = [
+            memoryview(
+                np.concatenate(
+                    [np.asarray(h_lists[k]), [heur(ncell + i, k) for i in range(len(sx))]]
+                )
+            )
+            for k in range(n_legs)
+        ]
+    else:
+        h_all = h_lists
+
     # ---------------------------------------------------------------- safe intervals
     rel = radius - CONTACT_SLACK
     iv_cache: dict[int, Sequence[tuple[float, float]]] = {}
@@ -309,12 +325,8 @@ def sipp(
         ivs = iv_cache.get(loc)
         if ivs is not None:
             return ivs
-        if loc < ncell:
-            x = base_x[loc]
-            y = base_y[loc]
-        else:
-            x = sx[loc - ncell]
-            y = sy[loc - ncell]
+        x = xs[loc]
+        y = ys[loc]
         wins = []
         for seg in near_point(x, y):
             rr = rel + seg[6]
@@ -447,9 +459,11 @@ def sipp(
         res = los_cache.get(key)
         if res is not None:
             return res
-        ax, ay = centre(a)
-        bx, by = centre(b)
-        length = math.hypot(bx - ax, by - ay)
+        ax = xs[a]
+        ay = ys[a]
+        bx = xs[b]
+        by = ys[b]
+        length = hypot(bx - ax, by - ay)
         res = True
         if length > 0.0:
             ux = (bx - ax) / length
@@ -463,9 +477,7 @@ def sipp(
                 if r < 0 or c < 0 or r >= h_ or c >= w_:
                     res = False
                     break
-                bound = clear_list[r * w_ + c] - math.hypot(
-                    px - (c + 0.5) * cs, py - (r + 0.5) * cs
-                )
+                bound = clear_list[r * w_ + c] - hypot(px - (c + 0.5) * cs, py - (r + 0.5) * cs)
                 step = bound - radius
                 if step < min_step:
                     # Not provably clear here; the endpoint itself is a free location, so
@@ -481,6 +493,7 @@ def sipp(
         return res
 
     los_cache: dict[tuple[int, int], bool] = {}
+    hypot = math.hypot
 
     # ---------------------------------------------------------------- search
     ivs0 = intervals(start_loc)
@@ -499,7 +512,6 @@ def sipp(
     pop = heapq.heappop
     iv_get = iv_cache.get
     best_get = best.get
-    hypot = math.hypot
     spend = budget.spend
 
     def arrivals(
@@ -507,18 +519,10 @@ def sipp(
     ) -> list[tuple[int, float]]:
         """Earliest arrival in each safe interval of ``v`` moving straight from ``src``."""
         tau = dist * inv_speed
-        if src < ncell:
-            ux = base_x[src]
-            uy = base_y[src]
-        else:
-            ux = sx[src - ncell]
-            uy = sy[src - ncell]
-        if v < ncell:
-            vxp = base_x[v]
-            vyp = base_y[v]
-        else:
-            vxp = sx[v - ncell]
-            vyp = sy[v - ncell]
+        ux = xs[src]
+        uy = ys[src]
+        vxp = xs[v]
+        vyp = ys[v]
         vx = (vxp - ux) / tau
         vy = (vyp - uy) / tau
         t_first = t_src + tau
@@ -570,7 +574,7 @@ def sipp(
 
     def evaluate(nid: int, v: int, dist: float) -> None:
         loc, iv, leg, g, par, kind = nodes[nid]
-        hv = h_lists[leg][v] if v < ncell else heur(v, leg)
+        hv = h_all[leg][v]
         # Theta*-style: try the parent's straight shortcut first; fall back to the move from
         # this node when the shortcut misses the first safe interval this move could reach.
         via_par: list[tuple[int, float]] = []
@@ -588,20 +592,12 @@ def sipp(
                     if res is None:
                         res = line_of_sight(ploc, v)
                     if res:
-                        if ploc < ncell:
-                            px_ = base_x[ploc]
-                            py_ = base_y[ploc]
-                        else:
-                            px_ = sx[ploc - ncell]
-                            py_ = sy[ploc - ncell]
-                        if v < ncell:
-                            vx_ = base_x[v]
-                            vy_ = base_y[v]
-                        else:
-                            vx_ = sx[v - ncell]
-                            vy_ = sy[v - ncell]
                         via_par = arrivals(
-                            ploc, pg, iv_cache[ploc][piv][1], v, hypot(vx_ - px_, vy_ - py_)
+                            ploc,
+                            pg,
+                            iv_cache[ploc][piv][1],
+                            v,
+                            hypot(xs[v] - xs[ploc], ys[v] - ys[ploc]),
                         )
                 via_cache[vk] = via_par
         else:
@@ -691,20 +687,16 @@ def sipp(
                 nb = nb + more
         else:
             nb = extra[loc]
-        hl = h_lists[leg]
+        hl = h_all[leg]
         if not any_angle or kind != 0:
             par = -1
         if par >= 0:
             ploc = nodes[par][0]
             pg = nodes[par][3]
-            if ploc < ncell:
-                px_ = base_x[ploc]
-                py_ = base_y[ploc]
-            else:
-                px_ = sx[ploc - ncell]
-                py_ = sy[ploc - ncell]
+            px_ = xs[ploc]
+            py_ = ys[ploc]
         for v, dist, vx_, vy_ in nb:
-            hv = hl[v] if v < ncell else heur(v, leg)
+            hv = hl[v]
             if hv == INF:
                 continue
             t_opt = g + dist * inv_speed
