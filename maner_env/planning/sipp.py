@@ -378,8 +378,9 @@ def sipp(
     # id(bucket list) -> time_view(bucket); the index (hence every bucket) is fixed during
     # the search, so the ids stay unique.
     bucket_cache: dict[int, TimeView] = {}
-    # Long moves select their segments by time from every segment of the index.
-    all_by_time = index.by_time()
+    # Long moves select their segments by time from every segment of the index (empty views
+    # dropped: with none left, earliest() returns at once).
+    all_by_time = tuple(view for view in index.by_time() if view[0])
 
     def earliest(
         ux: float, uy: float, vx: float, vy: float, tau: float, d: float, dhi: float,
