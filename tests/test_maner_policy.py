@@ -16,10 +16,10 @@ from maner_agents.maner.policy import (
     ManerOraclePolicy,
     ManerPolicy,
     ManerPolicyConfig,
-    _Workspace,
     find_weights,
     make_policy,
 )
+from maner_agents.maner.workspace import Workspace
 from maner_env.planning import validate_paths
 
 SMALL = {"image_size": 240, "task": "random", "n_obstacles": 5, "arena_size": 4.5}
@@ -120,7 +120,7 @@ def test_alpha_filter_and_kmeans_regions(oracle_decision):
 
 def test_place_points_respect_place_rule(oracle_decision):
     _, _, _, _, d = oracle_decision
-    ws = _Workspace(d.scene, 0.02)
+    ws = Workspace(d.scene, 0.02)
     spec = d.scene.robot
     for rd in d.robots:
         if not len(rd.place_xy):
@@ -222,7 +222,7 @@ def test_no_place_uses_random_valid_place_points(random_nets):
         pol.act(obs)
         d = pol.last_decision
         assert d.q_place is None and d.q_feas is None and d.q_qual is None
-        ws = _Workspace(d.scene, pol.config.place_margin)
+        ws = Workspace(d.scene, pol.config.place_margin)
         for rd in d.robots:
             if rd.object_index is None or not len(rd.place_xy):
                 continue
@@ -361,7 +361,7 @@ def _corridor_scene(object_xy):
 
 
 def test_cuts_access_detects_a_place_that_walls_off_a_key_point():
-    ws = _Workspace(_corridor_scene((3.0, 1.0)), 0.02)
+    ws = Workspace(_corridor_scene((3.0, 1.0)), 0.02)
     ws.set_key_points(np.array([[3.0, 1.0], [3.2, 3.2]]))  # the object and its target
     assert ws.key_reach.tolist() == [True, True]
     assert ws.cuts_access(np.array([2.0, 2.0]))  # an object in the gap walls the right half
@@ -372,7 +372,7 @@ def test_cuts_access_detects_a_place_that_walls_off_a_key_point():
 
 
 def test_opens_access_counts_what_a_blocking_object_frees():
-    ws = _Workspace(_corridor_scene((2.0, 2.0)), 0.02)  # the object sits in the gap
+    ws = Workspace(_corridor_scene((2.0, 2.0)), 0.02)  # the object sits in the gap
     ws.set_key_points(np.array([[3.2, 3.2], [3.0, 1.0]]))
     assert ws.key_reach.tolist() == [False, False]
     assert ws.opens_access(0) == 2
