@@ -34,6 +34,7 @@ import numpy as np
 from maner_env.planning.constraints import (
     CONTACT_SLACK,
     INF,
+    Segment,
     SegmentIndex,
     TimeView,
     move_window_end,
@@ -319,6 +320,32 @@ def sipp(
     iv_cache: dict[int, Sequence[tuple[float, float]]] = {}
     near_point = index.near_point
 
+    def grown(segs: Sequence[Segment]) -> list[Segment]:
+        """The segments with this search's contact distance folded in: field 6 becomes
+        ``rr = rel + radius``, fields 7-10 the box grown by ``rr`` (``xmin - rr``, ``xmax + rr``,
+        ``ymin - rr``, ``ymax + rr``: the same floats the tests computed inline) and field 11
+        ``rr * rr``. Fields 0-5 are unchanged, so :func:`move_window_end` takes them as is."""
+        out = []
+        for s in segs:
+            rr = rel + s[6]
+            out.append(
+                (s[0], s[1], s[2], s[3], s[4], s[5], rr,
+                 s[7] - rr, s[8] + rr, s[9] - rr, s[10] + rr, rr * rr)
+            )
+        return out
+
+    # id(bucket list) -> its grown segments; the index (hence every bucket) is fixed during
+    # the search, so the ids stay unique.
+    grown_cache: dict[int, list[Segment]] = {}
+
+    def near_grown(x: float, y: float) -> list[Segment]:
+        bucket = near_point(x, y)
+        gb = grown_cache.get(id(bucket))
+        if gb is None:
+            gb = grown(bucket)
+            grown_cache[id(bucket)] = gb
+        return gb
+
     def intervals(loc: int) -> Sequence[tuple[float, float]]:
         """Safe intervals of a location (cached); the stand windows are inlined from
         :func:`~maner_env.planning.constraints.stand_window` (same arithmetic)."""
@@ -328,15 +355,14 @@ def sipp(
         x = xs[loc]
         y = ys[loc]
         wins = []
-        for seg in near_point(x, y):
-            rr = rel + seg[6]
+        for seg in near_grown(x, y):
             # Outside the segment's box grown by rr: never within contact.
-            if seg[7] - rr > x or seg[8] + rr < x or seg[9] - rr > y or seg[10] + rr < y:
+            if seg[7] > x or seg[8] < x or seg[9] > y or seg[10] < y:
                 continue
             t0, t1, px, py, vx, vy = seg[:6]
             dx = px - x
             dy = py - y
-            c = dx * dx + dy * dy - rr * rr
+            c = dx * dx + dy * dy - seg[11]
             a = vx * vx + vy * vy
             if a == 0.0:
                 if c < 0.0:
@@ -375,12 +401,13 @@ def sipp(
     step_max = math.sqrt(2.0) * cs + 1e-9
     window_end = move_window_end
 
-    # id(bucket list) -> time_view(bucket); the index (hence every bucket) is fixed during
-    # the search, so the ids stay unique.
-    bucket_cache: dict[int, TimeView] = {}
+    # id(bucket list) -> time_view of its grown segments (empty buckets: no view).
+    bucket_cache: dict[int, tuple[TimeView, ...]] = {}
     # Long moves select their segments by time from every segment of the index (empty views
     # dropped: with none left, earliest() returns at once).
-    all_by_time = tuple(view for view in index.by_time() if view[0])
+    all_by_time = tuple(
+        (grown(segs), t0s, t1max) for segs, t0s, t1max in index.by_time() if segs
+    )
 
     def earliest(
         ux: float, uy: float, vx: float, vy: float, tau: float, d: float, dhi: float,
@@ -406,12 +433,9 @@ def sipp(
                     t1 = seg[1]
                     if t1 <= d:
                         continue
+                    if seg[7] > xmax or seg[8] < xmin or seg[9] > ymax or seg[10] < ymin:
+                        continue
                     t0 = seg[0]
-                    rr = rel + seg[6]
-                    if seg[7] - rr > xmax or seg[8] + rr < xmin:
-                        continue
-                    if seg[9] - rr > ymax or seg[10] + rr < ymin:
-                        continue
                     # Does departing exactly at d collide? Closest approach of the two linear
                     # motions over their common time [ta, tb] (one clamped quadratic minimum).
                     ta = t0 if t0 > d else d
@@ -430,9 +454,10 @@ def sipp(
                         t = tb
                     qx = ax_ + t * wx
                     qy = ay_ + t * wy
-                    if qx * qx + qy * qy >= rr * rr:
+                    rr2 = seg[11]
+                    if qx * qx + qy * qy >= rr2:
                         continue
-                    we = window_end(ux, uy, vx, vy, tau, rr * rr, seg)
+                    we = window_end(ux, uy, vx, vy, tau, rr2, seg)
                     if we > nd:
                         nd = we
             if nd == d:
@@ -478,18 +503,19 @@ def sipp(
                 if r < 0 or c < 0 or r >= h_ or c >= w_:
                     res = False
                     break
-                bound = clear_list[r * w_ + c] - hypot(px - (c + 0.5) * cs, py - (r + 0.5) * cs)
-                step = bound - radius
+                if s_ >= length:
+                    # At the endpoint (a free location): accepted whatever its bound.
+                    break
+                k = r * w_ + c
+                # clear(c) - |p - centre(c)| - radius (xs, ys: the cell centres' floats)
+                step = clear_list[k] - hypot(px - xs[k], py - ys[k]) - radius
                 if step < min_step:
-                    # Not provably clear here; the endpoint itself is a free location, so
-                    # accept only if we are at it.
-                    if s_ >= length:
-                        break
+                    # Not provably clear here (and not at the endpoint).
                     res = False
                     break
-                if s_ >= length:
-                    break
-                s_ = min(s_ + step, length)
+                s_ += step
+                if s_ > length:
+                    s_ = length
         los_cache[key] = res
         return res
 
@@ -514,6 +540,10 @@ def sipp(
     iv_get = iv_cache.get
     best_get = best.get
     spend = budget.spend
+    # budget.spend() inlined on its fast path: when neither limit can trigger on this unit of
+    # work, only the counter moves; otherwise spend() itself counts it (and may raise).
+    max_exp = INF if budget.max_expansions is None else budget.max_expansions
+    timed = budget.deadline < INF
 
     def arrivals(
         src: int, t_src: float, e_src: float, v: int, dist: float
@@ -554,11 +584,10 @@ def sipp(
                     # within contact of it (the hash's pad includes one grid move). Sort it
                     # by time once per search.
                     bucket = near_point(ux, uy)
-                    tb = bucket_cache.get(id(bucket))
-                    if tb is None:
-                        tb = time_view(bucket)
-                        bucket_cache[id(bucket)] = tb
-                    segs = (tb,)
+                    segs = bucket_cache.get(id(bucket))
+                    if segs is None:
+                        segs = (time_view(near_grown(ux, uy)),) if bucket else ()
+                        bucket_cache[id(bucket)] = segs
             d = earliest(ux, uy, vx, vy, tau, dlo, dhi, segs)
             if d <= dhi:
                 res.append((j, d + tau))
@@ -638,10 +667,19 @@ def sipp(
         item = pop(heap)
         nid = item[2]
         if nid < 0:
-            spend()
+            bx = budget.expansions + 1
+            if bx > max_exp or (timed and not bx & 3):
+                spend()
+            else:
+                budget.expansions = bx
             v = item[4]
             ivs = iv_get(v)
-            if ivs is not None:
+            if ivs is _ALWAYS:
+                # One interval, open forever: the loop below with j = 0.
+                k0 = (v, 0, nodes[item[3]][2])
+                if k0 in closed or best_get(k0, INF) <= item[6]:
+                    continue
+            elif ivs is not None:
                 # Exact skip: every safe interval of v still open at the optimistic arrival
                 # t_opt is closed or already reached by t_opt, so the evaluation could not
                 # push anything (its arrivals are >= t_opt). The pop still counts as work,
@@ -665,7 +703,11 @@ def sipp(
         if key in closed:
             continue
         closed.add(key)
-        spend()
+        bx = budget.expansions + 1
+        if bx > max_exp or (timed and not bx & 3):
+            spend()
+        else:
+            budget.expansions = bx
         e = iv_cache[loc][iv][1]
         if loc in goal_sets[leg]:
             if leg == n_legs - 1:
@@ -696,17 +738,24 @@ def sipp(
             pg = nodes[par][3]
             px_ = xs[ploc]
             py_ = ys[ploc]
+        else:
+            pg = INF
         for v, dist, vx_, vy_ in nb:
             hv = hl[v]
             if hv == INF:
                 continue
             t_opt = g + dist * inv_speed
-            if par >= 0:
+            if pg < t_opt:
                 t_par = pg + hypot(vx_ - px_, vy_ - py_) * inv_speed
                 if t_par < t_opt:
                     t_opt = t_par
             ivs = iv_get(v)
-            if ivs is not None:
+            if ivs is _ALWAYS:
+                # One interval, open forever (the general test below with j0 = 0).
+                k0 = (v, 0, leg)
+                if k0 in closed or best_get(k0, INF) <= t_opt:
+                    continue
+            elif ivs is not None:
                 # v has been reached before (its safe intervals are known): skip the edge if
                 # no interval is open at t_opt, or if only one is left and it cannot improve.
                 # Unseen locations get their intervals computed only if the edge is evaluated.
