@@ -323,14 +323,15 @@ def sipp(
     def grown(segs: Sequence[Segment]) -> list[Segment]:
         """The segments with this search's contact distance folded in: field 6 becomes
         ``rr = rel + radius``, fields 7-10 the box grown by ``rr`` (``xmin - rr``, ``xmax + rr``,
-        ``ymin - rr``, ``ymax + rr``: the same floats the tests computed inline) and field 11
-        ``rr * rr``. Fields 0-5 are unchanged, so :func:`move_window_end` takes them as is."""
+        ``ymin - rr``, ``ymax + rr``: the same floats the tests computed inline), field 11
+        ``rr * rr`` and field 12 the squared speed ``vx * vx + vy * vy``. Fields 0-5 are
+        unchanged, so :func:`move_window_end` takes them as is."""
         out = []
         for s in segs:
             rr = rel + s[6]
             out.append(
                 (s[0], s[1], s[2], s[3], s[4], s[5], rr,
-                 s[7] - rr, s[8] + rr, s[9] - rr, s[10] + rr, rr * rr)
+                 s[7] - rr, s[8] + rr, s[9] - rr, s[10] + rr, rr * rr, s[4] * s[4] + s[5] * s[5])
             )
         return out
 
@@ -355,15 +356,13 @@ def sipp(
         x = xs[loc]
         y = ys[loc]
         wins = []
-        for seg in near_grown(x, y):
+        for t0, t1, px, py, vx, vy, _rr, xlo, xhi, ylo, yhi, rr2, a in near_grown(x, y):
             # Outside the segment's box grown by rr: never within contact.
-            if seg[7] > x or seg[8] < x or seg[9] > y or seg[10] < y:
+            if xlo > x or xhi < x or ylo > y or yhi < y:
                 continue
-            t0, t1, px, py, vx, vy = seg[:6]
             dx = px - x
             dy = py - y
-            c = dx * dx + dy * dy - seg[11]
-            a = vx * vx + vy * vy
+            c = dx * dx + dy * dy - rr2
             if a == 0.0:
                 if c < 0.0:
                     wins.append((t0, t1))
@@ -403,6 +402,9 @@ def sipp(
 
     # id(bucket list) -> time_view of its grown segments (empty buckets: no view).
     bucket_cache: dict[int, tuple[TimeView, ...]] = {}
+    # location -> the views of its bucket (saves the hash lookup of every grid move).
+    src_view: dict[int, tuple[TimeView, ...]] = {}
+    src_view_get = src_view.get
     # Long moves select their segments by time from every segment of the index (empty views
     # dropped: with none left, earliest() returns at once).
     all_by_time = tuple(
@@ -430,20 +432,17 @@ def sipp(
             nd = d
             for segs, t0s, t1max in parts:
                 for seg in segs[bisect_right(t1max, d) : bisect_left(t0s, tend)]:
-                    t1 = seg[1]
+                    t0, t1, sx_, sy_, svx, svy, _rr, xlo, xhi, ylo, yhi, rr2, _a = seg
                     if t1 <= d:
                         continue
-                    if seg[7] > xmax or seg[8] < xmin or seg[9] > ymax or seg[10] < ymin:
+                    if xlo > xmax or xhi < xmin or ylo > ymax or yhi < ymin:
                         continue
-                    t0 = seg[0]
                     # Does departing exactly at d collide? Closest approach of the two linear
                     # motions over their common time [ta, tb] (one clamped quadratic minimum).
                     ta = t0 if t0 > d else d
                     tb = t1 if t1 < tend else tend
-                    svx = seg[4]
-                    svy = seg[5]
-                    ax_ = ux - d * vx - seg[2] + t0 * svx
-                    ay_ = uy - d * vy - seg[3] + t0 * svy
+                    ax_ = ux - d * vx - sx_ + t0 * svx
+                    ay_ = uy - d * vy - sy_ + t0 * svy
                     wx = vx - svx
                     wy = vy - svy
                     ww = wx * wx + wy * wy
@@ -454,7 +453,6 @@ def sipp(
                         t = tb
                     qx = ax_ + t * wx
                     qy = ay_ + t * wy
-                    rr2 = seg[11]
                     if qx * qx + qy * qy >= rr2:
                         continue
                     we = window_end(ux, uy, vx, vy, tau, rr2, seg)
@@ -583,11 +581,14 @@ def sipp(
                     # Grid move: the bucket of its start holds every segment that can come
                     # within contact of it (the hash's pad includes one grid move). Sort it
                     # by time once per search.
-                    bucket = near_point(ux, uy)
-                    segs = bucket_cache.get(id(bucket))
+                    segs = src_view_get(src)
                     if segs is None:
-                        segs = (time_view(near_grown(ux, uy)),) if bucket else ()
-                        bucket_cache[id(bucket)] = segs
+                        bucket = near_point(ux, uy)
+                        segs = bucket_cache.get(id(bucket))
+                        if segs is None:
+                            segs = (time_view(near_grown(ux, uy)),) if bucket else ()
+                            bucket_cache[id(bucket)] = segs
+                        src_view[src] = segs
             d = earliest(ux, uy, vx, vy, tau, dlo, dhi, segs)
             if d <= dhi:
                 res.append((j, d + tau))
