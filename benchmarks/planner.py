@@ -14,6 +14,7 @@ Usage::
 
     python benchmarks/planner.py            # full table (a few minutes on one idle core)
     python benchmarks/planner.py --quick    # a few instances per cell
+    python benchmarks/planner.py --cells 100 --robots 3 4   # the target cells only (30 each)
 """
 
 from __future__ import annotations
@@ -122,12 +123,16 @@ def main() -> None:
     ap.add_argument("--time-limit", type=float, default=1.0)
     ap.add_argument("--max-expansions", type=int, default=200_000)
     ap.add_argument("--weight", type=float, default=8.0, help="heuristic weight")
+    ap.add_argument("--cells", type=int, nargs="+", default=[50, 100, 200],
+                    help="grid sides to run (default 50 100 200)")
+    ap.add_argument("--robots", type=int, nargs="+", default=[2, 3, 4, 8],
+                    help="robot counts to run (default 2 3 4 8)")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     kw = dict(time_limit=args.time_limit, max_expansions=args.max_expansions,
               heuristic_weight=args.weight)
-    robots = (2, 3, 4, 8)
-    sizes = (50, 100, 200)
+    robots = tuple(args.robots)
+    sizes = tuple(args.cells)
 
     def count(n: int, k: int) -> int:
         if args.quick:
@@ -174,15 +179,19 @@ def main() -> None:
                   f"{np.median(builds):>7.1f}")
     print("growth of the median CPU plan time:")
     for k in robots:
-        ratios = [medians[(sizes[i + 1], k)] / medians[(sizes[i], k)] for i in range(2)]
-        print(f"  {k} robots: x{ratios[0]:.1f} for grid 50->100, x{ratios[1]:.1f} for 100->200")
+        steps = [f"x{medians[(b, k)] / medians[(a, k)]:.1f} for grid {a}->{b}"
+                 for a, b in zip(sizes[:-1], sizes[1:], strict=True)]
+        if steps:
+            print(f"  {k} robots: " + ", ".join(steps))
     for n in sizes:
-        base = medians[(n, 2)]
-        print(f"  grid {n}: robots 2->3->4->8: " +
+        base = medians[(n, robots[0])]
+        print(f"  grid {n}: robots {'->'.join(map(str, robots))}: " +
               " ".join(f"x{medians[(n, k)] / base:.1f}" for k in robots))
     # Re-planning the same goals on the same grid (as the env does after a failed step): the
     # goal distance maps come from the grid's LRU instead of new Dijkstras.
     for k in (3, 4):
+        if (100, k) not in kept:
+            continue
         warm = []
         for inst in kept[(100, k)]:
             _took, cpu, _res = run(inst, check=False, **kw)  # the table's call filled the LRU
@@ -192,6 +201,8 @@ def main() -> None:
               f"{np.median(w):.1f} ms, p95 {np.percentile(w, 95):.1f} ms (first call: median "
               f"{medians[(100, k)]:.1f} ms)")
     # Effect of any-angle and of the heuristic weight on the 100-cell, 4-robot instances.
+    if (100, 4) not in kept:
+        return
     insts = kept[(100, 4)][: (4 if args.quick else 12)]
     variants = {
         f"w={args.weight:g} any-angle": kw,
