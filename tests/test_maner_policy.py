@@ -384,3 +384,38 @@ def test_opens_access_counts_what_a_blocking_object_frees():
 def test_relocate_distance_validated():
     with pytest.raises(ValueError, match="relocate_distance"):
         ManerPolicyConfig(relocate_distance=0.0)
+
+
+def test_first_decision_moves_are_purposeful(oracle_decision):
+    """Every offered object can fill a target now or must make room; a chosen move of an object
+    that is not blocking a needed target goes to a target (no wasted parking at step 0)."""
+    pol, _, _, _, d = oracle_decision
+    assert pol._blocking_mask is not None
+    chosen = [rd for rd in d.robots if rd.chosen is not None]
+    assert chosen
+    for rd in chosen:
+        assert d.offerable[rd.robot, rd.object_index]
+        if not pol._blocking_mask[rd.object_index]:
+            assert rd.place_target[rd.chosen] >= 0
+
+
+def test_shuffle_first_moves_only_make_room():
+    """Shuffle: every target starts under a wrong-coloured object, so nothing is ready and the
+    first moves must be blocking objects parked off every target they cannot fill."""
+    env = _env(3, 8, task="shuffle")
+    obs, infos = env.reset(seed=2)
+    pol = ManerOraclePolicy()
+    pol.reset(infos, seed=2)
+    pol.set_scene(env.unwrapped.scene.copy())
+    pol.act(obs)
+    d = pol.last_decision
+    chosen = [rd for rd in d.robots if rd.chosen is not None]
+    assert chosen
+    tpos = d.target_estimate.object_positions
+    tcol = d.target_estimate.object_colors
+    for rd in chosen:
+        o = rd.object_index
+        assert pol._blocking_mask[o]
+        p = rd.place_xy[rd.chosen]
+        other = tcol != d.estimate.object_colors[o]
+        assert np.linalg.norm(tpos[other] - p, axis=1).min() >= 2 * d.scene.robot.object_radius
