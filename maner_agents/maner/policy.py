@@ -639,6 +639,9 @@ class ManerPolicy(BasePolicy):
         self._tabu: list[tuple[int, np.ndarray, int]] = []
         self._key_owner: np.ndarray | None = None
         self._blocking_mask: np.ndarray | None = None
+        self._match: Any = None
+        self._suitable_ctx: Any = None
+        self._suitable: dict[int, np.ndarray] = {}
         self._open_needed: np.ndarray | None = None
         self._movable: np.ndarray | None = None
         self._sigma_stuck = False
@@ -763,7 +766,7 @@ class ManerPolicy(BasePolicy):
             self._since_progress = 0
         else:
             self._since_progress += 1
-        self._placed_mask = placed
+        self._match = match
         # Key points whose reach no place may take away: unplaced objects, unfilled targets.
         open_t = np.flatnonzero(match.target_object < 0)
         self._key_owner = np.concatenate([np.flatnonzero(~placed), -1 - open_t])
@@ -794,7 +797,12 @@ class ManerPolicy(BasePolicy):
         ready = np.zeros((m, n), dtype=bool)
         for o in np.flatnonzero(~placed):
             ready[:, o] = self._ready_robots(ctx, ws, int(o))
-        blocking = self._blocking(ctx, ws, match, placed)
+        # Open targets an unplaced object of their colour still needs.
+        need_col = list(set(est.object_colors[~placed].tolist()))
+        needed = open_t[np.isin(tgt.object_colors[open_t], need_col)]
+        if len(open_t):
+            self._open_needed = np.asarray(tgt.object_positions[needed], dtype=np.float64)
+        blocking = self._blocking(ctx, ws, needed, placed)
         self._blocking_mask = blocking
         purposeful = ok & (ready | blocking[None, :])
         if purposeful.any():
@@ -810,19 +818,13 @@ class ManerPolicy(BasePolicy):
             return opener
         return ok  # last resort: any reachable unplaced object (parking moves)
 
-    def _blocking(self, ctx: _Context, ws: Workspace, match: Any,
+    def _blocking(self, ctx: _Context, ws: Workspace, needed: np.ndarray,
                   placed: np.ndarray) -> np.ndarray:
-        """``(n,)`` bool: unplaced objects too close to a target (not theirs) that an unplaced
-        object of that target's colour still needs."""
+        """``(n,)`` bool: unplaced objects too close to a target of ``needed`` (open targets an
+        unplaced object of their colour still needs) that is not of their own colour."""
         est, tgt = ctx.estimate, ctx.target_estimate
         n = est.n_objects
         out = np.zeros(n, dtype=bool)
-        open_t = np.flatnonzero(match.target_object < 0)
-        if not len(open_t):
-            return out
-        need_col = set(est.object_colors[~placed].tolist())
-        needed = open_t[np.isin(tgt.object_colors[open_t], list(need_col))]
-        self._open_needed = np.asarray(tgt.object_positions[needed], dtype=np.float64)
         if not len(needed):
             return out
         sep = 2.0 * ws.spec.object_radius + ws.margin
@@ -831,8 +833,7 @@ class ManerPolicy(BasePolicy):
         near = d < sep
         for o in np.flatnonzero(~placed):
             hits = needed[near[o]]
-            # Its own colour's target next to it is its own work (ready), not a blockage --
-            # unless another object of that colour could use it.
+            # A target of its own colour next to it is its own work (ready), not a blockage.
             if any(tgt.object_colors[t] != est.object_colors[o] for t in hits):
                 out[o] = True
         return out
@@ -888,7 +889,6 @@ class ManerPolicy(BasePolicy):
         ``relocate_distance`` away and puts it back where it lies. Returns ``{robot: target}``
         of the relocating robots (``choice`` is updated in place).
         """
-        from maner_env.matching import match_targets
         from maner_env.parallel import under_robot_distance
 
         relocate: dict[int, int] = {}
@@ -926,9 +926,8 @@ class ManerPolicy(BasePolicy):
                     break
         if not self._sigma_stuck:
             return relocate
-        est, tgt = ctx.estimate, ctx.target_estimate
-        match = match_targets(est.object_positions, est.object_colors, tgt.object_positions,
-                              tgt.object_colors, tolerance=self._tol)
+        est = ctx.estimate
+        match = self._match  # this decision's object -> target matching (_offerable)
         taken = {c for c in choice if c is not None}
         for r, c in enumerate(choice):
             if c is not None or not np.all(np.isfinite(ctx.robot_positions[r])):
@@ -945,7 +944,15 @@ class ManerPolicy(BasePolicy):
         return relocate
 
     def _suitable_targets(self, ctx: _Context, obj: int) -> np.ndarray:
-        """Perceived targets of ``obj``'s colour not matched by another object."""
+        """Perceived targets of ``obj``'s colour not matched by another object (cached for the
+        decision: offering, step-aside and region proposal all ask)."""
+        if self._suitable_ctx is not ctx:
+            self._suitable_ctx, self._suitable = ctx, {}
+        if obj not in self._suitable:
+            self._suitable[obj] = self._unmatched_targets(ctx, obj)
+        return self._suitable[obj]
+
+    def _unmatched_targets(self, ctx: _Context, obj: int) -> np.ndarray:
         from maner_env.matching import match_targets
 
         est, tgt = ctx.estimate, ctx.target_estimate
@@ -1104,19 +1111,20 @@ class ManerPolicy(BasePolicy):
               inside: np.ndarray, targets: np.ndarray, tpos: np.ndarray,
               tries: int = 4) -> tuple[np.ndarray, int] | None:
         """A region centre's place point: the closest suitable target in the region, else the
-        nearest valid place point, skipping points that would wall the robot off its own route
-        (:meth:`Workspace.keeps_route`; at most ``tries`` failures, each excluding points
-        within one object diameter of it)."""
+        nearest valid place point, skipping points that take a key point out of the team's
+        reach (:meth:`Workspace.cuts_access`, waived after a long stall) or wall the robot off
+        its own route (:meth:`Workspace.keeps_route`); at most ``tries`` failures, each
+        excluding points within one object diameter of it."""
         owner = self._key_owner
         relax = not self._recovery and self._since_progress >= 2 * self.config.stall_steps
 
         def fits(p: np.ndarray, target: int) -> bool:
-            if not ws.keeps_route(robot, obj, p):
-                return False
-            if relax or owner is None:
-                return True
-            ignore = (owner == obj) | ((owner == -1 - target) if target >= 0 else False)
-            return not ws.cuts_access(p, ignore, lifted=obj)
+            # The cheap local access check first; keeps_route builds σ's grid for the point.
+            if not relax and owner is not None:
+                ignore = (owner == obj) | ((owner == -1 - target) if target >= 0 else False)
+                if ws.cuts_access(p, ignore, lifted=obj):
+                    return False
+            return ws.keeps_route(robot, obj, p)
 
         for t in inside[np.argsort(np.linalg.norm(tpos[inside] - center, axis=1))]:
             if fits(tpos[t], int(targets[t])):
@@ -1358,7 +1366,7 @@ def find_weights(path: str | Path | None = None) -> dict[str, Path]:
     CheckpointNotFoundError
         If the folder or a network's checkpoint does not exist.
     """
-    from .checkpoint import CheckpointNotFoundError
+    from .checkpoint import CheckpointNotFoundError, checkpoint_names, find_checkpoint
 
     folder = Path(path) if path is not None else DEFAULT_WEIGHTS_DIR
     if not folder.is_dir():
@@ -1368,15 +1376,14 @@ def find_weights(path: str | Path | None = None) -> dict[str, Path]:
         )
     out = {}
     for net in _NETS:
-        for name in (f"{net}.safetensors", f"{net}_best.safetensors"):
-            if (folder / name).is_file():
-                out[net] = folder / name
-                break
-        else:
+        found = find_checkpoint(folder, net)
+        if found is None:
+            first, second = checkpoint_names(net)
             raise CheckpointNotFoundError(
                 f"MANER checkpoint for network {net!r} not found in {folder} "
-                f"(looked for {net}.safetensors and {net}_best.safetensors)"
+                f"(looked for {first} and {second})"
             )
+        out[net] = found
     return out
 
 
