@@ -213,6 +213,22 @@ def load_checkpoint(
     return model, info
 
 
+def checkpoint_names(net_name: str) -> tuple[str, str]:
+    """File names a weights folder may hold for ``net_name``, in the order they are looked
+    for: ``{net}.safetensors`` (exported, e.g. the shipped weights), then
+    ``{net}_best.safetensors`` (the training run's best epoch)."""
+    return f"{net_name}.safetensors", f"{net_name}_best.safetensors"
+
+
+def find_checkpoint(folder: str | os.PathLike[str], net_name: str) -> Path | None:
+    """The first existing :func:`checkpoint_names` file of ``net_name`` in ``folder``, or
+    ``None``."""
+    for name in checkpoint_names(net_name):
+        if (Path(folder) / name).is_file():
+            return Path(folder) / name
+    return None
+
+
 def info_to_dict(info: CheckpointInfo) -> dict[str, Any]:
     """JSON-serialisable view of a :class:`CheckpointInfo`."""
     return {
@@ -233,6 +249,8 @@ __all__ = [
     "CheckpointError",
     "CheckpointInfo",
     "CheckpointNotFoundError",
+    "checkpoint_names",
+    "find_checkpoint",
     "info_to_dict",
     "load_checkpoint",
     "load_weights",

@@ -33,7 +33,13 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from .checkpoint import CheckpointError, load_weights, save_checkpoint
+from .checkpoint import (
+    CheckpointError,
+    checkpoint_names,
+    find_checkpoint,
+    load_weights,
+    save_checkpoint,
+)
 from .config import (
     NET_NAMES,
     PRESET_NAMES,
@@ -143,7 +149,8 @@ def evaluate(model: HeatmapNet, loader: DataLoader, label_weight: float = 0.0,
         y = batch["y"].to(device=device, dtype=torch.float32)
         pred = model(x)
         total += float(heatmap_loss(pred, y, label_weight)) * y.shape[0]
-        hits += int(top1_hits(pred, y).sum())
+        if with_top1:
+            hits += int(top1_hits(pred, y).sum())
         n += y.shape[0]
     model.train(was_training)
     loss = total / max(n, 1)
@@ -244,13 +251,11 @@ def _recipe(cfg_text: str) -> dict[str, Any]:
 def _init_path(init_from: str | os.PathLike[str], net_name: str) -> Path:
     path = Path(init_from)
     if path.is_dir():
-        for name in (f"{net_name}.safetensors", f"{net_name}_best.safetensors"):
-            if (path / name).is_file():
-                return path / name
-        raise ValueError(
-            f"init_from directory {path} holds neither {net_name}.safetensors nor "
-            f"{net_name}_best.safetensors"
-        )
+        found = find_checkpoint(path, net_name)
+        if found is None:
+            first, second = checkpoint_names(net_name)
+            raise ValueError(f"init_from directory {path} holds neither {first} nor {second}")
+        return found
     if not path.is_file():
         raise ValueError(f"init_from checkpoint {path} not found")
     return path
