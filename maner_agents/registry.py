@@ -29,7 +29,7 @@ Command-line tokens (:func:`resolve`)
 ``sb3:PATH.zip``         a stable-baselines3 model through the RL adapter
                          (:data:`SB3_ENTRY_POINT`), labelled ``sb3:<file stem>``;
 ``NAME[key=value,...]``  any of the above with keyword arguments for its factory (values
-                         are JSON where they parse, else strings), e.g.
+                         parsed like ``--env`` values, else strings), e.g.
                          ``mine=maner[weights=runs/cpu]`` (retrained weights) or
                          ``maner[alpha=0.7]``; labelled ``NAME_<hash>`` unless given a label.
 
@@ -305,8 +305,11 @@ class PolicyRegistry:
 
 
 def _parse_kwargs(text: str, token: str) -> dict[str, Any]:
-    """``key=value,key=value`` of a ``NAME[...]`` token; values are JSON where they parse
-    (numbers, true/false/null, quoted strings), else plain strings (paths)."""
+    """``key=value,key=value`` of a ``NAME[...]`` token; values are parsed like ``--env``
+    values (:func:`maner_agents.bench.suites.parse_literal`: numbers, true/false, null/None,
+    quoted strings; anything else, e.g. a path, stays a string)."""
+    from maner_agents.bench.suites import parse_literal
+
     out: dict[str, Any] = {}
     for item in filter(None, (t.strip() for t in text.split(","))):
         key, eq, value = item.partition("=")
@@ -315,11 +318,7 @@ def _parse_kwargs(text: str, token: str) -> dict[str, Any]:
             raise PolicyError(
                 f"policy token {token!r}: expected NAME[key=value,...], got item {item!r}"
             )
-        value = value.strip()
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
+        out[key] = parse_literal(value.strip())
     if not out:
         raise PolicyError(f"policy token {token!r}: empty keyword list in [...]")
     return out

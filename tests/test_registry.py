@@ -148,6 +148,26 @@ def test_resolve_tokens() -> None:
         reg.resolve("  ")
 
 
+def test_resolve_tokens_with_bracketed_kwargs() -> None:
+    reg = PolicyRegistry()
+    reg.register("kw", ENTRY, horizon=4)
+    spec = reg.resolve("mine=kw[horizon=7,label=runs/a-b]")
+    assert spec.name == "mine" and spec.entry_point == ENTRY
+    assert spec.kwargs_dict == {"horizon": 7, "label": "runs/a-b"}  # int parsed, path kept
+    policy = load_factory(spec.entry_point)(**spec.kwargs_dict)
+    assert (policy.horizon, policy.label) == (7, "runs/a-b")
+    # default label: the base name and a short hash of the keywords (stable, distinct)
+    a, b = reg.resolve("kw[horizon=7]"), reg.resolve("kw[horizon=8]")
+    assert a.name.startswith("kw_") and a.name != b.name
+    assert reg.resolve("kw[horizon=7]").name == a.name
+    assert reg.resolve("kw[flag=True]").kwargs_dict == {"horizon": 4, "flag": True}
+    adhoc = reg.resolve(f"{__name__}:KwPolicy[horizon=2]")
+    assert adhoc.entry_point == f"{__name__}:KwPolicy" and adhoc.kwargs_dict == {"horizon": 2}
+    for bad in ("kw[horizon]", "kw[]", "kw[1x=2]"):
+        with pytest.raises(PolicyError, match="NAME\\[key=value|empty keyword"):
+            reg.resolve(bad)
+
+
 def test_spec_round_trip_and_make() -> None:
     spec = PolicySpec("kw", ENTRY, (("horizon", 7),))
     again = PolicySpec.from_dict(spec.to_dict())

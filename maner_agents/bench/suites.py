@@ -260,11 +260,12 @@ def parse_env_overrides(items: Iterable[str]) -> dict[str, Any]:
             raise ValueError(f"--env expects KEY=VALUE, got {item!r}")
         if not key.isidentifier():
             raise ValueError(f"--env key must be an identifier, got {key!r}")
-        out[key] = _parse_literal(raw.strip())
+        out[key] = parse_literal(raw.strip())
     return out
 
 
-def _parse_literal(raw: str) -> Any:
+def parse_literal(raw: str) -> Any:
+    """A command-line value as a Python literal (the rules of :func:`parse_env_overrides`)."""
     import ast
 
     lowered = raw.lower()
