@@ -3,7 +3,12 @@
 Prints, for the default 480 x 480 images (paper IV-A):
 
 * reset ms (scene generation + renderer + first observations),
-* render ms of the current image ``Z_t`` and of the target image ``Z_T`` (cached per episode),
+* render ms of the current image ``Z_t`` (every step) and of the target image ``Z_T``. ``Z_T`` is
+  rendered once per episode, in the :class:`~maner_env.render.SceneRenderer` constructor, and
+  ``renderer.target()`` only returns that cached array, so timing ``target()`` would measure
+  nothing: the script times the constructor (static floor+obstacle layer, supersampled, plus
+  the target discs), an upper bound on rendering ``Z_T`` from scratch, and sums that with
+  ``Z_t`` for the "both renders" figure,
 * macro-step ms (whole ``env.step``; and its σ and physics parts) for 2/3/4 robots x 8/16/24
   objects, driven by a privileged scripted policy that gives every robot a valid pick-place
   (nearest free object to a free same-colour target, else to a free random spot).
@@ -11,26 +16,38 @@ Prints, for the default 480 x 480 images (paper IV-A):
 Targets on one core: reset <= 20 ms, both renders <= 1 ms, macro-step median <= 50 ms for
 3 robots / 16 objects. Timings are medians over the samples of the process's CPU time
 (``time.process_time``: on a shared machine wall-clock time also counts other processes; the
-wall-clock step median is printed beside it).
+wall-clock step median is printed beside it). BLAS/OpenMP pools are pinned to one thread
+(``OMP_NUM_THREADS`` etc. are set before numpy is imported, OpenCV via ``cv2.setNumThreads``):
+without that, reset timings on a 2-core machine depend on the pool size.
 
 Usage: ``python benchmarks/env.py [--episodes 4] [--steps 6] [--image-size 480] [--quick]``
 """
 
 from __future__ import annotations
 
-import argparse
 import os
-import statistics
-import time
-from collections import defaultdict
 
-import numpy as np
+# Pin BLAS/OpenMP pools to one thread *before* numpy (and anything importing it) is loaded.
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+             "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS"):
+    os.environ[_var] = "1"
 
-import maner_env
-import maner_env.parallel as par
-import maner_env.planning as planning
-from maner_env.actions import pick_place_action, wait_action
-from maner_env.matching import match_targets
+import argparse  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+from collections import defaultdict  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+import maner_env  # noqa: E402
+import maner_env.parallel as par  # noqa: E402
+import maner_env.planning as planning  # noqa: E402
+from maner_env.actions import pick_place_action, wait_action  # noqa: E402
+from maner_env.matching import match_targets  # noqa: E402
+from maner_env.render import SceneRenderer  # noqa: E402
+
+cv2.setNumThreads(1)
 
 
 def scripted_actions(env, rng: np.random.Generator) -> dict:
@@ -92,7 +109,10 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=6)
     ap.add_argument("--image-size", type=int, default=480)
     ap.add_argument("--quick", action="store_true", help="only 3 robots x 16 objects")
+    ap.add_argument("--resets", type=int, default=20, help="reset/render samples (seeds)")
     args = ap.parse_args()
+    if args.resets < 1 or args.episodes < 1 or args.steps < 1:
+        ap.error("--resets, --episodes and --steps must be >= 1")
 
     print(f"# maner_env speed benchmark (image {args.image_size}, "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
@@ -100,28 +120,31 @@ def main() -> None:
     env = maner_env.parallel_env(n_agents=3, n_objects=16, image_size=args.image_size)
     env.reset(seed=0)
     resets, cur, tgt, obs = [], [], [], []
-    for seed in range(1, 21):
+    for seed in range(1, 1 + args.resets):
         t0 = time.process_time()
         env.reset(seed=seed)
         resets.append(time.process_time() - t0)
         base = env.unwrapped
-        for _ in range(5):
-            t0 = time.perf_counter()
+        for _ in range(5):  # CPU time, like reset (wall time counts other processes too)
+            t0 = time.process_time()
             base.renderer.current(base.scene)
-            t1 = time.perf_counter()
-            base.renderer.target()
-            t2 = time.perf_counter()
+            t1 = time.process_time()
+            # Z_T from scratch: a new renderer draws the static layer and the target discs
+            # (renderer.target() itself only returns the cached array).
+            SceneRenderer(base.scene, base.camera)
+            t2 = time.process_time()
             base._observations()
-            t3 = time.perf_counter()
+            t3 = time.process_time()
             cur.append(t1 - t0)
             tgt.append(t2 - t1)
             obs.append(t3 - t2)
     print(f"reset                 median {median_ms(resets):7.2f} ms  p90 {p90_ms(resets):7.2f} ms"
           "   (target <= 20)")
-    print(f"render current Z_t    median {median_ms(cur):7.3f} ms")
-    print(f"render target Z_T     median {median_ms(tgt):7.3f} ms   (cached per episode)")
+    print(f"render current Z_t    median {median_ms(cur):7.3f} ms   (every step)")
+    print(f"render target Z_T     median {median_ms(tgt):7.3f} ms   (uncached: SceneRenderer "
+          "build = static layer + target discs; once per episode)")
     print(f"both renders          median {median_ms(cur) + median_ms(tgt):7.3f} ms"
-          "   (target <= 1)")
+          "   (Z_t + uncached Z_T; target <= 1)")
     print(f"observations (3 agents, copies) median {median_ms(obs):7.3f} ms")
 
     # ---------------------------------------------------------------- macro-steps
