@@ -14,9 +14,10 @@ Action space
 Action masks
     :meth:`RearrangeCentralEnv.action_masks` returns sb3-contrib ``MaskablePPO``'s format: a flat
     bool vector over the concatenated MultiDiscrete choices (length ``2M (P + 1)``): picks only
-    on patches holding a floor object, places only on free patches (the object disc at the patch
-    centre overlaps no obstacle, no border and no floor object, and the centre is not under a
-    robot), wait always allowed.
+    on patches holding a floor object, places only on patches whose centre the env's place rule
+    accepts (:class:`maner_env.rules.PlaceRule`: the object disc overlaps no obstacle, no border
+    and no floor object, and the centre is not under a robot; the carried object is not known
+    yet, so every floor object counts), wait always allowed.
 
 Observation space
     ``Dict({"current": Box(0, 255, (o, o, 3), uint8), "target": same,
@@ -50,12 +51,8 @@ import numpy as np
 from gymnasium import spaces
 
 from maner_env.config import EnvConfig
-from maner_env.parallel import (
-    DISTANCE_PENALTY,
-    RearrangeParallelEnv,
-    discs_hit_blocked,
-    under_robot_distance,
-)
+from maner_env.parallel import DISTANCE_PENALTY, RearrangeParallelEnv
+from maner_env.rules import PlaceRule
 
 
 class RearrangeCentralEnv(gymnasium.Env):
@@ -156,21 +153,11 @@ class RearrangeCentralEnv(gymnasium.Env):
         env = self.env
         scene, camera = env.scene, env.camera
         assert scene is not None and camera is not None
-        ro = scene.robot.object_radius
-        if self._static_free is None:
-            xy = camera.pixel_to_world(self._patch_uv)
-            extent = np.array(scene.static_grid().extent)
-            inside = np.all((xy >= ro) & (xy <= extent - ro), axis=1)
-            hit = discs_hit_blocked(xy, ro, scene.occupancy, scene.cell_size)
-            self._static_free = inside & ~hit
-            self._patch_xy = xy
-        free = self._static_free.copy()
-        if scene.n_objects:
-            d = np.linalg.norm(self._patch_xy[:, None, :] - scene.object_positions[None], axis=-1)
-            free &= d.min(axis=1) >= 2 * ro
-        d = np.linalg.norm(self._patch_xy[:, None, :] - scene.robot_poses[None, :, :2], axis=-1)
-        free &= d.min(axis=1) >= under_robot_distance(scene.robot)
-        return free
+        rule = PlaceRule(scene)  # the env's place rule (maner_env.rules), margin 0
+        if self._static_free is None:  # the static part is fixed for the episode
+            self._patch_xy = camera.pixel_to_world(self._patch_uv)
+            self._static_free = rule.static(self._patch_xy)
+        return self._static_free & rule.objects(self._patch_xy) & rule.robots(self._patch_xy)
 
     def action_masks(self) -> np.ndarray:
         """Flat bool mask over the concatenated MultiDiscrete choices (MaskablePPO format)."""

@@ -46,8 +46,8 @@ Macro-step semantics (per robot, in robot-index order; the outcome is
        ``[reach region of the object, reach region of the place point]`` (free cells between
        ``radius + object_radius`` and ``RobotSpec.reach`` from the point), dwell
        ``[pick_duration, place_duration]``; waiting robots have no goals and are avoided.
-       Grid, radii and goals come from :mod:`maner_env.tasking` (public: agents that predict
-       σ call the same functions).
+       Grid, radii, goals and the place rule come from :mod:`maner_env.rules` (public: agents
+       that predict σ call the same functions).
        Planning grid: static occupancy ∪ footprints of all floor objects ∪ footprints of all
        accepted place points (robots cannot drive over objects), inflated by the robot radius
        plus :data:`PLAN_MARGIN` (the margin is dropped for a robot it would wall in; a robot's
@@ -120,26 +120,33 @@ from maner_env.matching import match_targets
 from maner_env.physics import COLLISION_KINDS, PhysicsWorld, PickPlace
 from maner_env.planning import GridMap
 from maner_env.render import SceneRenderer, apply_image_noise, lighting_field
-from maner_env.scene import Scene
-from maner_env.tasking import (  # noqa: F401  (re-exported: public names of this module)
+from maner_env.rules import (  # noqa: F401  (re-exported: public names of this module)
     OBJECT_FOOTPRINT_PAD,
+    PICK_TOLERANCE_PX,
     PLAN_MARGIN,
     START_SHRINK_MAX,
+    PlaceRule,
     connected,
     disc_cells,
     disc_centre_cells,
     discs_hit_blocked,
+    goal_min_distance,
     pick_place_goals,
+    pick_tolerance_px,
     planning_blocked,
     planning_grid,
+    reach_region,
+    scene_planning_blocked,
+    scene_planning_grid,
+    select_pick_object,
     start_clearance,
+    start_pinned,
+    under_robot_distance,
 )
+from maner_env.scene import Scene
 
 DISTANCE_PENALTY = 0.01
 """Reward per metre driven by a robot (subtracted)."""
-
-PICK_TOLERANCE_PX = 2.0
-"""Pixels beyond the object radius within which a pick point still selects the object."""
 
 ACTION_STATUSES: tuple[str, ...] = (
     "wait", "no_object", "object_taken", "place_blocked", "plan_failed", "pick_missed",
@@ -401,52 +408,33 @@ class RearrangeParallelEnv(ParallelEnv):
         """Resolve pick points to objects and check place points (steps 2-3 of the docstring)."""
         scene, camera = self.scene, self.camera
         assert scene is not None and camera is not None
-        spec = scene.robot
-        ro = spec.object_radius
-        obj_uv = camera.world_to_pixel(scene.object_positions) if scene.n_objects else None
-        tol_px = ro * camera.pixels_per_meter + PICK_TOLERANCE_PX
+        obj_uv = camera.world_to_pixel(scene.object_positions).reshape(-1, 2)
+        tol_px = pick_tolerance_px(scene.robot, camera)
+        rule = PlaceRule(scene)  # the env's place rule, margin 0 (maner_env.rules)
         taken: set[int] = set()
         claims: list[_Claim] = []
-        grid = scene.static_grid()
-        extent = np.array(grid.extent, dtype=np.float64)  # (width, height) in metres
         for r in sorted(parsed):
             act = parsed[r]
-            if obj_uv is None:
-                status[r] = "no_object"
-                continue
-            d = np.hypot(*(obj_uv - np.asarray(act.pick)).T)
-            j = int(np.argmin(d))
-            if d[j] > tol_px:
+            j = select_pick_object(obj_uv, act.pick, tol_px)
+            if j < 0:
                 status[r] = "no_object"
                 continue
             if j in taken:
                 status[r] = "object_taken"
                 continue
             place = camera.pixel_to_world(np.asarray(act.place, dtype=np.float64))
-            if not self._place_ok(place, j, claims, extent):
+            if not self._place_ok(rule, place, j, claims):
                 status[r] = "place_blocked"
                 continue
             taken.add(j)
             claims.append(_Claim(r, j, place))
         return claims
 
-    def _place_ok(self, xy: np.ndarray, obj: int, claims: list[_Claim],
-                  extent: np.ndarray) -> bool:
-        scene = self.scene
-        assert scene is not None
-        ro = scene.robot.object_radius
-        if np.any(xy < ro) or np.any(xy > extent - ro):
-            return False
-        if discs_hit_blocked(xy[None], ro, scene.occupancy, scene.cell_size)[0]:
-            return False
-        others = np.delete(scene.object_positions, obj, axis=0)
-        if others.size and np.min(np.hypot(*(others - xy).T)) < 2 * ro:
-            return False
-        for c in claims:
-            if np.hypot(*(c.place_xy - xy)) < 2 * ro:
-                return False
-        robots = scene.robot_poses[:, :2]
-        return bool(np.min(np.hypot(*(robots - xy).T)) >= under_robot_distance(scene.robot))
+    @staticmethod
+    def _place_ok(rule: PlaceRule, xy: np.ndarray, obj: int, claims: list[_Claim]) -> bool:
+        """Step 3 of the module docstring: :meth:`maner_env.rules.PlaceRule.ok`."""
+        claimed = np.array([c.place_xy for c in claims]).reshape(-1, 2)
+        return bool(rule.ok(xy, obj, claimed)[0])
 
     def _execute(self, claims: list[_Claim], status: list[str], reasons: list[str]):
         """Plan the claims with σ and run them in physics (steps 4-5 of the docstring)."""
@@ -460,7 +448,6 @@ class RearrangeParallelEnv(ParallelEnv):
         places = np.array([c.place_xy for c in claims])
         grid, radii = self._planning_grid(starts, places)
         full_grid = grid
-        inner = spec.radius + spec.object_radius  # never stand on the object / place point
         m = scene.n_robots
         goals: list[list[np.ndarray]] = [[] for _ in range(m)]
         dwell: list[list[float]] = [[] for _ in range(m)]
@@ -468,14 +455,14 @@ class RearrangeParallelEnv(ParallelEnv):
         dropped: set[int] = set()
         for c in claims:
             r = c.robot
-            if radii[r] < spec.radius - START_SHRINK_MAX:
+            if start_pinned(spec, radii[r]):
                 status[r] = "plan_failed"
                 reasons[r] = "start pinned against an obstacle"
                 continue
             obj_xy = scene.object_positions[c.obj]
             # Reach regions at the planning radius; the margin must not wall off a goal that
             # the robot itself can reach (then the bare robot radius is used).
-            task = pick_place_goals(grid, spec, starts[r], obj_xy, c.place_xy, radii[r], inner)
+            task = pick_place_goals(grid, spec, starts[r], obj_xy, c.place_xy, radii[r])
             radii[r] = task.radius
             regions = task.regions
             if (not connected(grid, radii[r], starts[r], regions)
@@ -485,10 +472,10 @@ class RearrangeParallelEnv(ParallelEnv):
                 # ignore it.
                 blocked = self._planning_blocked(starts, places, dropped | {c.obj})
                 if _roughly_connected(blocked, scene.cell_size, radii[r], starts[r],
-                                      c.place_xy, spec.reach, inner):
+                                      c.place_xy, spec.reach, goal_min_distance(spec)):
                     alt = GridMap(blocked, scene.cell_size)
-                    alt_regions = (full_grid.reach_region(obj_xy, spec.reach, radii[r], inner),
-                                   alt.reach_region(c.place_xy, spec.reach, radii[r], inner))
+                    alt_regions = (reach_region(full_grid, spec, obj_xy, radii[r]),
+                                   reach_region(alt, spec, c.place_xy, radii[r]))
                     if connected(alt, radii[r], starts[r], alt_regions):
                         dropped.add(c.obj)
                         grid = alt
@@ -602,25 +589,19 @@ class RearrangeParallelEnv(ParallelEnv):
 
     def _planning_blocked(self, starts: np.ndarray, places: np.ndarray,
                           drop: set[int] | frozenset[int] = frozenset()) -> np.ndarray:
-        """Blocked cells for σ this step (:func:`maner_env.tasking.planning_blocked`): static
-        occupancy ∪ footprints of the floor objects not in ``drop`` and of the accepted place
-        points, except object footprints a robot's planning disc already overlaps."""
-        scene = self.scene
-        assert scene is not None
-        keep = np.setdiff1d(np.arange(scene.n_objects), np.fromiter(drop, np.int64))
-        return planning_blocked(scene.occupancy, scene.cell_size, scene.robot,
-                                scene.object_positions[keep], places, starts)
+        """Blocked cells for σ this step (:func:`maner_env.rules.scene_planning_blocked`):
+        static occupancy ∪ footprints of the floor objects not in ``drop`` and of the accepted
+        place points, except object footprints a robot's planning disc already overlaps."""
+        assert self.scene is not None
+        return scene_planning_blocked(self.scene, places, sorted(drop), starts)
 
     def _planning_grid(self, starts: np.ndarray, places: np.ndarray,
                        drop: set[int] | frozenset[int] = frozenset()
                        ) -> tuple[GridMap, np.ndarray]:
         """Occupancy for σ this step and a planning radius per robot
-        (:func:`maner_env.tasking.planning_grid`; ``drop`` as in :meth:`_planning_blocked`)."""
-        scene = self.scene
-        assert scene is not None
-        keep = np.setdiff1d(np.arange(scene.n_objects), np.fromiter(drop, np.int64))
-        return planning_grid(scene.occupancy, scene.cell_size, scene.robot,
-                             scene.object_positions[keep], places, starts)
+        (:func:`maner_env.rules.scene_planning_grid`; ``drop`` as in :meth:`_planning_blocked`)."""
+        assert self.scene is not None
+        return scene_planning_grid(self.scene, places, sorted(drop), starts)
 
     def _update_odometry(self, distance: np.ndarray) -> None:
         sigma = self.config.odometry_drift
@@ -671,11 +652,6 @@ class RearrangeParallelEnv(ParallelEnv):
     def close(self) -> None:
         """Release the episode's resources."""
         self.renderer = None
-
-
-def under_robot_distance(spec: Any) -> float:
-    """A place point closer than this to a robot's centre lies under that robot (blocked)."""
-    return float(spec.radius + spec.object_radius + PLAN_MARGIN)
 
 
 def _roughly_connected(blocked: np.ndarray, cell_size: float, radius: float, start: np.ndarray,
