@@ -6,14 +6,15 @@ Each macro-step:
    assignment (:func:`scipy.optimize.linear_sum_assignment`, per colour) on driving distances:
    from the object's reach region to a cell within reach of the target on the cluttered map
    (static obstacles ∪ floor objects), or, where clutter cuts every path, the static-map
-   distance plus :attr:`~baselines.common.BaselineConfig.detour_penalty`.
+   distance plus :attr:`~baselines.config.BaselineConfig.detour_penalty`.
 2. A matched pair whose target is free is *ready*. A pair whose target is occupied waits for the
    occupant; when the occupants form a cycle (shuffle: no pair of the cycle is ready) one
    occupant per cycle goes to the *closest* free buffer spot.
 3. Robots are assigned to the ready pairs by a second Hungarian assignment on robot -> object
    driving distance, then any idle robots to the buffer moves.
-4. σ checks the tasks jointly (:func:`baselines.common.check_tasks`); a robot whose task cannot be
-   planned clears the first obstructor of its route instead, to the *closest* available spot.
+4. σ checks the tasks jointly (:func:`baselines.feasibility.check_tasks`); a robot whose task
+   cannot be planned clears the first obstructor of its route instead, to the *closest*
+   available spot.
 """
 
 from __future__ import annotations
@@ -24,7 +25,10 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from baselines.common import BaselineConfig, ClassicalPolicy, Task, WorldState
+from baselines.clearing import walls_off
+from baselines.config import BaselineConfig
+from baselines.policy import ClassicalPolicy
+from baselines.world import Task, WorldState
 
 __all__ = ["GreedyClassical", "make_policy"]
 
@@ -37,9 +41,9 @@ class GreedyClassical(ClassicalPolicy):
     Parameters
     ----------
     config : BaselineConfig, optional
-        Shared knobs (:class:`baselines.common.BaselineConfig`).
+        Shared knobs (:class:`baselines.config.BaselineConfig`).
     **overrides
-        Any :class:`~baselines.common.BaselineConfig` field, e.g. ``plan_budget=20000``,
+        Any :class:`~baselines.config.BaselineConfig` field, e.g. ``plan_budget=20000``,
         ``detour_penalty=5.0``.
     """
 
@@ -105,7 +109,7 @@ class GreedyClassical(ClassicalPolicy):
         taken = list(taken)
         ready = [(o, t) for o, t, _ in pairs
                  if state.occupant[t] < 0 and state.place_ok(state.targets[t], o, taken)
-                 and not self.walls_off(state, o, state.targets[t])]
+                 and not walls_off(state, o, state.targets[t])]
         pair_of = {o: t for o, t, _ in pairs}
         cells = state.robot_cells()
         tasks: dict[int, Task] = {}

@@ -5,9 +5,9 @@ object (seeded random order over the objects its static free-space component can
 *closest* unoccupied target of that object's colour (driving distance on the cluttered map). An
 object whose colour has no unoccupied target but that lies on another open target (a shuffle
 cycle) goes to a *randomly sampled* free buffer spot instead. The tasks are then checked jointly
-with σ (:func:`baselines.common.check_tasks`); a robot whose task σ cannot plan clears the first
-obstructing object of its route instead, to a randomly sampled free region
-(:func:`baselines.common.relocation_spots`). Repeating every macro-step, the episode ends when
+with σ (:func:`baselines.feasibility.check_tasks`); a robot whose task σ cannot plan clears the
+first obstructing object of its route instead, to a randomly sampled free region
+(:func:`baselines.clearing.relocation_spots`). Repeating every macro-step, the episode ends when
 the scene is solved, every remaining object is stuck, or the env's ``max_cycles`` is reached.
 """
 
@@ -18,7 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from baselines.common import BaselineConfig, ClassicalPolicy, Task, WorldState
+from baselines.clearing import walls_off
+from baselines.config import BaselineConfig
+from baselines.policy import ClassicalPolicy
+from baselines.world import Task, WorldState
 
 __all__ = ["RandomClassical", "make_policy"]
 
@@ -29,9 +32,9 @@ class RandomClassical(ClassicalPolicy):
     Parameters
     ----------
     config : BaselineConfig, optional
-        Shared knobs (:class:`baselines.common.BaselineConfig`).
+        Shared knobs (:class:`baselines.config.BaselineConfig`).
     **overrides
-        Any :class:`~baselines.common.BaselineConfig` field, e.g. ``plan_budget=20000``,
+        Any :class:`~baselines.config.BaselineConfig` field, e.g. ``plan_budget=20000``,
         ``max_plan_calls=4``, ``max_candidates=400``, ``spot_clearance=0.3``.
     """
 
@@ -76,7 +79,7 @@ class RandomClassical(ClassicalPolicy):
         free = [int(t) for t in state.free_targets()
                 if state.target_colors[t] == state.colors[obj]
                 and state.place_ok(state.targets[t], obj, taken)
-                and not self.walls_off(state, obj, state.targets[t])]
+                and not walls_off(state, obj, state.targets[t])]
         if free:
             cost = state.reach_cost(state.object_distance_map(obj))
             cells = state.grid.point_to_cell(state.targets[free])

@@ -8,17 +8,12 @@ import numpy as np
 import pytest
 
 import maner_env
-from baselines.common import (
-    BaselineConfig,
-    EpisodeContext,
-    WorldState,
-    find_obstructors,
-    planning_grid,
-    relocation_spots,
-    static_occupancy,
-)
+from baselines.clearing import find_obstructors, relocation_spots
+from baselines.config import BaselineConfig
 from baselines.greedy_classical import GreedyClassical
+from baselines.grids import planning_grid, static_occupancy
 from baselines.random_classical import RandomClassical
+from baselines.world import EpisodeContext, WorldState
 from maner_agents.perception import perceive
 from maner_agents.registry import make
 from maner_env.actions import parse_action

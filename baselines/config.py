@@ -1,0 +1,67 @@
+"""Configuration of the classical baselines: :class:`BaselineConfig` (frozen, validated)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["BaselineConfig"]
+
+
+@dataclass(frozen=True)
+class BaselineConfig:
+    """Knobs shared by both classical baselines (all searches are count-bounded).
+
+    Attributes
+    ----------
+    plan_budget : int or None
+        σ node expansions per feasibility check; ``None`` uses the env's ``planner_budget``
+        from the reset infos (the budget the env itself plans with).
+    max_plan_calls : int
+        Feasibility checks (σ calls) per macro-step; robots still unplanned after them wait.
+    max_candidates : int
+        Largest number of relocation spots considered per obstructor (spots are sub-sampled
+        on a regular lattice first, so the choice is deterministic).
+    spot_clearance : float
+        Smallest distance (m) between a relocation spot and any target (so parked objects do
+        not become new obstructions of the goals).
+    satisfied_tol_frac : float
+        A target counts as satisfied when a same-coloured object is perceived within
+        ``satisfied_tol_frac * success_tol`` of it (margin for perception error).
+    max_repeats : int
+        A pick of an object that was issued this many times without the object moving is
+        skipped from then on (it is stuck, e.g. the env's planner keeps failing on it).
+    detour_penalty : float
+        Metres added to a shortest-path distance measured on the static map when the
+        cluttered map has no path (the pair needs clearing first; greedy matching cost).
+    """
+
+    plan_budget: int | None = 40_000
+    max_plan_calls: int = 4
+    max_candidates: int = 400
+    spot_clearance: float = 0.3
+    satisfied_tol_frac: float = 0.8
+    max_repeats: int = 3
+    detour_penalty: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.plan_budget is not None and (
+            isinstance(self.plan_budget, bool) or int(self.plan_budget) != self.plan_budget
+            or self.plan_budget < 1
+        ):
+            raise ValueError(f"plan_budget must be None or an int >= 1, got {self.plan_budget!r}")
+        for name, lo in (("max_plan_calls", 1), ("max_candidates", 1), ("max_repeats", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or int(v) != v or v < lo:
+                raise ValueError(f"{name} must be an int >= {lo}, got {v!r}")
+        if not (math.isfinite(self.spot_clearance) and self.spot_clearance >= 0):
+            raise ValueError(
+                f"spot_clearance must be a float >= 0 (m), got {self.spot_clearance!r}")
+        if not (0.0 < self.satisfied_tol_frac <= 1.0):
+            raise ValueError(
+                f"satisfied_tol_frac must be in (0, 1], got {self.satisfied_tol_frac!r}"
+            )
+        if not (math.isfinite(self.detour_penalty) and self.detour_penalty >= 0):
+            raise ValueError(
+                f"detour_penalty must be a float >= 0 (m), got {self.detour_penalty!r}")
+

@@ -1,0 +1,318 @@
+"""The classical-baseline skeleton (paper V-A): perceive, propose, check with σ, clear obstructions.
+
+Both baselines work from observations only: the ``current`` / ``target`` images (classical
+perception :func:`maner_agents.perception.perceive`), the reset infos' camera, robot spec and
+env config. They never read ``env.unwrapped.scene``.
+
+One macro-step of a :class:`ClassicalPolicy`:
+
+1. **Perceive** ``Z_t`` (objects, robots) every step and ``Z_T`` (targets, static obstacles)
+   once per episode (cached in the :class:`~baselines.world.EpisodeContext`).
+2. **Assess** (:class:`~baselines.world.WorldState`): which targets are *satisfied*
+   (one-to-one same-colour matching within tolerance, :func:`maner_env.matching.match_targets`
+   on the perceived positions), which open targets are *free* (no object on them) and which are
+   *occupied* by a misplaced object (that object must move first: non-monotone instances).
+3. **Propose** tasks (object -> place point per robot): the policy-specific part
+   (:meth:`ClassicalPolicy.propose`).
+4. **Check** the tasks jointly with σ (:func:`baselines.feasibility.check_tasks`, the env's
+   goal semantics and a deterministic expansion budget). A robot σ cannot plan gets the
+   *obstructing* objects of its task cleared instead (:mod:`baselines.clearing`): the first
+   obstructor along its static-map route is relocated to a spot chosen by the policy
+   (:meth:`ClassicalPolicy.choose_spot`) among free spots away from targets, objects, robots
+   and the routes of the step's tasks.
+5. **Act**: pick point = the perceived object's pixel centroid, place point = the target's
+   perceived pixel centroid (or the relocation spot mapped with the camera).
+
+Everything random comes from the policy's ``np.random.Generator`` (seeded in ``reset``) and every
+search is bounded by expansion / candidate counts, never by wall-clock time, so the actions are
+a deterministic function of the seed and the observations.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from baselines.clearing import find_obstructors, relocation_spots, task_route, walls_off
+from baselines.config import BaselineConfig
+from baselines.feasibility import check_tasks
+from baselines.world import EpisodeContext, Task, WorldState
+from maner_agents.perception import perceive
+from maner_agents.policy import BasePolicy
+from maner_env.actions import pick_place_action, wait_action
+
+__all__ = ["ClassicalPolicy"]
+
+
+class ClassicalPolicy(BasePolicy):
+    """Skeleton of a classical baseline: perceive, propose, check with σ, clear obstructions.
+
+    Subclasses implement :meth:`propose` (which robot moves which object where) and
+    :meth:`choose_spot` (which relocation spot an obstructor goes to).
+
+    Parameters
+    ----------
+    config : BaselineConfig, optional
+        Shared knobs; keyword arguments override its fields (``plan_budget=...``).
+    **overrides
+        :class:`BaselineConfig` fields.
+    """
+
+    def __init__(self, config: BaselineConfig | None = None, **overrides: Any) -> None:
+        super().__init__()
+        base = config if config is not None else BaselineConfig()
+        if not isinstance(base, BaselineConfig):
+            raise ValueError(f"config must be a BaselineConfig, got {type(base).__name__}")
+        unknown = set(overrides) - set(BaselineConfig.__dataclass_fields__)
+        if unknown:
+            raise ValueError(
+                f"unknown keyword(s) {sorted(unknown)}; allowed: "
+                f"{sorted(BaselineConfig.__dataclass_fields__)}"
+            )
+        fields_ = {**{k: getattr(base, k) for k in BaselineConfig.__dataclass_fields__},
+                   **overrides}
+        self.config = BaselineConfig(**fields_)
+        self.rng = np.random.default_rng(0)
+        self.ctx: EpisodeContext | None = None
+        self._issued: dict[tuple[int, int, int], int] = {}
+        self._last_picks: list[np.ndarray] = []
+        self.last_tasks: dict[int, Task] = {}
+        self.last_expansions = 0
+
+    # ------------------------------------------------------------------ life cycle
+    def reset(self, infos: dict[str, dict[str, Any]], seed: int | None = None) -> None:
+        """Start an episode: store the infos, seed the generator, drop every cache."""
+        super().reset(infos, seed)
+        self.rng = np.random.default_rng(seed)
+        self.ctx = None
+        self._issued = {}
+        self._last_picks = []
+        self.last_tasks = {}
+        self.last_expansions = 0
+
+    def _budget(self) -> int:
+        assert self.ctx is not None
+        b = self.config.plan_budget
+        return int(self.ctx.planner_budget if b is None else min(b, self.ctx.planner_budget))
+
+    # ------------------------------------------------------------------ hooks
+    @abstractmethod
+    def propose(self, state: WorldState, robots: Sequence[int], busy: frozenset[int] = frozenset(),
+                taken: Sequence[np.ndarray] = ()) -> dict[int, Task]:
+        """Tasks for (a subset of) the free ``robots`` (robot -> task), the policy's choice.
+
+        ``busy`` are objects other tasks already move and ``taken`` their place points (a
+        re-proposal after some robots could not be planned)."""
+
+    @abstractmethod
+    def choose_spot(self, spots: np.ndarray, costs: np.ndarray) -> int:
+        """Index of the relocation spot to use among ``spots`` (non-empty)."""
+
+    # ------------------------------------------------------------------ helpers for subclasses
+    def blocked_key(self, state: WorldState, obj: int) -> tuple[int, int]:
+        """Key of an object's position (pixels, rounded) for the repeat counter."""
+        u, v = np.round(state.obj_uv[obj]).astype(int)
+        return int(u), int(v)
+
+    def pair_stuck(self, state: WorldState, robot: int, obj: int) -> bool:
+        """Whether ``robot``'s picks of ``obj`` (at its current position) failed too often."""
+        key = (int(robot), *self.blocked_key(state, obj))
+        return self._issued.get(key, 0) >= self.config.max_repeats
+
+    def is_stuck(self, state: WorldState, obj: int) -> bool:
+        """Whether every robot's picks of ``obj`` (at its current position) failed too often."""
+        return all(self.pair_stuck(state, r, obj) for r in range(state.robots.shape[0]))
+
+    def target_task(self, state: WorldState, robot: int, obj: int, target: int) -> Task:
+        """A task moving ``obj`` onto ``target`` (place point = the target's pixel centroid)."""
+        return Task(robot, int(obj), state.targets[target].copy(),
+                    state.target_uv[target].copy(), "target", int(target))
+
+    def spot_task(self, state: WorldState, robot: int, obj: int, spot: np.ndarray,
+                  kind: str) -> Task:
+        """A task moving ``obj`` to a relocation spot in metres."""
+        uv = state.ctx.camera.world_to_pixel(np.asarray(spot, dtype=np.float64))
+        return Task(robot, int(obj), np.asarray(spot, dtype=np.float64), uv, kind, -1)
+
+    def park(self, state: WorldState, robot: int, obj: int, routes: Sequence[np.ndarray],
+             taken: Sequence[np.ndarray], kind: str,
+             avoid: tuple[np.ndarray, float] | None = None) -> Task | None:
+        """A task parking ``obj`` at a :func:`relocation_spots` spot (:meth:`choose_spot`)."""
+        dm = state.object_distance_map(obj)
+        # The spot must leave the object's own reach region free (the robot stands there).
+        region = state.pick_region(obj)
+        stand = state.grid.cell_to_point(np.argwhere(region))
+        routes = [*routes, stand] if len(stand) else list(routes)
+        spots, costs = relocation_spots(state, dm, routes, taken, obj,
+                                        self.config.spot_clearance, self.config.max_candidates,
+                                        avoid)
+        if len(spots) == 0:
+            return None
+        k = self.choose_spot(spots, costs)
+        return self.spot_task(state, robot, obj, spots[k], kind)
+
+    # ------------------------------------------------------------------ act
+    def act(self, observations: dict[str, Any]) -> dict[str, Any]:
+        """One action per agent: pick-place for planned tasks, wait otherwise."""
+        agents = list(observations)
+        if not agents:
+            return {}
+        if self.ctx is None:
+            if not self.infos:
+                raise RuntimeError(f"{type(self).__name__}.act called before reset(infos)")
+            self.ctx = EpisodeContext.build(self.infos, observations[agents[0]]["target"])
+        ctx = self.ctx
+        first = observations[ctx.agents[0]] if ctx.agents[0] in observations else \
+            observations[agents[0]]
+        current = perceive(np.asarray(first["current"]), ctx.camera, n_robots=len(ctx.agents),
+                           robot=ctx.spec)
+        poses = np.array([np.asarray(observations[a]["pose"], dtype=np.float64)
+                          if a in observations else np.full(3, np.nan) for a in ctx.agents])
+        state = WorldState(ctx, current, poses, self.config.satisfied_tol_frac)
+        self._update_repeats(state)
+        tasks = self.decide(state, [i for i, a in enumerate(ctx.agents) if a in observations])
+        self.last_tasks = tasks
+        for t in tasks.values():
+            key = (t.robot, *self.blocked_key(state, t.obj))
+            self._issued[key] = self._issued.get(key, 0) + 1
+        self._last_picks = [state.objects[t.obj].copy() for t in tasks.values()]
+        out: dict[str, Any] = {}
+        limit = float(ctx.image_size)
+        for i, a in enumerate(ctx.agents):
+            if a not in observations:
+                continue
+            t = tasks.get(i)
+            if t is None:
+                out[a] = wait_action()
+            else:
+                out[a] = pick_place_action(np.clip(state.obj_uv[t.obj], 0.0, limit),
+                                           np.clip(t.place_uv, 0.0, limit))
+        return out
+
+    def _update_repeats(self, state: WorldState) -> None:
+        """Forget the repeat count of positions that no longer hold an object."""
+        if not self._issued:
+            return
+        keys = {self.blocked_key(state, j) for j in range(state.objects.shape[0])}
+        self._issued = {k: v for k, v in self._issued.items() if k[1:] in keys}
+
+    def decide(self, state: WorldState, robots: Sequence[int]) -> dict[int, Task]:
+        """Propose, check with σ, replace failed tasks by obstruction clearing (bounded)."""
+        cfg = self.config
+        self.last_expansions = 0
+        if state.solved() or state.objects.shape[0] == 0:
+            return {}
+        tasks = self.propose(state, list(robots))
+        self.move_off_targets(state, [r for r in robots if r not in tasks], tasks)
+        budget = self._budget()
+        tried_clear: set[int] = set()
+        dead: set[int] = set()
+        for _call in range(cfg.max_plan_calls):
+            if not tasks:
+                break
+            check = check_tasks(state, tasks, budget, int(self.rng.integers(2**31 - 1)))
+            self.last_expansions += check.expansions
+            if not check.failed:
+                return tasks
+            if budget < state.ctx.planner_budget and all(
+                    "budget" in check.reasons.get(r, "") for r in check.failed):
+                # Our smaller budget ran out: undecided, not infeasible; the env plans with its
+                # own (larger) budget and a pick that keeps failing becomes "stuck".
+                return tasks
+            routes = {r: task_route(state, t) for r, t in tasks.items()}
+            ok = {r: t for r, t in tasks.items() if r not in check.failed}
+            busy = {t.obj for t in tasks.values()}
+            changed = False
+            for r in sorted(check.failed):
+                t = tasks[r]
+                if t.kind == "clear":
+                    continue  # a clearing move that cannot be planned: the robot waits
+                route = routes.get(r)
+                obs = find_obstructors(route, state.objects, sorted(busy), state.ctx.plan_radius,
+                                       state.ctx.spec.object_radius, state.ctx.cell_size)
+                obs = [j for j in obs if j not in tried_clear and not self.is_stuck(state, j)]
+                if not obs:
+                    continue
+                j = obs[0]
+                taken = [x.place for x in ok.values()]
+                keep = [rt for rt in routes.values() if rt is not None]
+                new = self.relocate(state, r, j, keep, taken)
+                if new is None:
+                    continue
+                tried_clear.add(j)
+                busy.add(j)
+                ok[r] = new
+                changed = True
+            # Robots with nothing to clear: drop one of them (they may fail only because of
+            # each other) and re-check the rest; another robot may take the dropped object.
+            unfixed = sorted(r for r in check.failed if r not in ok)
+            if unfixed:
+                dead.add(unfixed[-1])
+                ok.update({r: tasks[r] for r in unfixed[:-1]})
+                changed = True
+            idle = [r for r in robots if r not in ok and r not in dead]
+            if idle:
+                more = self.propose(state, idle, frozenset(x.obj for x in ok.values()),
+                                    [x.place for x in ok.values()])
+                changed = changed or bool(more)
+                ok.update(more)
+            tasks = ok
+            if not changed:
+                break
+        if not tasks:
+            return {}
+        check = check_tasks(state, tasks, budget, int(self.rng.integers(2**31 - 1)))
+        self.last_expansions += check.expansions
+        undecided = budget < state.ctx.planner_budget
+        return {r: t for r, t in tasks.items() if r not in check.failed
+                or (undecided and "budget" in check.reasons.get(r, ""))}
+
+    def move_off_targets(self, state: WorldState, idle: Sequence[int],
+                         tasks: dict[int, Task]) -> None:
+        """Give idle robots that stand on a free open target a move that takes them away.
+
+        A robot can only move by a pick-place, so it relocates the misplaced object nearest
+        to it (one that no task moves; the target's own candidates first) to a spot at least
+        ``keep_out + reach`` from the target, where the robot ends the step. Adds to ``tasks``.
+        """
+        blocked = state.robot_blocked_targets()
+        if not blocked:
+            return
+        busy = {t.obj for t in tasks.values()}
+        for t, r in sorted(blocked.items()):
+            if r not in idle or r in tasks:
+                continue
+            cand = [int(j) for j in state.misplaced if int(j) not in busy
+                    and not self.is_stuck(state, int(j))]
+            if not cand:
+                return
+            same = [j for j in cand if state.colors[j] == state.target_colors[t]]
+            pool = same or cand
+            d = np.linalg.norm(state.objects[pool] - state.robots[r], axis=1)
+            j = pool[int(np.argmin(d))]
+            taken = [x.place for x in tasks.values()]
+            avoid = (state.targets[t:t + 1], state.keep_out + state.ctx.spec.reach)
+            task = self.park(state, r, j, [], taken, "clear", avoid)
+            if task is not None:
+                tasks[r] = task
+                busy.add(j)
+
+    def relocate(self, state: WorldState, robot: int, obj: int, routes: Sequence[np.ndarray],
+                 taken: Sequence[np.ndarray]) -> Task | None:
+        """Task moving obstructor ``obj`` out of the way (its own free target if it has one)."""
+        if state.object_target[obj] < 0:
+            free = [int(t) for t in state.free_targets()
+                    if state.target_colors[t] == state.colors[obj]
+                    and state.place_ok(state.targets[t], obj, taken)
+                    and not walls_off(state, obj, state.targets[t])]
+            if free:
+                dm = state.reach_cost(state.object_distance_map(obj))
+                cells = state.grid.point_to_cell(state.targets[free])
+                cost = dm[cells[:, 0], cells[:, 1]]
+                if np.isfinite(cost).any():
+                    k = int(np.argmin(cost))
+                    return self.target_task(state, robot, obj, free[k])
+        return self.park(state, robot, obj, routes, taken, "clear")
