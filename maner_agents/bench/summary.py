@@ -18,7 +18,9 @@ Definitions (per policy x env configuration, over the recorded episodes):
 ``dt_lower_bound``, ``optimality_gap``
     Mean oracle lower bound on DT (:mod:`maner_agents.bench.lower_bound`) and the ratio of
     means ``mean(dt) / mean(dt_lower_bound)`` over successful episodes that have a positive
-    bound (bootstrap CI).
+    bound (bootstrap CI). ``bound_errors`` counts the episodes (all of them, solved or not)
+    whose bound could not be computed (``dt_lower_bound_error`` in the record): they are
+    missing from ``dt_lower_bound`` and ``optimality_gap``, and the tables show the count.
 
 Paired figures (per env configuration): the *jointly solved* episodes are the seeds that every
 policy of that configuration solved. On them, each policy's mean DT/CT/IT and its ratio to the
@@ -69,6 +71,7 @@ DEFINITIONS: dict[str, str] = {
     "env_step_s": "env.step wall time per episode (s; includes the env's planner), successful",
     "dt_lower_bound": "oracle lower bound on DT (m), mean over successful episodes",
     "optimality_gap": "mean(dt)/mean(dt_lower_bound) over successful episodes with a bound > 0",
+    "bound_errors": "episodes whose DT lower bound raised (missing from dt_lower_bound/gap)",
     "paired": "on seeds every policy of the config solved: means and ratio of means to the "
               "reference policy, paired bootstrap 95% CI",
 }
@@ -220,6 +223,7 @@ def group_stats(records: Sequence[Mapping[str, Any]], identity: Any = (),
     out["optimality_gap"] = bootstrap_ratio_ci(
         [r["distance_m"] for r in with_bound], [r["dt_lower_bound"] for r in with_bound],
         stat_rng(identity, "gap"), n_boot)
+    out["bound_errors"] = sum(1 for r in records if r.get("dt_lower_bound_error"))
     reasons = Counter(_reason_class(r.get("failure_reason")) for r in records
                       if not r.get("success"))
     out["failure_reasons"] = dict(sorted(reasons.items()))

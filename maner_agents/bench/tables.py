@@ -133,6 +133,13 @@ def _label(policy: str) -> str:
     return f"{policy} ({name})" if name else policy
 
 
+def _gap(g: Mapping[str, Any]) -> str:
+    """The DT / LB cell: the optimality gap, and how many episodes' bounds raised."""
+    cell = fmt(g["optimality_gap"], 2, key="ratio")
+    n_err = int(g.get("bound_errors") or 0)
+    return f"{cell} ({n_err} LB err)" if n_err else cell
+
+
 def _paired_lookup(summary: Mapping[str, Any] | None) -> dict[tuple[str, int, int], dict]:
     out: dict[tuple[str, int, int], dict] = {}
     for entry in (summary or {}).get("paired", []):
@@ -164,7 +171,7 @@ def results_table(records: Sequence[Mapping[str, Any]], policies: Sequence[str],
             t.rows.append([
                 _label(p), str(a), str(o), str(g["n_episodes"]), fmt(g["sr"]),
                 fmt(g["episode_success_rate"], 0), fmt(g["dt"]), fmt(g["ct"]),
-                fmt(g["it"], 2), fmt(g["optimality_gap"], 2, key="ratio"),
+                fmt(g["it"], 2), _gap(g),
                 str(pr.get("n_joint", "–")), fmt(pr.get("dt_ratio"), 2, key="ratio"),
                 fmt(pr.get("ct_ratio"), 2, key="ratio"), fmt(pr.get("it_ratio"), 2, key="ratio"),
                 fails,
@@ -233,7 +240,7 @@ def table_ii(records: Sequence[Mapping[str, Any]], policies: Sequence[str],
             for a in agents:
                 recs = idx.get((p, a, o), [])
                 g = group_stats(recs, identity=(p, "table2", a, o), n_boot=n_boot)
-                row += [fmt(g["dt"]), fmt(g["ct"]), fmt(g["optimality_gap"], 2, key="ratio")]
+                row += [fmt(g["dt"]), fmt(g["ct"]), _gap(g)]
                 t.add_stat(p, "ours", a, o, "dt", g["dt"])
                 t.add_stat(p, "ours", a, o, "ct", g["ct"])
                 t.add_stat(p, "ours", a, o, "optimality_gap", g["optimality_gap"])
@@ -264,7 +271,7 @@ def table_iii(records: Sequence[Mapping[str, Any]], policies: Sequence[str],
                 continue
             g = group_stats(recs, identity=(p, "table3", a, o), n_boot=n_boot)
             t.rows.append([f"{o} objects, {a} agents", _label(p), fmt(g["sr"]), fmt(g["dt"]),
-                           fmt(g["ct"]), fmt(g["optimality_gap"], 2, key="ratio")])
+                           fmt(g["ct"]), _gap(g)])
             for metric in ("sr", "dt", "ct", "optimality_gap"):
                 t.add_stat(p, "ours", a, o, metric, g[metric])
             v = paper.TABLE_III.get(p, {}).get((o, a))
@@ -291,7 +298,7 @@ def table_iv(records: Sequence[Mapping[str, Any]], policies: Sequence[str],
             continue
         g = group_stats(recs, identity=(p, "table4"), n_boot=n_boot)
         t.rows.append([_label(p), fmt(g["sr"]), fmt(g["dt"]), fmt(g["ct"]),
-                       fmt(g["optimality_gap"], 2, key="ratio")])
+                       _gap(g)])
         for metric in ("sr", "dt", "ct", "optimality_gap"):
             t.add_stat(p, "ours", "pooled", "pooled", metric, g[metric])
         v = paper.TABLE_IV.get(p)
