@@ -33,6 +33,20 @@ def _match(est: SceneEstimate, pos: np.ndarray, cols: np.ndarray, cam: Camera) -
     return np.asarray(errs)
 
 
+def _match_world(est: SceneEstimate, pos: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """World-position errors (m) of a one-to-one same-colour matching of the estimate's
+    ``object_positions`` to the true ``pos``; asserts the counts per colour agree."""
+    errs = []
+    for c in range(3):
+        t, e = pos[cols == c], est.object_positions[est.object_colors == c]
+        assert len(t) == len(e), f"colour {c}: {len(e)} found, {len(t)} true"
+        if len(t):
+            d = np.linalg.norm(t[:, None] - e[None], axis=2)
+            ri, ci = linear_sum_assignment(d)
+            errs.extend(d[ri, ci])
+    return np.asarray(errs)
+
+
 def _robot_errors(est: SceneEstimate, poses: np.ndarray, cam: Camera) -> tuple[float, float]:
     assert est.robot_found[: len(poses)].all()
     pix = cam.world_to_pixel(poses[:, :2])
@@ -95,10 +109,13 @@ def test_generated_scenes_match_truth(generated):
         est = perceive(ren.current(sc), cam, n_robots=sc.n_robots, robot=sc.robot)
         errs = _match(est, sc.object_positions, sc.object_colors, cam)
         assert np.median(errs) < 0.2 and errs.max() < 0.5
-        # World positions agree with the truth too (within a tenth of an object radius).
-        world_err = np.linalg.norm(
-            cam.pixel_to_world(est.object_pixels) - est.object_positions, axis=1)
-        assert world_err.max() < 1e-9
+        # World positions agree with the truth too (within a tenth of an object radius), after
+        # a one-to-one same-colour matching to scene.object_positions ...
+        world_err = _match_world(est, sc.object_positions, sc.object_colors)
+        assert world_err.max() < 0.1 * R_OBJ
+        # ... and are the pixel centroids mapped through the camera.
+        np.testing.assert_allclose(est.object_positions, cam.pixel_to_world(est.object_pixels),
+                                   atol=1e-9)
         dpos, dh = _robot_errors(est, sc.robot_poses, cam)
         assert dpos < 0.5 and dh < np.radians(5)
         assert np.allclose(est.robot_positions, sc.robot_poses[:, :2], atol=0.01)
