@@ -380,14 +380,16 @@ def test_render_rgb_array_and_video(tmp_path):
     assert all(np.diff(rec.times) >= 0)
     path = rec.save(tmp_path / "ep.gif", fps=5)
     assert path.stat().st_size > 1000
-    mp4 = write_video(rec.frames, tmp_path / "ep.mp4", fps=5)
-    assert mp4.stat().st_size > 1000
     with pytest.raises(ValueError, match="suffix|end in"):
         write_video(rec.frames, tmp_path / "ep.avi")
     with pytest.raises(ValueError, match="at least one"):
         write_video([], tmp_path / "x.gif")
     rec.detach()
     assert env.unwrapped.frame_callback is None
+    # MP4 needs the optional 'video' extra (imageio-ffmpeg); everything above does not.
+    pytest.importorskip("imageio_ffmpeg", reason="the optional 'video' extra is not installed")
+    mp4 = write_video(rec.frames, tmp_path / "ep.mp4", fps=5)
+    assert mp4.stat().st_size > 1000
 
 
 def corridor_scene(blocker_xy):
