@@ -306,9 +306,9 @@ class PolicyRegistry:
 
 def _parse_kwargs(text: str, token: str) -> dict[str, Any]:
     """``key=value,key=value`` of a ``NAME[...]`` token; values are parsed like ``--env``
-    values (:func:`maner_agents.bench.suites.parse_literal`: numbers, true/false, null/None,
+    values (:func:`maner_agents.literals.parse_literal`: numbers, true/false, null/None,
     quoted strings; anything else, e.g. a path, stays a string)."""
-    from maner_agents.bench.suites import parse_literal
+    from maner_agents.literals import parse_literal
 
     out: dict[str, Any] = {}
     for item in filter(None, (t.strip() for t in text.split(","))):

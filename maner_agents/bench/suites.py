@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from maner_agents.literals import parse_literal
+
 __all__ = ["SUITES", "Suite", "config_key", "episode_seed", "get_suite", "list_suites"]
 
 #: Paper's cap on a policy's planning (inference) time per episode, seconds (section V).
@@ -262,25 +264,3 @@ def parse_env_overrides(items: Iterable[str]) -> dict[str, Any]:
             raise ValueError(f"--env key must be an identifier, got {key!r}")
         out[key] = parse_literal(raw.strip())
     return out
-
-
-def parse_literal(raw: str) -> Any:
-    """A command-line value as a Python literal (the rules of :func:`parse_env_overrides`)."""
-    import ast
-
-    lowered = raw.lower()
-    if lowered in ("true", "false"):
-        return lowered == "true"
-    if lowered in ("null", "none"):
-        return None
-    try:
-        return json.loads(raw)
-    except json.JSONDecodeError:
-        pass
-    try:
-        value = ast.literal_eval(raw)
-    except (ValueError, SyntaxError):
-        return raw
-    if isinstance(value, tuple):
-        return list(value)
-    return value

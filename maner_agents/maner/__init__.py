@@ -1,12 +1,28 @@
-"""MANER's neural part: heatmap networks, dataset shards, training and checkpoints.
+"""MANER (the paper's method): heatmap networks, labels, data, training and Algorithm 1.
 
-Importable on its own (it depends only on numpy, torch and safetensors)::
+Importing the package loads the neural part only (numpy, torch, safetensors)::
 
     from maner_agents.maner import preset, build_network, ShardWriter, train, load_checkpoint
 
-See :mod:`.config` (NetConfig, TrainConfig, presets, Noam schedule), :mod:`.networks`
-(HeatmapNet, input normalisation), :mod:`.dataset` (ShardWriter, ShardDataset, augmentation),
-:mod:`.checkpoint` (safetensors checkpoints) and :mod:`.training` (train).
+The policy (Algorithm 1) is imported from its module, ``from maner_agents.maner.policy import
+ManerPolicy`` (the registry names ``maner``, ``maner-k1``, ... load it lazily).
+
+Networks and training
+    :mod:`.config` (NetConfig, TrainConfig, presets, Noam schedule), :mod:`.networks`
+    (HeatmapNet = Φ_pick / Φ_feas / Φ_qual, input normalisation), :mod:`.encoding` (network
+    inputs from perception), :mod:`.labels` (the IV-B label functions), :mod:`.datagen` and
+    :mod:`.dataset` (shards, augmentation), :mod:`.training` (train), :mod:`.checkpoint`
+    (safetensors checkpoints, :func:`~.checkpoint.find_weights`, the shipped weights folder).
+Algorithm 1 (one module per step)
+    :mod:`.policy` (ManerPolicy: perception, the decision loop, variants), :mod:`.object_selection`
+    (lines 7-11), :mod:`.region_proposal` (lines 12-24), :mod:`.sigma_choice` (line 25),
+    :mod:`.heatmaps` (network / label heatmap sources), :mod:`.decision` (decision records),
+    :mod:`.policy_config` (ManerPolicyConfig), :mod:`.workspace` (planning geometry of the
+    perceived scene on :mod:`maner_env.rules`).
+Tools
+    :mod:`.commands` / :mod:`.render_cmd` (the ``maner`` sub-commands), :mod:`.visualize`.
+
+``docs/paper_map.md`` maps each paper concept to its file and function.
 """
 
 from .checkpoint import (

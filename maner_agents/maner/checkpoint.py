@@ -26,7 +26,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 
-from .config import NetConfig, check_net_name, config_json
+from .config import NET_NAMES, NetConfig, check_net_name, config_json
 from .networks import HeatmapNet
 
 CHECKPOINT_FORMAT_VERSION = 1
@@ -229,6 +229,46 @@ def find_checkpoint(folder: str | os.PathLike[str], net_name: str) -> Path | Non
     return None
 
 
+#: Where :func:`find_weights` (and :meth:`ManerPolicy.from_pretrained`) look by default: the
+#: shipped weights of the ``cpu`` preset.
+DEFAULT_WEIGHTS_DIR: Path = Path(__file__).resolve().parent.parent / "weights"
+
+
+def find_weights(path: str | os.PathLike[str] | None = None) -> dict[str, Path]:
+    """The checkpoint file of each network in a weights folder.
+
+    For each of ``pick``, ``feas``, ``qual`` the first existing :func:`checkpoint_names` file
+    (``{net}.safetensors``, then ``{net}_best.safetensors``) is used.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        Folder (default :data:`DEFAULT_WEIGHTS_DIR`).
+
+    Raises
+    ------
+    CheckpointNotFoundError
+        If the folder or a network's checkpoint does not exist.
+    """
+    folder = Path(path) if path is not None else DEFAULT_WEIGHTS_DIR
+    if not folder.is_dir():
+        raise CheckpointNotFoundError(
+            f"MANER weights folder not found: {folder} (expected pick/feas/qual .safetensors "
+            f"checkpoints; train them with 'maner train' or pass path=...)"
+        )
+    out = {}
+    for net in NET_NAMES:
+        found = find_checkpoint(folder, net)
+        if found is None:
+            first, second = checkpoint_names(net)
+            raise CheckpointNotFoundError(
+                f"MANER checkpoint for network {net!r} not found in {folder} "
+                f"(looked for {first} and {second})"
+            )
+        out[net] = found
+    return out
+
+
 def info_to_dict(info: CheckpointInfo) -> dict[str, Any]:
     """JSON-serialisable view of a :class:`CheckpointInfo`."""
     return {
@@ -249,8 +289,10 @@ __all__ = [
     "CheckpointError",
     "CheckpointInfo",
     "CheckpointNotFoundError",
+    "DEFAULT_WEIGHTS_DIR",
     "checkpoint_names",
     "find_checkpoint",
+    "find_weights",
     "info_to_dict",
     "load_checkpoint",
     "load_weights",

@@ -1,60 +1,25 @@
 """MANER's decision loop (paper Algorithm 1) as a benchmarkable policy, its ablations and oracle.
 
-Each macro-step :meth:`ManerPolicy.act` runs, from the observations only:
+Each macro-step :meth:`ManerPolicy.act` runs, from the observations only, Algorithm 1's steps;
+each step has a module of its own:
 
-1. **Perception** (``Φ_seg``, :func:`maner_agents.perception.perceive`): objects, robots and
-   obstacles of ``Z_t``; the targets of ``Z_T`` once per episode. A robot perception misses
-   falls back to its odometry pose. From the estimate a *perceived scene* is built (static
-   occupancy sampled from the obstacle mask on the env's ``cell_size`` grid, objects, robots,
-   targets) and the planning grid the env gives σ (static ∪ object discs, robot radius
-   ``radius + PLAN_MARGIN``) with its distance maps.
-2. **Object selection** (lines 7-11): one batched Φ_pick call (all robots) gives
-   ``Q_pick`` ``(m, H_l, W_l)``. An object's score for robot ``r`` is ``Q_pick[r]`` at the patch
-   holding its centre. Robots are served greedily by the highest remaining (robot, object)
-   score, *one object per robot and one patch per object* (a taken patch is masked for the
-   others); patches without objects are ignored. Offered to robot ``r`` are the objects it can
-   reach (a free cell within reach in its free-space component), not perceived at a target
-   already, not tabu (a (robot, object) pair whose last pick-place did not move the object or
-   that σ could not plan, for ``tabu_steps`` decisions) and, with ``hold_parked``, only
-   *purposeful* moves: objects with a suitable target (a target of their colour not matched by
-   another object) that is a valid place point for ``r`` ("ready"), or objects standing on a
-   target an unplaced object still needs ("blocking": they must make room). When no robot has
-   a purposeful move the policy is in *recovery*: it offers the objects, placed ones included,
-   whose removal brings unreachable *key points* (unplaced objects, unfilled targets) back
-   within reach, else any reachable unplaced object. Idle robots *step aside*
-   (:meth:`ManerPolicy._step_aside`): one standing where it blocks a target still to fill, or
-   any idle robot after a decision in which σ found no path (idle robots are σ's static
-   obstacles), moves an unplaced object, or relocates by re-placing a placed object where it
-   lies. A robot left without an object waits.
-3. **Region proposal** (lines 12-24): one batched call each of Φ_feas (``B_t`` + ``M_f``) and
-   Φ_qual (``Z_t``, ``Z_T``, ``M_seg``) for the (robot, object) pairs, ``Q_place = w_f Q_feas +
-   w_q Q_qual``. The filtered set is ``S = {(u, v) in V_r : Q_place(u, v) > alpha *
-   max_{V_r} Q_place}``, padded with the next-best patches of ``V_r`` when fewer than ``k``
-   pass, where ``V_r`` are the patches holding at least one *valid place point* for this robot
-   and object (the env's place rule with a safety margin: the object disc clear of obstacles,
-   of the arena border, of the other objects and of every robot's disc, and a free cell of the
-   robot's component within reach). For a ready object (not blocking) the valid place points
-   are its valid suitable targets only -- a parking move would be wasted; when none of them
-   fits (below) and the team made no progress in the last decision, it is parked instead. A
-   parking move's points keep the robot from ending where it would stand on a target still to
-   fill, and avoid the targets the object cannot fill. ``S`` is clustered by k-means
-   (scikit-learn, seeded, weights ``Q_place``) into ``k`` regions (fewer when ``|S| < k``).
-   Each region centre is **snapped** to a place point that *fits*: the closest valid suitable
-   target in the region, else the nearest valid place point (cell centre), where a point fits
-   when σ's goals stay connected to the robot's start with its footprint blocked
-   (``keeps_route``) and putting the object there takes no key point out of every robot's reach
-   (``cuts_access``, lifted object removed; waived after ``2 * stall_steps`` decisions without
-   progress outside recovery).
-4. **σ selects the regions** (line 25): the ``prod_r k_r`` region combinations are ranked
-   cheaply -- first by the number of distinct suitable targets they fill (descending), then by
-   the summed driving distance robot -> pick region -> place point from the distance maps
-   (ascending); combinations whose place points are closer than two object radii (plus
-   margin) are dropped. σ (:func:`maner_env.planning.plan`, the env's semantics: reach-region
-   goals, pick/place dwell, the env's deterministic expansion budget, ``partial=True``) is
-   called on them in that order until one plans every robot, at most ``max_plan_calls`` times;
-   otherwise the combination that planned the most robots wins and its unplanned robots wait.
+1. **Perception** (lines 3-5, ``Φ_seg``, :func:`maner_agents.perception.perceive`): objects,
+   robots and obstacles of ``Z_t``; the targets of ``Z_T`` once per episode. A robot perception
+   misses falls back to its odometry pose. The estimate becomes a *perceived scene*
+   (:func:`maner_agents.world.perceived_scene`, the world model every policy shares) and its
+   planning geometry (:class:`~maner_agents.maner.workspace.Workspace`: the env's planning grid
+   and place rule from :mod:`maner_env.rules`, distance maps, access checks).
+2. **Object selection** (lines 7-11): :mod:`maner_agents.maner.object_selection`.
+3. **Region proposal** (lines 12-24): :mod:`maner_agents.maner.region_proposal`.
+4. **σ selects the regions** (line 25): :mod:`maner_agents.maner.sigma_choice`.
 5. Actions: pick point = the object's perceived pixel centroid, place point = the chosen
    place point in pixels (through the episode's camera estimate).
+
+The heatmaps come from :mod:`maner_agents.maner.heatmaps` (Φ_pick, Φ_feas, Φ_qual, or the label
+functions for the oracle); the decision records (:class:`Decision`, :class:`RobotDecision`) are
+in :mod:`maner_agents.maner.decision`; the hyper-parameters (:class:`ManerPolicyConfig`) in
+:mod:`maner_agents.maner.policy_config`. ``docs/paper_map.md`` maps each paper concept to its
+file and function.
 
 Networks run batched under ``torch.inference_mode`` with ``torch.set_num_threads(num_threads)``
 (1 by default: the paper's "1 CPU"). Every random choice (k-means init, ablation draws, σ
@@ -84,11 +49,10 @@ The last decision's heatmaps, regions and plan are kept in :attr:`ManerPolicy.la
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -96,7 +60,15 @@ import numpy as np
 
 from maner_agents.policy import BasePolicy
 
-from .workspace import Workspace, goals_for, sigma_grid
+from .checkpoint import DEFAULT_WEIGHTS_DIR, find_weights
+from .config import NET_NAMES
+from .decision import Context, Decision, RobotDecision
+from .heatmaps import LabelHeatmaps, NetworkHeatmaps
+from .object_selection import ObjectSelection
+from .policy_config import VARIANTS, ManerPolicyConfig
+from .region_proposal import RegionProposal
+from .sigma_choice import SigmaChoice
+from .workspace import Workspace
 
 __all__ = [
     "DEFAULT_WEIGHTS_DIR",
@@ -111,234 +83,7 @@ __all__ = [
     "perceived_scene",
 ]
 
-#: Variants accepted by :class:`ManerPolicy` / :func:`make_policy` (see the module docstring).
-VARIANTS: tuple[str, ...] = ("maner", "k1", "no-pick", "no-place", "oracle")
-
-#: Where :meth:`ManerPolicy.from_pretrained` looks for the shipped weights by default.
-DEFAULT_WEIGHTS_DIR: Path = Path(__file__).resolve().parent.parent / "weights"
-
-_NETS: tuple[str, ...] = ("pick", "feas", "qual")
-_BIG = 1e18
-
-
-# ============================================================================ configuration
-@dataclass(frozen=True)
-class ManerPolicyConfig:
-    """Hyper-parameters of Algorithm 1 (defaults: the paper's where it states them).
-
-    Attributes
-    ----------
-    variant : str
-        One of :data:`VARIANTS`.
-    k : int
-        Regions proposed per (robot, object) pair (paper: 3; forced to 1 by ``variant="k1"``).
-    alpha : float
-        Filter threshold in (0, 1): patches with ``Q_place > alpha * max Q_place`` are kept for
-        k-means (paper line 21; the paper does not state its value).
-    w_feas, w_qual : float
-        Weights of ``Q_feas`` and ``Q_qual`` in ``Q_place``, each in (0, 1) (paper: 0.2, 0.8).
-    kmeans_n_init : int
-        k-means restarts (>= 1).
-    max_plan_calls : int
-        Most σ calls per decision (>= 1).
-    plan_budget : int or None
-        σ expansion budget per call (deterministic); ``None`` (default) uses the env's
-        ``planner_budget`` from the reset infos, so σ accepts what the env's σ would (a
-        smaller budget is faster but rejects long multi-robot plans the env could execute).
-    heuristic_weight : float
-        σ heuristic weight (the planner's default, 2.0).
-    place_margin : float
-        Metres of slack (>= 0) added to the env's place rule for perception error.
-    skip_placed : bool
-        Do not pick objects perceived at a target (Φ_pick's label scores them x0.1; moving them
-        only costs time).
-    stall_steps : int
-        Decisions without a newly placed object after which the ``cuts_access`` check is
-        waived (at ``2 * stall_steps``, outside recovery) (>= 1).
-    tabu_steps : int
-        Decisions during which a (robot, object) pair that made no progress, or that σ could
-        not plan (the robot waited), is not offered again (>= 0; 0 disables).
-    avoid_targets : bool
-        Snap region centres only to place points clear of the targets the object cannot fill
-        (an intermediate spot must not block another object's target); suitable targets stay
-        allowed.
-    hold_parked : bool
-        Offer only purposeful moves (ready or blocking objects, see the module docstring),
-        with recovery, step-aside and relocation when none exists; ``False`` offers every
-        reachable unplaced object (the plain reading of Algorithm 1).
-    relocate_distance : float
-        Metres (> 0): an idle robot that relocates after a σ failure re-places a placed object
-        at least this far away (see :meth:`ManerPolicy._step_aside`).
-    num_threads : int or None
-        ``torch.set_num_threads`` value applied when the policy is created (``None``: leave
-        torch's setting).
-    """
-
-    variant: str = "maner"
-    k: int = 3
-    alpha: float = 0.8
-    w_feas: float = 0.2
-    w_qual: float = 0.8
-    kmeans_n_init: int = 2
-    max_plan_calls: int = 4
-    plan_budget: int | None = None
-    heuristic_weight: float = 2.0
-    place_margin: float = 0.02
-    skip_placed: bool = True
-    stall_steps: int = 4
-    tabu_steps: int = 3
-    avoid_targets: bool = True
-    hold_parked: bool = True
-    relocate_distance: float = 1.0
-    num_threads: int | None = 1
-
-    def __post_init__(self) -> None:
-        if self.variant not in VARIANTS:
-            raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
-        for name, lo in (("k", 1), ("kmeans_n_init", 1), ("max_plan_calls", 1),
-                         ("stall_steps", 1), ("tabu_steps", 0)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise ValueError(f"{name} must be an int >= {lo}, got {v!r}")
-        if not (0.0 < float(self.alpha) < 1.0):
-            raise ValueError(f"alpha must be in (0, 1), got {self.alpha!r}")
-        for name in ("w_feas", "w_qual"):
-            v = getattr(self, name)
-            if not (0.0 < float(v) < 1.0):
-                raise ValueError(f"{name} must be in (0, 1), got {v!r}")
-        if self.plan_budget is not None and (
-            isinstance(self.plan_budget, bool) or int(self.plan_budget) != self.plan_budget
-            or self.plan_budget < 1
-        ):
-            raise ValueError(f"plan_budget must be None or an int >= 1, got {self.plan_budget!r}")
-        if not (math.isfinite(self.heuristic_weight) and self.heuristic_weight >= 1.0):
-            raise ValueError(f"heuristic_weight must be >= 1, got {self.heuristic_weight!r}")
-        if not (math.isfinite(self.relocate_distance) and self.relocate_distance > 0):
-            raise ValueError(
-                f"relocate_distance must be > 0 metres, got {self.relocate_distance!r}"
-            )
-        if not (math.isfinite(self.place_margin) and self.place_margin >= 0):
-            raise ValueError(f"place_margin must be >= 0 metres, got {self.place_margin!r}")
-        if self.num_threads is not None and (
-            isinstance(self.num_threads, bool) or not isinstance(self.num_threads, int)
-            or self.num_threads < 1
-        ):
-            raise ValueError(f"num_threads must be None or an int >= 1, got {self.num_threads!r}")
-
-    @property
-    def effective_k(self) -> int:
-        """Regions per pair actually used (1 for ``variant="k1"``)."""
-        return 1 if self.variant == "k1" else int(self.k)
-
-
-# ============================================================================ decision record
-@dataclass
-class RobotDecision:
-    """What Algorithm 1 decided for one robot in one macro-step.
-
-    Attributes
-    ----------
-    robot : int
-        Robot index.
-    position : np.ndarray
-        ``(2,)`` robot position used (perceived, or odometry when perception missed it).
-    object_index : int or None
-        Index of the picked object in the decision's perception estimate (``None``: waits).
-    object_xy, object_uv : np.ndarray or None
-        The picked object's world position and pixel centroid.
-    filtered : np.ndarray or None
-        ``(H_l, W_l)`` bool: the filtered set ``S`` (None for ``no-place``).
-    valid_patches : np.ndarray or None
-        ``(H_l, W_l)`` bool: patches holding a valid place point (``V_r``).
-    region_labels : np.ndarray or None
-        ``(H_l, W_l)`` int: k-means cluster of each patch of ``S``, -1 elsewhere.
-    region_centers : np.ndarray
-        ``(k_r, 2)`` world centres of the regions (k-means centres, or the random points).
-    place_xy : np.ndarray
-        ``(k_r, 2)`` snapped place point of each region (world metres).
-    place_target : np.ndarray
-        ``(k_r,)`` int: index of the perceived target a place point fills, -1 if none.
-    place_cost : np.ndarray
-        ``(k_r,)`` driving distance robot -> pick region -> place point (metres, from the
-        distance maps).
-    chosen : int or None
-        Index of the region σ chose (``None``: the robot waits).
-    status : str
-        ``"pick-place"``, or why the robot waits.
-    """
-
-    robot: int
-    position: np.ndarray
-    object_index: int | None = None
-    object_xy: np.ndarray | None = None
-    object_uv: np.ndarray | None = None
-    filtered: np.ndarray | None = None
-    valid_patches: np.ndarray | None = None
-    region_labels: np.ndarray | None = None
-    region_centers: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    place_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    place_target: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    place_cost: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    chosen: int | None = None
-    status: str = "wait: no object"
-
-
-@dataclass
-class Decision:
-    """Everything one :meth:`ManerPolicy.act` call computed (for visualisation and tests).
-
-    Attributes
-    ----------
-    step : int
-        Decision index within the episode (0-based).
-    q_pick : np.ndarray or None
-        ``(m, H_l, W_l)`` Φ_pick heatmaps (``None`` for ``no-pick``).
-    q_feas, q_qual, q_place : np.ndarray or None
-        ``(m, H_l, W_l)`` heatmaps of the robots that picked an object (zeros for the others;
-        ``None`` for ``no-place`` or when no robot picked).
-    robots : list of RobotDecision
-    estimate : SceneEstimate
-        Perception of ``Z_t``.
-    target_estimate : SceneEstimate
-        Perception of ``Z_T``.
-    scene : Scene
-        The perceived scene (estimates in the env's Scene form).
-    geometry : NetGeometry
-        Patch <-> pixel <-> world mapping of the heatmaps.
-    offerable : np.ndarray or None
-        ``(m, n)`` bool: the (robot, object) pairs object selection could choose from.
-    combinations_ranked : int
-        Region combinations that passed the cheap checks.
-    plan_calls : int
-        σ calls made.
-    plan : PlanResult or None
-        σ's result for the chosen combination.
-    plan_inputs : dict
-        ``grid``, ``starts``, ``goals``, ``radius``, ``speed``, ``dwell`` of that σ call (to
-        re-check it with :func:`maner_env.planning.validate_paths`).
-    timings : dict
-        Seconds spent in ``perception``, ``networks``, ``kmeans``, ``sigma`` and ``total``.
-    actions : dict
-        The returned actions.
-    """
-
-    step: int
-    q_pick: np.ndarray | None
-    q_feas: np.ndarray | None
-    q_qual: np.ndarray | None
-    q_place: np.ndarray | None
-    robots: list[RobotDecision]
-    estimate: Any
-    target_estimate: Any
-    scene: Any
-    geometry: Any
-    offerable: np.ndarray | None = None
-    combinations_ranked: int = 0
-    plan_calls: int = 0
-    plan: Any = None
-    plan_inputs: dict[str, Any] = field(default_factory=dict)
-    timings: dict[str, float] = field(default_factory=dict)
-    actions: dict[str, Any] = field(default_factory=dict)
+_NETS: tuple[str, ...] = NET_NAMES
 
 
 # ============================================================================ perceived scene
@@ -409,110 +154,8 @@ def perceived_scene(estimate: Any, target_estimate: Any, camera: Any, robot: Any
     )
 
 
-# ============================================================================ heatmap sources
-class _NetworkHeatmaps:
-    """Φ_pick, Φ_feas, Φ_qual evaluated on encoded perception (batched per network)."""
-
-    def __init__(self, nets: Mapping[str, Any]) -> None:
-        self.nets = dict(nets)
-        configs = {name: net.config for name, net in self.nets.items()}
-        first = next(iter(configs.values()))
-        for name, cfg in configs.items():
-            if (cfg.image_size, cfg.patch_size) != (first.image_size, first.patch_size):
-                raise ValueError(
-                    f"the networks must share image_size and patch_size; {name!r} has "
-                    f"({cfg.image_size}, {cfg.patch_size}), expected "
-                    f"({first.image_size}, {first.patch_size})"
-                )
-        self.net_config = first
-
-    def _run(self, name: str, imgs: np.ndarray | None, maps: np.ndarray) -> np.ndarray:
-        import torch
-
-        with torch.inference_mode():
-            return self.nets[name].predict(imgs, maps, batch_size=max(1, len(maps)))
-
-    def pick(self, ctx: _Context) -> np.ndarray:
-        from .encoding import pick_input
-
-        pos = ctx.robot_positions
-        inputs = [pick_input(ctx.current, ctx.target, pos[r], np.delete(pos, r, axis=0),
-                             ctx.geometry, ctx.spec) for r in range(len(pos))]
-        imgs = np.stack([x.img for x in inputs])
-        maps = np.stack([x.map for x in inputs])
-        return self._run("pick", imgs, maps)
-
-    def place(self, ctx: _Context, picked: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-        from .encoding import feas_input, qual_input
-
-        est = ctx.estimate
-        pos = np.asarray(est.object_positions, dtype=np.float64).reshape(-1, 2)
-        feas, qual = [], []
-        for a, o in enumerate(picked):
-            others = [q for b, q in enumerate(picked) if b != a]
-            feas.append(feas_input(est.blocked, pos[o], pos[others], ctx.geometry, ctx.spec))
-            qual.append(qual_input(ctx.current, ctx.target, est.object_mask(int(o)),
-                                   int(est.object_colors[o]), ctx.geometry))
-        q_f = self._run("feas", None, np.stack([x.map for x in feas]))
-        q_q = self._run("qual", np.stack([x.img for x in qual]), np.stack([x.map for x in qual]))
-        return q_f, q_q
-
-
-class _LabelHeatmaps:
-    """The networks' teachers: label functions on the privileged ground-truth scene."""
-
-    def __init__(self, label_config: Any = None) -> None:
-        from .labels import DEFAULT_LABELS
-
-        self.label_config = DEFAULT_LABELS if label_config is None else label_config
-        self.scene: Any = None
-
-    def _scene_index(self, ctx: _Context, objects: Sequence[int]) -> list[int]:
-        """Ground-truth index of perceived objects (nearest true object of the same colour)."""
-        truth = self.scene
-        out = []
-        for o in objects:
-            p = ctx.estimate.object_positions[o]
-            d = np.linalg.norm(truth.object_positions - p, axis=1)
-            same = truth.object_colors == ctx.estimate.object_colors[o]
-            d = np.where(same, d, d + 1e3)
-            out.append(int(np.argmin(d)))
-        return out
-
-    def pick(self, ctx: _Context) -> np.ndarray:
-        from .labels import pick_label, planning_grid
-
-        if self.scene is None:
-            raise RuntimeError("the oracle variant needs set_scene(scene) before act()")
-        grid = planning_grid(self.scene)
-        return np.stack([pick_label(self.scene, r, ctx.geometry, self.label_config, grid)
-                         for r in range(self.scene.n_robots)])
-
-    def place(self, ctx: _Context, picked: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-        from .labels import feas_label, qual_label
-
-        idx = self._scene_index(ctx, picked)
-        feas, qual = [], []
-        for a, o in enumerate(idx):
-            others = [q for b, q in enumerate(idx) if b != a and q != o]
-            feas.append(feas_label(self.scene, o, others, ctx.geometry, self.label_config))
-            qual.append(qual_label(self.scene, o, ctx.geometry, self.label_config))
-        return np.stack(feas), np.stack(qual)
-
-
-@dataclass
-class _Context:
-    current: np.ndarray
-    target: np.ndarray
-    estimate: Any
-    target_estimate: Any
-    robot_positions: np.ndarray
-    geometry: Any
-    spec: Any
-
-
 # ============================================================================ the policy
-class ManerPolicy(BasePolicy):
+class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
     """MANER (paper Algorithm 1) from observations; see the module docstring.
 
     Parameters
@@ -568,10 +211,10 @@ class ManerPolicy(BasePolicy):
             from .config import preset
 
             self.net_config = net_config if net_config is not None else preset("cpu").net
-            self._source: Any = _LabelHeatmaps(label_config)
+            self._source: Any = LabelHeatmaps(label_config)
         else:
             used = {n: nets[n] for n in needed}
-            self._source = _NetworkHeatmaps(used)
+            self._source = NetworkHeatmaps(used)
             self.net_config = self._source.net_config
         if cfg.effective_k > 1 and cfg.variant != "no-place":
             import sklearn.cluster  # noqa: F401 - import cost (~0.6 s) belongs to set-up, not IT
@@ -674,7 +317,7 @@ class ManerPolicy(BasePolicy):
 
     def set_scene(self, scene: Any) -> None:
         """Receive the ground-truth scene (used only by the oracle variant)."""
-        if isinstance(self._source, _LabelHeatmaps):
+        if isinstance(self._source, LabelHeatmaps):
             self._source.scene = scene
         else:
             super().set_scene(scene)
@@ -722,7 +365,7 @@ class ManerPolicy(BasePolicy):
 
     # ------------------------------------------------------------------ perception
     def _perceive(self, observations: dict[str, Any], agents: list[str], index: dict[str, int],
-                  m: int) -> tuple[_Context, Workspace, float]:
+                  m: int) -> tuple[Context, Workspace, float]:
         from maner_agents.perception import perceive, perceive_target
 
         from .encoding import NetGeometry
@@ -744,407 +387,11 @@ class ManerPolicy(BasePolicy):
         scene = perceived_scene(est, self._target_est, self._camera, self._spec, self._cell, pos)
         ws = Workspace(scene, self.config.place_margin)
         geometry = NetGeometry.from_config(self._camera, self.net_config)
-        ctx = _Context(current, target, est, self._target_est, pos, geometry, self._spec)
+        ctx = Context(current, target, est, self._target_est, pos, geometry, self._spec)
         return ctx, ws, time.perf_counter() - t0
 
     # ------------------------------------------------------------------ Algorithm 1
-    def _offerable(self, ctx: _Context, ws: Workspace) -> np.ndarray:
-        """``(m, n)`` bool: objects each robot may be given this step (see the module docs)."""
-        from maner_env.matching import match_targets
-
-        est = ctx.estimate
-        m, n = ws.pick_cost.shape
-        reach = np.isfinite(ws.pick_cost)
-        ok = reach.copy()
-        tgt = ctx.target_estimate
-        match = match_targets(est.object_positions, est.object_colors, tgt.object_positions,
-                              tgt.object_colors, tolerance=self._tol)
-        placed = match.object_target >= 0
-        n_placed = int(placed.sum())
-        if n_placed > self._best_placed:
-            self._best_placed = n_placed
-            self._since_progress = 0
-        else:
-            self._since_progress += 1
-        self._match = match
-        # Key points whose reach no place may take away: unplaced objects, unfilled targets.
-        open_t = np.flatnonzero(match.target_object < 0)
-        self._key_owner = np.concatenate([np.flatnonzero(~placed), -1 - open_t])
-        ws.set_key_points(np.concatenate([est.object_positions[~placed],
-                                          tgt.object_positions[open_t]]).reshape(-1, 2))
-        if self.config.skip_placed:
-            ok &= ~placed[None, :]
-        # Tabu: pairs whose last pick-place left the object where it was.
-        step = self._step
-        for r, xy in self._last:
-            if n and np.min(np.linalg.norm(est.object_positions - xy, axis=1)) < 0.02:
-                self._tabu.append((r, xy, step + self.config.tabu_steps))
-        self._tabu = [(r, xy, until) for r, xy, until in self._tabu if until > step]
-        tabu = np.zeros((m, n), dtype=bool)
-        for r, xy, _ in self._tabu:
-            if r < m and n:
-                tabu[r] |= np.linalg.norm(est.object_positions - xy, axis=1) < 0.02
-        ok &= ~tabu
-        self._movable = ok & ~placed[None, :]
-        self._recovery = False
-        self._blocking_mask = None
-        self._open_needed = None
-        if not self.config.hold_parked or not n:
-            return ok
-        # Purposeful moves: an object is offered when a free suitable target of it can be
-        # reached now ("ready"), or when it stands on a target another object still needs
-        # ("blocking": it must make room). Any other move only parks an object.
-        ready = np.zeros((m, n), dtype=bool)
-        for o in np.flatnonzero(~placed):
-            ready[:, o] = self._ready_robots(ctx, ws, int(o))
-        # Open targets an unplaced object of their colour still needs.
-        need_col = list(set(est.object_colors[~placed].tolist()))
-        needed = open_t[np.isin(tgt.object_colors[open_t], need_col)]
-        if len(open_t):
-            self._open_needed = np.asarray(tgt.object_positions[needed], dtype=np.float64)
-        blocking = self._blocking(ctx, ws, needed, placed)
-        self._blocking_mask = blocking
-        purposeful = ok & (ready | blocking[None, :])
-        if purposeful.any():
-            return purposeful
-        if placed.all():
-            return purposeful
-        # Nothing purposeful is reachable: free the way. Offer the objects (placed ones too)
-        # whose removal brings unreachable key points back within reach, most gain first.
-        self._recovery = True
-        gain = np.array([ws.opens_access(o) if reach[:, o].any() else 0 for o in range(n)])
-        opener = reach & ~tabu & (gain > 0)[None, :]
-        if opener.any():
-            return opener
-        return ok  # last resort: any reachable unplaced object (parking moves)
-
-    def _blocking(self, ctx: _Context, ws: Workspace, needed: np.ndarray,
-                  placed: np.ndarray) -> np.ndarray:
-        """``(n,)`` bool: unplaced objects too close to a target of ``needed`` (open targets an
-        unplaced object of their colour still needs) that is not of their own colour."""
-        est, tgt = ctx.estimate, ctx.target_estimate
-        n = est.n_objects
-        out = np.zeros(n, dtype=bool)
-        if not len(needed):
-            return out
-        sep = 2.0 * ws.spec.object_radius + ws.margin
-        d = np.linalg.norm(est.object_positions[:, None] - tgt.object_positions[needed][None],
-                           axis=-1)
-        near = d < sep
-        for o in np.flatnonzero(~placed):
-            hits = needed[near[o]]
-            # A target of its own colour next to it is its own work (ready), not a blockage.
-            if any(tgt.object_colors[t] != est.object_colors[o] for t in hits):
-                out[o] = True
-        return out
-
-    def _ready_robots(self, ctx: _Context, ws: Workspace, obj: int) -> np.ndarray:
-        """``(m,)`` bool: robots for which some suitable target of ``obj`` is a valid place
-        point (robots standing near it do not count: they move)."""
-        m = ws.scene.n_robots
-        targets = self._suitable_targets(ctx, obj)
-        if not targets.size:
-            return np.zeros(m, dtype=bool)
-        tpos = ctx.target_estimate.object_positions[targets]
-        return np.array([bool(ws.valid_points(tpos, r, obj, check_robots=False).any())
-                         for r in range(m)], dtype=bool)
-
-    def _select_objects(self, q_pick: np.ndarray | None, ok: np.ndarray, ctx: _Context,
-                        ws: Workspace) -> list[int | None]:
-        """Greedy unique (robot, object) assignment by Q_pick (or at random for no-pick)."""
-        m, n = ok.shape
-        choice: list[int | None] = [None] * m
-        if n == 0:
-            return choice
-        patches = ctx.geometry.patch_of_pixel(ctx.estimate.object_pixels)  # (n, 2)
-        if q_pick is None:
-            score = np.where(ok, self._rng.random((m, n)), -np.inf)
-        else:
-            score = np.where(ok, q_pick[:, patches[:, 0], patches[:, 1]], -np.inf)
-        # Ties (several objects in one patch): the nearer object (driving distance) first.
-        tie = np.where(np.isfinite(ws.pick_cost), ws.pick_cost, _BIG)
-        order = np.lexsort((tie.ravel(), -score.ravel()))
-        taken_patch = np.zeros((ctx.geometry.grid_size,) * 2, dtype=bool)
-        for flat in order:
-            r, o = divmod(int(flat), n)
-            if not np.isfinite(score[r, o]):
-                break
-            if choice[r] is not None or taken_patch[patches[o, 0], patches[o, 1]]:
-                continue
-            choice[r] = o
-            taken_patch[patches[o, 0], patches[o, 1]] = True
-            if all(c is not None for c in choice):
-                break
-        return choice
-
-    def _step_aside(self, choice: list[int | None], ctx: _Context,
-                    ws: Workspace) -> dict[int, int]:
-        """Move idle robots that may stand in the way (see the module docs).
-
-        A robot left without an object while standing on a target still to fill (the env
-        refuses place points under a robot), or any idle robot after a decision in which σ
-        found no path for some robot (idle robots are σ's static obstacles), moves the nearest
-        unplaced object it can reach (parking moves end away from such targets). When none is
-        free, after a σ failure it *relocates*: it picks a placed object at least
-        ``relocate_distance`` away and puts it back where it lies. Returns ``{robot: target}``
-        of the relocating robots (``choice`` is updated in place).
-        """
-        from maner_env.parallel import under_robot_distance
-
-        relocate: dict[int, int] = {}
-        need = self._open_needed
-        if not self.config.hold_parked or need is None or not len(need) or self._movable is None:
-            return relocate
-        limit = under_robot_distance(ws.spec) + ws.margin
-        taken = {c for c in choice if c is not None}
-        for r, c in enumerate(choice):
-            pos = ctx.robot_positions[r]
-            if c is not None or not np.all(np.isfinite(pos)):
-                continue
-            # Idle robots are static obstacles to σ: after a decision in which σ found no path
-            # for some robot, every idle robot moves too (one of them may stand in the way).
-            if not self._sigma_stuck and np.linalg.norm(need - pos, axis=1).min() >= limit:
-                continue
-            free = [o for o in np.flatnonzero(self._movable[r]) if int(o) not in taken]
-            if free:
-                o = int(min(free, key=lambda j: ws.pick_cost[r, j]))
-                choice[r] = o
-                taken.add(o)
-                continue
-            # Every movable object is taken: take over one that needs the target this robot
-            # blocks (its robot waits), and park it away from the target.
-            blocked_t = need[np.linalg.norm(need - pos, axis=1) < limit]
-            if not len(blocked_t):
-                continue
-            for q, o in enumerate(choice):
-                if q == r or o is None or not self._movable[r, o]:
-                    continue
-                tpos = ctx.target_estimate.object_positions[self._suitable_targets(ctx, o)]
-                if len(tpos) and np.linalg.norm(tpos[:, None] - blocked_t[None],
-                                                axis=-1).min() < 1e-6:
-                    choice[r], choice[q] = o, None
-                    break
-        if not self._sigma_stuck:
-            return relocate
-        est = ctx.estimate
-        match = self._match  # this decision's object -> target matching (_offerable)
-        taken = {c for c in choice if c is not None}
-        for r, c in enumerate(choice):
-            if c is not None or not np.all(np.isfinite(ctx.robot_positions[r])):
-                continue
-            cost = ws.pick_cost[r]
-            far = [o for o in np.flatnonzero(match.object_target >= 0)
-                   if int(o) not in taken and self.config.relocate_distance <= cost[o] < np.inf
-                   and ws.valid_points(est.object_positions[o], r, int(o))[0]]
-            if far:
-                o = int(min(far, key=lambda j: cost[j]))
-                choice[r] = o
-                taken.add(o)
-                relocate[r] = int(match.object_target[o])
-        return relocate
-
-    def _suitable_targets(self, ctx: _Context, obj: int) -> np.ndarray:
-        """Perceived targets of ``obj``'s colour not matched by another object (cached for the
-        decision: offering, step-aside and region proposal all ask)."""
-        if self._suitable_ctx is not ctx:
-            self._suitable_ctx, self._suitable = ctx, {}
-        if obj not in self._suitable:
-            self._suitable[obj] = self._unmatched_targets(ctx, obj)
-        return self._suitable[obj]
-
-    def _unmatched_targets(self, ctx: _Context, obj: int) -> np.ndarray:
-        from maner_env.matching import match_targets
-
-        est, tgt = ctx.estimate, ctx.target_estimate
-        color = est.object_colors[obj]
-        same = np.flatnonzero(tgt.object_colors == color)
-        if not same.size:
-            return same
-        keep = np.ones(est.n_objects, dtype=bool)
-        keep[obj] = False
-        match = match_targets(est.object_positions[keep], est.object_colors[keep],
-                              tgt.object_positions, tgt.object_colors, tolerance=self._tol)
-        return same[match.target_object[same] < 0]
-
-    def _regions(self, rd: RobotDecision, q_place: np.ndarray | None, ctx: _Context,
-                 ws: Workspace, timings: dict[str, float]) -> None:
-        """Lines 17-24: filter, k-means, snap to place points (or random points: no-place)."""
-        obj = int(rd.object_index)  # type: ignore[arg-type]
-        cand = ws.candidates(rd.robot, obj)
-        if not len(cand):
-            rd.status = "wait: no valid place point"
-            return
-        # A place point within one object diameter of the object itself is a no-op move.
-        here = ctx.estimate.object_positions[obj]
-        cand = cand[np.linalg.norm(cand - here, axis=1) >= 2.0 * ws.spec.object_radius
-                    + ws.margin]
-        targets = self._suitable_targets(ctx, obj)
-        all_t = np.asarray(ctx.target_estimate.object_positions, dtype=np.float64).reshape(-1, 2)
-        tpos = all_t[targets] if targets.size else np.zeros((0, 2))
-        if self.config.avoid_targets and len(all_t) and len(cand):
-            # Keep intermediate place points off the targets this object cannot fill.
-            others = np.delete(all_t, targets, axis=0)
-            if len(others):
-                d = np.linalg.norm(cand[:, None] - others[None], axis=-1).min(axis=1)
-                cand = cand[d >= 2.0 * ws.spec.object_radius + ws.margin]
-            if not len(cand):
-                rd.status = "wait: no valid place point"
-                return
-        tvalid = ws.valid_points(tpos, rd.robot, obj) if len(tpos) else np.zeros(0, bool)
-        if len(tpos):  # a target under the object itself would be a no-op move
-            tvalid &= np.linalg.norm(tpos - here, axis=1) >= 2.0 * ws.spec.object_radius
-        targets, tpos = targets[tvalid], tpos[tvalid]
-        blocking = self._blocking_mask is not None and bool(self._blocking_mask[obj])
-        if q_place is not None and len(tpos) and not blocking and not self._recovery:
-            # The object can fill a target now: propose among its valid suitable targets only
-            # (a parking move would be wasted; Q_place still ranks and clusters them).
-            if self._propose(rd, obj, q_place, ctx, ws, timings, tpos.copy(), targets, tpos):
-                return
-            if self._since_progress < 1:
-                rd.status = "wait: no target fits now"
-                return
-            # No target fits in one macro-step (σ keeps the place footprint blocked all along,
-            # so a target in the robot's own corridor walls it off): park it first.
-        if self._open_needed is not None and len(self._open_needed) and len(cand):
-            # A parking move: keep the robot from ending it where it would stand on a target
-            # still to fill (the env refuses place points under a robot).
-            from maner_env.parallel import under_robot_distance
-
-            far = ws.spec.reach + under_robot_distance(ws.spec)
-            d = np.linalg.norm(cand[:, None] - self._open_needed[None], axis=-1).min(axis=1)
-            if (d >= far).any():
-                cand = cand[d >= far]
-        if not self._propose(rd, obj, q_place, ctx, ws, timings, cand, targets, tpos):
-            rd.status = "wait: no valid place point"
-
-    def _propose(self, rd: RobotDecision, obj: int, q_place: np.ndarray | None, ctx: _Context,
-                 ws: Workspace, timings: dict[str, float], cand: np.ndarray,
-                 targets: np.ndarray, tpos: np.ndarray) -> bool:
-        """Lines 17-24 on the place points ``cand``: filter, k-means, snap; fills ``rd``'s
-        regions and returns whether any place point was found."""
-        k = self.config.effective_k
-        geom = ctx.geometry
-        g = geom.grid_size
-        if not len(cand):
-            return False
-        if q_place is None:  # no-place: k random valid place points
-            order = self._rng.permutation(len(cand))
-            chosen: list[np.ndarray] = []
-            for idx in order[: 4 * k]:
-                if ws.keeps_route(rd.robot, obj, cand[idx]):
-                    chosen.append(cand[idx])
-                    if len(chosen) == k:
-                        break
-            if not chosen:
-                return False
-            places = np.array(chosen)
-            ptarget = np.array([self._target_at(p, targets, tpos) for p in places],
-                               dtype=np.int64)
-            rd.region_centers, rd.place_xy, rd.place_target = places.copy(), places, ptarget
-            rd.place_cost = ws.pick_cost[rd.robot, obj] + ws.place_cost(rd.robot, obj, places)
-            return True
-        valid = np.zeros((g, g), dtype=bool)
-        ij = geom.patch_of_world(cand)
-        valid[ij[:, 0], ij[:, 1]] = True
-        rd.valid_patches = valid
-        qmax = float(q_place[valid].max())
-        sel = valid & (q_place > self.config.alpha * qmax)
-        if not sel.any():  # qmax <= 0: keep the best valid patches
-            sel = valid & (q_place >= qmax)
-        short = min(k, int(valid.sum())) - int(sel.sum())
-        if short > 0:  # pad S with the next-best valid patches so k regions exist
-            rest = np.flatnonzero((valid & ~sel).ravel())
-            best = rest[np.argsort(-q_place.ravel()[rest], kind="stable")[:short]]
-            sel.flat[best] = True
-        rd.filtered = sel
-        si, sj = np.nonzero(sel)
-        pts = geom.patch_center_world(np.column_stack([si, sj]))
-        w = q_place[si, sj].astype(np.float64)
-        kk = min(k, len(pts))
-        t0 = time.perf_counter()
-        if kk == len(pts):
-            lab = np.arange(len(pts))
-            centers = pts.copy()
-        else:
-            from sklearn.cluster import KMeans
-
-            km = KMeans(n_clusters=kk, n_init=self.config.kmeans_n_init,
-                        random_state=int(self._rng.integers(2**31 - 1)))
-            lab = km.fit_predict(pts, sample_weight=np.maximum(w, 1e-9))
-            centers = np.asarray(km.cluster_centers_, dtype=np.float64)
-        timings["kmeans"] += time.perf_counter() - t0
-        labels = np.full((g, g), -1, dtype=np.int64)
-        labels[si, sj] = lab
-        rd.region_labels = labels
-        tij = geom.patch_of_world(tpos) if len(tpos) else np.zeros((0, 2), np.int64)
-        places, ptarget, kept = [], [], []
-        for j, c in enumerate(centers):
-            inside = (np.flatnonzero(labels[tij[:, 0], tij[:, 1]] == j) if len(tij)
-                      else np.zeros(0, np.int64))
-            snapped = self._snap(ws, rd.robot, obj, c, cand, inside, targets, tpos)
-            if snapped is None:
-                continue
-            places.append(snapped[0])
-            ptarget.append(snapped[1])
-            kept.append(j)
-        if not places:
-            return False
-        centers = centers[kept]
-        places = np.array(places)
-        ptarget = np.array(ptarget, dtype=np.int64)
-        # Two regions may snap to the same point: keep the first of each.
-        _, first = np.unique(np.round(places, 6), axis=0, return_index=True)
-        keep = np.sort(first)
-        rd.region_centers, rd.place_xy, rd.place_target = centers[keep], places[keep], ptarget[keep]
-        rd.place_cost = ws.pick_cost[rd.robot, obj] + ws.place_cost(rd.robot, obj,
-                                                                     rd.place_xy)
-        return True
-
-    def _target_at(self, p: np.ndarray, targets: np.ndarray, tpos: np.ndarray) -> int:
-        """Index of the suitable target within tolerance of ``p`` (closest), else -1."""
-        if not len(tpos):
-            return -1
-        d = np.linalg.norm(tpos - p, axis=1)
-        return int(targets[int(np.argmin(d))]) if d.min() <= self._tol else -1
-
-    def _snap(self, ws: Workspace, robot: int, obj: int, center: np.ndarray, cand: np.ndarray,
-              inside: np.ndarray, targets: np.ndarray, tpos: np.ndarray,
-              tries: int = 4) -> tuple[np.ndarray, int] | None:
-        """A region centre's place point: the closest suitable target in the region, else the
-        nearest valid place point, skipping points that take a key point out of the team's
-        reach (:meth:`Workspace.cuts_access`, waived after a long stall) or wall the robot off
-        its own route (:meth:`Workspace.keeps_route`); at most ``tries`` failures, each
-        excluding points within one object diameter of it."""
-        owner = self._key_owner
-        relax = not self._recovery and self._since_progress >= 2 * self.config.stall_steps
-
-        def fits(p: np.ndarray, target: int) -> bool:
-            # The cheap local access check first; keeps_route builds σ's grid for the point.
-            if not relax and owner is not None:
-                ignore = (owner == obj) | ((owner == -1 - target) if target >= 0 else False)
-                if ws.cuts_access(p, ignore, lifted=obj):
-                    return False
-            return ws.keeps_route(robot, obj, p)
-
-        for t in inside[np.argsort(np.linalg.norm(tpos[inside] - center, axis=1))]:
-            if fits(tpos[t], int(targets[t])):
-                return tpos[t].copy(), int(targets[t])
-        order = np.argsort(np.linalg.norm(cand - center, axis=1), kind="stable")
-        failed: list[np.ndarray] = []
-        sep = 2.0 * ws.spec.object_radius + ws.margin
-        for idx in order:
-            p = cand[idx]
-            if any(np.linalg.norm(p - f) < sep for f in failed):
-                continue
-            t = self._target_at(p, targets, tpos)
-            if fits(p, t):
-                return p.copy(), t
-            failed.append(p)
-            if len(failed) >= tries:
-                break
-        return None
-
-    def _decide(self, ctx: _Context, ws: Workspace, timings: dict[str, float]) -> Decision:
+    def _decide(self, ctx: Context, ws: Workspace, timings: dict[str, float]) -> Decision:
         cfg = self.config
         m = len(ctx.robot_positions)
         g = ctx.geometry.grid_size
@@ -1197,136 +444,6 @@ class ManerPolicy(BasePolicy):
         timings["sigma"] += time.perf_counter() - t0
         return decision
 
-    # ------------------------------------------------------------------ σ selection
-    def _combinations(self, robots: list[RobotDecision], ws: Workspace) -> list[tuple[int, ...]]:
-        """Region combinations of the proposing robots, ranked (see the module docstring)."""
-        opts = []
-        for rd in robots:
-            finite = np.flatnonzero(np.isfinite(rd.place_cost))
-            opts.append([int(j) for j in finite])
-        need = 2.0 * ws.spec.object_radius + ws.margin
-        ranked = []
-        for combo in itertools.product(*opts):
-            pts = np.array([rd.place_xy[j] for rd, j in zip(robots, combo, strict=True)])
-            if len(pts) > 1:
-                d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
-                np.fill_diagonal(d, np.inf)
-                if d.min() < need:
-                    continue
-            hits = {int(rd.place_target[j]) for rd, j in zip(robots, combo, strict=True)
-                    if rd.place_target[j] >= 0}
-            cost = float(sum(rd.place_cost[j] for rd, j in zip(robots, combo, strict=True)))
-            ranked.append((-len(hits), cost, combo))
-        ranked.sort(key=lambda x: (x[0], x[1]))
-        return [c for _, _, c in ranked]
-
-    def _choose(self, decision: Decision, ws: Workspace) -> None:
-        """Rank region combinations and let σ pick the first that plans every robot.
-
-        Before each σ call a component check on the σ grid of that combination (start, pick
-        region and place region connected at the robot's radius) drops robots that cannot be
-        planned there (they wait in that call); a (robot, region) assignment that failed is not
-        retried with the same regions of the robots that failed with it.
-        """
-        from maner_env.planning import plan
-
-        robots = [rd for rd in decision.robots if rd.object_index is not None and len(rd.place_xy)
-                  and np.isfinite(rd.place_cost).any()]
-        for rd in decision.robots:
-            if rd.object_index is not None and rd not in robots and rd.status == "proposed":
-                rd.status = "wait: no reachable region"
-        if not robots:
-            return
-        spec = ws.spec
-        # Drop robots (costliest first) while their place points conflict in every combination.
-        combos = self._combinations(robots, ws)
-        while not combos and len(robots) > 1:
-            worst = max(robots, key=lambda rd: float(np.nanmin(rd.place_cost)))
-            worst.status = "wait: place points conflict"
-            robots = [rd for rd in robots if rd is not worst]
-            combos = self._combinations(robots, ws)
-        decision.combinations_ranked = len(combos)
-        if not combos:
-            return
-        starts = ws.scene.robot_poses[:, :2].copy()
-        m = len(starts)
-        failures: list[tuple[tuple[int, ...], tuple[int, ...]]] = []
-        best: tuple[int, int, Any, dict[str, Any], tuple[int, ...]] | None = None
-        checks = 0
-        for rank, combo in enumerate(combos):
-            if decision.plan_calls >= self.config.max_plan_calls:
-                break
-            if checks >= 4 * self.config.max_plan_calls:
-                break
-            if any(all(combo[a] == c[a] for a in f) for c, f in failures):
-                continue
-            checks += 1
-            places = np.array([rd.place_xy[j] for rd, j in zip(robots, combo, strict=True)])
-            grid, radii = sigma_grid(ws.scene, starts, places)
-            goals: list[list[np.ndarray]] = [[] for _ in range(m)]
-            dwell = np.empty(m, dtype=object)
-            for i in range(m):
-                dwell[i] = []
-            ok_robots, bad = [], []
-            for a, (rd, p) in enumerate(zip(robots, places, strict=True)):
-                legs = self._legs(ws, grid, radii, rd, p)
-                if legs is None:
-                    bad.append(a)
-                    continue
-                goals[rd.robot] = legs
-                dwell[rd.robot] = [spec.pick_duration, spec.place_duration]
-                ok_robots.append(rd.robot)
-            if bad:
-                failures.append((combo, tuple(bad)))
-            if not ok_robots or (best is not None and len(ok_robots) <= best[0]):
-                continue
-            inputs = {"grid": grid, "starts": starts, "goals": goals,
-                      "radius": [float(v) for v in radii], "speed": spec.max_speed,
-                      "dwell": dwell}
-            decision.plan_calls += 1
-            try:
-                result = plan(grid, starts, goals, inputs["radius"], spec.max_speed, None,
-                              int(self._rng.integers(2**31 - 1)), dwell=dwell,
-                              heuristic_weight=self.config.heuristic_weight,
-                              max_expansions=self._budget, partial=True)
-            except ValueError:
-                continue
-            failed = {int(r) for r in result.failed_robots}
-            planned = [r for r in ok_robots if r not in failed]
-            if failed:
-                pos = {rd.robot: a for a, rd in enumerate(robots)}
-                failures.append((combo, tuple(sorted(pos[r] for r in failed if r in pos))))
-            if planned and (best is None or len(planned) > best[0]):
-                best = (len(planned), rank, result, inputs, combo)
-            if len(planned) == len(robots):
-                break
-        if best is None:
-            for rd in robots:
-                rd.status = "wait: σ found no path"
-            return
-        _, _, result, inputs, combo = best
-        failed = {int(r) for r in result.failed_robots}
-        decision.plan = result
-        decision.plan_inputs = inputs
-        for rd, j in zip(robots, combo, strict=True):
-            if rd.robot in failed or not inputs["goals"][rd.robot]:
-                rd.status = "wait: σ found no path"
-                continue
-            rd.chosen = int(j)
-            rd.status = "pick-place"
-
-    @staticmethod
-    def _legs(ws: Workspace, grid: Any, radii: np.ndarray, rd: RobotDecision,
-              place: np.ndarray) -> list[np.ndarray] | None:
-        """Pick and place region goals on σ's grid (``radii`` updated with the env's margin
-        fallback), or ``None`` when the planner would report the robot walled off."""
-        goals = goals_for(ws.scene, np.zeros((0, 2)), rd.robot, int(rd.object_index), place, grid,
-                       radii)
-        if goals is None:
-            return None
-        radii[rd.robot] = goals.radius
-        return [goals.regions[0], goals.regions[1]]
-
 
 class ManerOraclePolicy(ManerPolicy):
     """Algorithm 1 with the label functions in place of the networks (PRIVILEGED).
@@ -1347,44 +464,6 @@ class ManerOraclePolicy(ManerPolicy):
     def __init__(self, **kwargs: Any) -> None:
         kwargs.pop("variant", None)
         super().__init__(None, variant="oracle", **kwargs)
-
-
-# ============================================================================ loading helpers
-def find_weights(path: str | Path | None = None) -> dict[str, Path]:
-    """The checkpoint file of each network in a weights folder.
-
-    For each of ``pick``, ``feas``, ``qual`` the first existing of ``{net}.safetensors`` and
-    ``{net}_best.safetensors`` (the training code's name) is used.
-
-    Parameters
-    ----------
-    path : str or Path, optional
-        Folder (default :data:`DEFAULT_WEIGHTS_DIR`).
-
-    Raises
-    ------
-    CheckpointNotFoundError
-        If the folder or a network's checkpoint does not exist.
-    """
-    from .checkpoint import CheckpointNotFoundError, checkpoint_names, find_checkpoint
-
-    folder = Path(path) if path is not None else DEFAULT_WEIGHTS_DIR
-    if not folder.is_dir():
-        raise CheckpointNotFoundError(
-            f"MANER weights folder not found: {folder} (expected pick/feas/qual .safetensors "
-            f"checkpoints; train them with 'maner train' or pass path=...)"
-        )
-    out = {}
-    for net in _NETS:
-        found = find_checkpoint(folder, net)
-        if found is None:
-            first, second = checkpoint_names(net)
-            raise CheckpointNotFoundError(
-                f"MANER checkpoint for network {net!r} not found in {folder} "
-                f"(looked for {first} and {second})"
-            )
-        out[net] = found
-    return out
 
 
 def make_policy(variant: str = "maner", weights: str | None = None, device: str = "cpu",

@@ -17,6 +17,8 @@ Modules
     pick/place logits are MANER's heatmap networks (initialised from the pretrained weights).
 :mod:`maner_agents.rl.maner_features`
     MANER network inputs built from the central observation.
+:mod:`maner_agents.rl.model_zip`
+    :func:`~maner_agents.rl.model_zip.read_model_meta`: plain-JSON facts of an SB3 zip.
 
 PettingZoo parameter sharing (SuperSuit) -- unsupported
 -------------------------------------------------------

@@ -16,7 +16,7 @@
   of the poses) and a small MLP; the heatmap networks get gradients only from the policy loss.
 
 The networks are initialised from the pretrained MANER checkpoints (``weights=`` folder, default
-the shipped :data:`maner_agents.maner.policy.DEFAULT_WEIGHTS_DIR`); a missing checkpoint raises
+the shipped :data:`maner_agents.maner.checkpoint.DEFAULT_WEIGHTS_DIR`); a missing checkpoint raises
 :class:`~maner_agents.maner.checkpoint.CheckpointNotFoundError` unless ``random_init=True`` (then
 the ``net_preset`` architecture is built with seeded random weights). Dropout is disabled so that
 rollout and update log-probabilities agree. The network's token grid must equal the env's patch
@@ -125,8 +125,7 @@ class ManerActorCriticPolicy(MaskableActorCriticPolicy):
                    else preset(self.net_preset).net)
             return {n: build_network(n, cfg, seed=self.init_seed + k)
                     for k, n in enumerate(("pick", "feas", "qual"))}
-        from maner_agents.maner.checkpoint import load_checkpoint
-        from maner_agents.maner.policy import find_weights
+        from maner_agents.maner.checkpoint import find_weights, load_checkpoint
 
         files = find_weights(self.weights)  # raises CheckpointNotFoundError naming the folder
         return {n: load_checkpoint(p, net_name=n)[0] for n, p in files.items()}
@@ -291,8 +290,7 @@ def maner_policy_kwargs(weights: str | Path | None = None, random_init: bool = F
     if random_init:
         cfg = preset(net_preset).net
     else:
-        from maner_agents.maner.checkpoint import read_checkpoint_info
-        from maner_agents.maner.policy import find_weights
+        from maner_agents.maner.checkpoint import find_weights, read_checkpoint_info
 
         files = find_weights(weights)
         cfg = read_checkpoint_info(files["pick"]).net_config
@@ -310,7 +308,7 @@ def load_maner_ppo(path: str | Path, env: Any = None, device: str = "cpu", **kwa
     """
     from sb3_contrib import MaskablePPO
 
-    from .sb3_policy import read_model_meta
+    from .model_zip import read_model_meta
 
     meta = read_model_meta(path)
     pk = dict(meta.get("policy_kwargs") or {})

@@ -23,9 +23,7 @@ no unpickling of its own (:func:`read_model_meta` reads only the zip's plain JSO
 
 from __future__ import annotations
 
-import json
 import math
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -36,39 +34,12 @@ from maner_agents.policy import BasePolicy
 from maner_env.parallel import under_robot_distance
 from maner_env.robot import DEFAULT_ROBOT
 
+from .model_zip import read_model_meta
+
 __all__ = ["ALGOS", "SB3Policy", "load_model", "read_model_meta"]
 
 #: Algorithms the adapter can load.
 ALGOS: tuple[str, ...] = ("auto", "ppo", "maskable_ppo")
-
-
-def read_model_meta(path: str | Path) -> dict[str, Any]:
-    """Plain-JSON facts of an SB3 zip, without unpickling anything.
-
-    Returns
-    -------
-    dict
-        ``policy_module`` (module of the serialised policy class) and
-        ``policy_kwargs`` when it is stored as plain JSON (else ``None``).
-
-    Raises
-    ------
-    ValueError
-        If ``path`` is not a readable SB3 zip.
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"sb3 model file not found: {p}")
-    try:
-        with zipfile.ZipFile(p) as zf:
-            data = json.loads(zf.read("data").decode("utf-8"))
-    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{p} is not a stable-baselines3 model zip: {exc}") from None
-    pc = data.get("policy_class") or {}
-    pk = data.get("policy_kwargs")
-    plain = isinstance(pk, dict) and ":serialized:" not in pk
-    return {"policy_module": str(pc.get("__module__", "")),
-            "policy_kwargs": pk if plain else None}
 
 
 def load_model(path: str | Path, algo: str = "auto", device: str = "cpu") -> tuple[Any, bool]:

@@ -1,0 +1,108 @@
+"""The heatmap sources of Algorithm 1: Φ_pick, Φ_feas and Φ_qual, or their teachers.
+
+:class:`NetworkHeatmaps` evaluates the networks (lines 9 and 15-16 of Algorithm 1) on the encoded
+perception, batched per network; :class:`LabelHeatmaps` (the oracle variant) computes the label
+functions of :mod:`maner_agents.maner.labels` on the privileged ground-truth scene instead. Both
+offer ``pick(ctx) -> (m, H_l, W_l)`` and ``place(ctx, picked) -> (Q_feas, Q_qual)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from .decision import Context
+
+__all__ = ["LabelHeatmaps", "NetworkHeatmaps"]
+
+
+class NetworkHeatmaps:
+    """Φ_pick, Φ_feas, Φ_qual evaluated on encoded perception (batched per network)."""
+
+    def __init__(self, nets: Mapping[str, Any]) -> None:
+        self.nets = dict(nets)
+        configs = {name: net.config for name, net in self.nets.items()}
+        first = next(iter(configs.values()))
+        for name, cfg in configs.items():
+            if (cfg.image_size, cfg.patch_size) != (first.image_size, first.patch_size):
+                raise ValueError(
+                    f"the networks must share image_size and patch_size; {name!r} has "
+                    f"({cfg.image_size}, {cfg.patch_size}), expected "
+                    f"({first.image_size}, {first.patch_size})"
+                )
+        self.net_config = first
+
+    def _run(self, name: str, imgs: np.ndarray | None, maps: np.ndarray) -> np.ndarray:
+        import torch
+
+        with torch.inference_mode():
+            return self.nets[name].predict(imgs, maps, batch_size=max(1, len(maps)))
+
+    def pick(self, ctx: Context) -> np.ndarray:
+        from .encoding import pick_input
+
+        pos = ctx.robot_positions
+        inputs = [pick_input(ctx.current, ctx.target, pos[r], np.delete(pos, r, axis=0),
+                             ctx.geometry, ctx.spec) for r in range(len(pos))]
+        imgs = np.stack([x.img for x in inputs])
+        maps = np.stack([x.map for x in inputs])
+        return self._run("pick", imgs, maps)
+
+    def place(self, ctx: Context, picked: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        from .encoding import feas_input, qual_input
+
+        est = ctx.estimate
+        pos = np.asarray(est.object_positions, dtype=np.float64).reshape(-1, 2)
+        feas, qual = [], []
+        for a, o in enumerate(picked):
+            others = [q for b, q in enumerate(picked) if b != a]
+            feas.append(feas_input(est.blocked, pos[o], pos[others], ctx.geometry, ctx.spec))
+            qual.append(qual_input(ctx.current, ctx.target, est.object_mask(int(o)),
+                                   int(est.object_colors[o]), ctx.geometry))
+        q_f = self._run("feas", None, np.stack([x.map for x in feas]))
+        q_q = self._run("qual", np.stack([x.img for x in qual]), np.stack([x.map for x in qual]))
+        return q_f, q_q
+
+
+class LabelHeatmaps:
+    """The networks' teachers: label functions on the privileged ground-truth scene."""
+
+    def __init__(self, label_config: Any = None) -> None:
+        from .labels import DEFAULT_LABELS
+
+        self.label_config = DEFAULT_LABELS if label_config is None else label_config
+        self.scene: Any = None
+
+    def _scene_index(self, ctx: Context, objects: Sequence[int]) -> list[int]:
+        """Ground-truth index of perceived objects (nearest true object of the same colour)."""
+        truth = self.scene
+        out = []
+        for o in objects:
+            p = ctx.estimate.object_positions[o]
+            d = np.linalg.norm(truth.object_positions - p, axis=1)
+            same = truth.object_colors == ctx.estimate.object_colors[o]
+            d = np.where(same, d, d + 1e3)
+            out.append(int(np.argmin(d)))
+        return out
+
+    def pick(self, ctx: Context) -> np.ndarray:
+        from .labels import pick_label, planning_grid
+
+        if self.scene is None:
+            raise RuntimeError("the oracle variant needs set_scene(scene) before act()")
+        grid = planning_grid(self.scene)
+        return np.stack([pick_label(self.scene, r, ctx.geometry, self.label_config, grid)
+                         for r in range(self.scene.n_robots)])
+
+    def place(self, ctx: Context, picked: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        from .labels import feas_label, qual_label
+
+        idx = self._scene_index(ctx, picked)
+        feas, qual = [], []
+        for a, o in enumerate(idx):
+            others = [q for b, q in enumerate(idx) if b != a and q != o]
+            feas.append(feas_label(self.scene, o, others, ctx.geometry, self.label_config))
+            qual.append(qual_label(self.scene, o, ctx.geometry, self.label_config))
+        return np.stack(feas), np.stack(qual)

@@ -1,0 +1,264 @@
+"""Algorithm 1, lines 7-11: object selection (which object each robot moves).
+
+One batched Φ_pick call (all robots, :mod:`.heatmaps`) gives ``Q_pick`` ``(m, H_l, W_l)``. An
+object's score for robot ``r`` is ``Q_pick[r]`` at the patch holding its centre. Robots are
+served greedily by the highest remaining (robot, object) score, *one object per robot and one
+patch per object* (a taken patch is masked for the others); patches without objects are
+ignored. Offered to robot ``r`` (:meth:`ObjectSelection._offerable`) are the objects it can reach
+(a free cell within reach in its free-space component), not perceived at a target already, not
+tabu (a (robot, object) pair whose last pick-place did not move the object or that σ could not
+plan, for ``tabu_steps`` decisions) and, with ``hold_parked``, only *purposeful* moves: objects
+with a suitable target (a target of their colour not matched by another object) that is a valid
+place point for ``r`` ("ready"), or objects standing on a target an unplaced object still needs
+("blocking": they must make room). When no robot has a purposeful move the policy is in
+*recovery*: it offers the objects, placed ones included, whose removal brings unreachable *key
+points* (unplaced objects, unfilled targets) back within reach, else any reachable unplaced
+object. Idle robots *step aside* (:meth:`ObjectSelection._step_aside`): one standing where it
+blocks a target still to fill, or any idle robot after a decision in which σ found no path (idle
+robots are σ's static obstacles), moves an unplaced object, or relocates by re-placing a placed
+object where it lies. A robot left without an object waits.
+
+:class:`ObjectSelection` is a mixin of :class:`~maner_agents.maner.policy.ManerPolicy`: it
+reads the policy's ``config``, ``_rng``, ``_tol`` and the per-episode memory (``_step``,
+``_last``, ``_tabu``, ``_best_placed``, ``_since_progress``) and leaves this decision's facts
+(``_match``, ``_key_owner``, ``_blocking_mask``, ``_open_needed``, ``_movable``, ``_recovery``)
+for region proposal.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .decision import Context
+from .workspace import Workspace
+
+__all__ = ["ObjectSelection"]
+
+_BIG = 1e18
+
+
+class ObjectSelection:
+    """Lines 7-11 of Algorithm 1 (module docstring); a mixin of ``ManerPolicy``."""
+
+    config: Any
+    _rng: np.random.Generator
+
+    def _offerable(self, ctx: Context, ws: Workspace) -> np.ndarray:
+        """``(m, n)`` bool: objects each robot may be given this step (see the module docs)."""
+        from maner_env.matching import match_targets
+
+        est = ctx.estimate
+        m, n = ws.pick_cost.shape
+        reach = np.isfinite(ws.pick_cost)
+        ok = reach.copy()
+        tgt = ctx.target_estimate
+        match = match_targets(est.object_positions, est.object_colors, tgt.object_positions,
+                              tgt.object_colors, tolerance=self._tol)
+        placed = match.object_target >= 0
+        n_placed = int(placed.sum())
+        if n_placed > self._best_placed:
+            self._best_placed = n_placed
+            self._since_progress = 0
+        else:
+            self._since_progress += 1
+        self._match = match
+        # Key points whose reach no place may take away: unplaced objects, unfilled targets.
+        open_t = np.flatnonzero(match.target_object < 0)
+        self._key_owner = np.concatenate([np.flatnonzero(~placed), -1 - open_t])
+        ws.set_key_points(np.concatenate([est.object_positions[~placed],
+                                          tgt.object_positions[open_t]]).reshape(-1, 2))
+        if self.config.skip_placed:
+            ok &= ~placed[None, :]
+        # Tabu: pairs whose last pick-place left the object where it was.
+        step = self._step
+        for r, xy in self._last:
+            if n and np.min(np.linalg.norm(est.object_positions - xy, axis=1)) < 0.02:
+                self._tabu.append((r, xy, step + self.config.tabu_steps))
+        self._tabu = [(r, xy, until) for r, xy, until in self._tabu if until > step]
+        tabu = np.zeros((m, n), dtype=bool)
+        for r, xy, _ in self._tabu:
+            if r < m and n:
+                tabu[r] |= np.linalg.norm(est.object_positions - xy, axis=1) < 0.02
+        ok &= ~tabu
+        self._movable = ok & ~placed[None, :]
+        self._recovery = False
+        self._blocking_mask = None
+        self._open_needed = None
+        if not self.config.hold_parked or not n:
+            return ok
+        # Purposeful moves: an object is offered when a free suitable target of it can be
+        # reached now ("ready"), or when it stands on a target another object still needs
+        # ("blocking": it must make room). Any other move only parks an object.
+        ready = np.zeros((m, n), dtype=bool)
+        for o in np.flatnonzero(~placed):
+            ready[:, o] = self._ready_robots(ctx, ws, int(o))
+        # Open targets an unplaced object of their colour still needs.
+        need_col = list(set(est.object_colors[~placed].tolist()))
+        needed = open_t[np.isin(tgt.object_colors[open_t], need_col)]
+        if len(open_t):
+            self._open_needed = np.asarray(tgt.object_positions[needed], dtype=np.float64)
+        blocking = self._blocking(ctx, ws, needed, placed)
+        self._blocking_mask = blocking
+        purposeful = ok & (ready | blocking[None, :])
+        if purposeful.any():
+            return purposeful
+        if placed.all():
+            return purposeful
+        # Nothing purposeful is reachable: free the way. Offer the objects (placed ones too)
+        # whose removal brings unreachable key points back within reach, most gain first.
+        self._recovery = True
+        gain = np.array([ws.opens_access(o) if reach[:, o].any() else 0 for o in range(n)])
+        opener = reach & ~tabu & (gain > 0)[None, :]
+        if opener.any():
+            return opener
+        return ok  # last resort: any reachable unplaced object (parking moves)
+
+    def _blocking(self, ctx: Context, ws: Workspace, needed: np.ndarray,
+                  placed: np.ndarray) -> np.ndarray:
+        """``(n,)`` bool: unplaced objects too close to a target of ``needed`` (open targets an
+        unplaced object of their colour still needs) that is not of their own colour."""
+        est, tgt = ctx.estimate, ctx.target_estimate
+        n = est.n_objects
+        out = np.zeros(n, dtype=bool)
+        if not len(needed):
+            return out
+        sep = 2.0 * ws.spec.object_radius + ws.margin
+        d = np.linalg.norm(est.object_positions[:, None] - tgt.object_positions[needed][None],
+                           axis=-1)
+        near = d < sep
+        for o in np.flatnonzero(~placed):
+            hits = needed[near[o]]
+            # A target of its own colour next to it is its own work (ready), not a blockage.
+            if any(tgt.object_colors[t] != est.object_colors[o] for t in hits):
+                out[o] = True
+        return out
+
+    def _ready_robots(self, ctx: Context, ws: Workspace, obj: int) -> np.ndarray:
+        """``(m,)`` bool: robots for which some suitable target of ``obj`` is a valid place
+        point (robots standing near it do not count: they move)."""
+        m = ws.scene.n_robots
+        targets = self._suitable_targets(ctx, obj)
+        if not targets.size:
+            return np.zeros(m, dtype=bool)
+        tpos = ctx.target_estimate.object_positions[targets]
+        return np.array([bool(ws.valid_points(tpos, r, obj, check_robots=False).any())
+                         for r in range(m)], dtype=bool)
+
+    def _select_objects(self, q_pick: np.ndarray | None, ok: np.ndarray, ctx: Context,
+                        ws: Workspace) -> list[int | None]:
+        """Greedy unique (robot, object) assignment by Q_pick (or at random for no-pick)."""
+        m, n = ok.shape
+        choice: list[int | None] = [None] * m
+        if n == 0:
+            return choice
+        patches = ctx.geometry.patch_of_pixel(ctx.estimate.object_pixels)  # (n, 2)
+        if q_pick is None:
+            score = np.where(ok, self._rng.random((m, n)), -np.inf)
+        else:
+            score = np.where(ok, q_pick[:, patches[:, 0], patches[:, 1]], -np.inf)
+        # Ties (several objects in one patch): the nearer object (driving distance) first.
+        tie = np.where(np.isfinite(ws.pick_cost), ws.pick_cost, _BIG)
+        order = np.lexsort((tie.ravel(), -score.ravel()))
+        taken_patch = np.zeros((ctx.geometry.grid_size,) * 2, dtype=bool)
+        for flat in order:
+            r, o = divmod(int(flat), n)
+            if not np.isfinite(score[r, o]):
+                break
+            if choice[r] is not None or taken_patch[patches[o, 0], patches[o, 1]]:
+                continue
+            choice[r] = o
+            taken_patch[patches[o, 0], patches[o, 1]] = True
+            if all(c is not None for c in choice):
+                break
+        return choice
+
+    def _step_aside(self, choice: list[int | None], ctx: Context,
+                    ws: Workspace) -> dict[int, int]:
+        """Move idle robots that may stand in the way (see the module docs).
+
+        A robot left without an object while standing on a target still to fill (the env
+        refuses place points under a robot), or any idle robot after a decision in which σ
+        found no path for some robot (idle robots are σ's static obstacles), moves the nearest
+        unplaced object it can reach (parking moves end away from such targets). When none is
+        free, after a σ failure it *relocates*: it picks a placed object at least
+        ``relocate_distance`` away and puts it back where it lies. Returns ``{robot: target}``
+        of the relocating robots (``choice`` is updated in place).
+        """
+        from maner_env.parallel import under_robot_distance
+
+        relocate: dict[int, int] = {}
+        need = self._open_needed
+        if not self.config.hold_parked or need is None or not len(need) or self._movable is None:
+            return relocate
+        limit = under_robot_distance(ws.spec) + ws.margin
+        taken = {c for c in choice if c is not None}
+        for r, c in enumerate(choice):
+            pos = ctx.robot_positions[r]
+            if c is not None or not np.all(np.isfinite(pos)):
+                continue
+            # Idle robots are static obstacles to σ: after a decision in which σ found no path
+            # for some robot, every idle robot moves too (one of them may stand in the way).
+            if not self._sigma_stuck and np.linalg.norm(need - pos, axis=1).min() >= limit:
+                continue
+            free = [o for o in np.flatnonzero(self._movable[r]) if int(o) not in taken]
+            if free:
+                o = int(min(free, key=lambda j: ws.pick_cost[r, j]))
+                choice[r] = o
+                taken.add(o)
+                continue
+            # Every movable object is taken: take over one that needs the target this robot
+            # blocks (its robot waits), and park it away from the target.
+            blocked_t = need[np.linalg.norm(need - pos, axis=1) < limit]
+            if not len(blocked_t):
+                continue
+            for q, o in enumerate(choice):
+                if q == r or o is None or not self._movable[r, o]:
+                    continue
+                tpos = ctx.target_estimate.object_positions[self._suitable_targets(ctx, o)]
+                if len(tpos) and np.linalg.norm(tpos[:, None] - blocked_t[None],
+                                                axis=-1).min() < 1e-6:
+                    choice[r], choice[q] = o, None
+                    break
+        if not self._sigma_stuck:
+            return relocate
+        est = ctx.estimate
+        match = self._match  # this decision's object -> target matching (_offerable)
+        taken = {c for c in choice if c is not None}
+        for r, c in enumerate(choice):
+            if c is not None or not np.all(np.isfinite(ctx.robot_positions[r])):
+                continue
+            cost = ws.pick_cost[r]
+            far = [o for o in np.flatnonzero(match.object_target >= 0)
+                   if int(o) not in taken and self.config.relocate_distance <= cost[o] < np.inf
+                   and ws.valid_points(est.object_positions[o], r, int(o))[0]]
+            if far:
+                o = int(min(far, key=lambda j: cost[j]))
+                choice[r] = o
+                taken.add(o)
+                relocate[r] = int(match.object_target[o])
+        return relocate
+
+    def _suitable_targets(self, ctx: Context, obj: int) -> np.ndarray:
+        """Perceived targets of ``obj``'s colour not matched by another object (cached for the
+        decision: offering, step-aside and region proposal all ask)."""
+        if self._suitable_ctx is not ctx:
+            self._suitable_ctx, self._suitable = ctx, {}
+        if obj not in self._suitable:
+            self._suitable[obj] = self._unmatched_targets(ctx, obj)
+        return self._suitable[obj]
+
+    def _unmatched_targets(self, ctx: Context, obj: int) -> np.ndarray:
+        from maner_env.matching import match_targets
+
+        est, tgt = ctx.estimate, ctx.target_estimate
+        color = est.object_colors[obj]
+        same = np.flatnonzero(tgt.object_colors == color)
+        if not same.size:
+            return same
+        keep = np.ones(est.n_objects, dtype=bool)
+        keep[obj] = False
+        match = match_targets(est.object_positions[keep], est.object_colors[keep],
+                              tgt.object_positions, tgt.object_colors, tolerance=self._tol)
+        return same[match.target_object[same] < 0]

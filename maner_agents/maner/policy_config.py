@@ -1,0 +1,122 @@
+"""Hyper-parameters of MANER's Algorithm 1 (:class:`ManerPolicyConfig`) and its variants."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["VARIANTS", "ManerPolicyConfig"]
+
+#: Variants accepted by :class:`~maner_agents.maner.policy.ManerPolicy` /
+#: :func:`~maner_agents.maner.policy.make_policy` (see :mod:`maner_agents.maner.policy`).
+VARIANTS: tuple[str, ...] = ("maner", "k1", "no-pick", "no-place", "oracle")
+
+@dataclass(frozen=True)
+class ManerPolicyConfig:
+    """Hyper-parameters of Algorithm 1 (defaults: the paper's where it states them).
+
+    Attributes
+    ----------
+    variant : str
+        One of :data:`VARIANTS`.
+    k : int
+        Regions proposed per (robot, object) pair (paper: 3; forced to 1 by ``variant="k1"``).
+    alpha : float
+        Filter threshold in (0, 1): patches with ``Q_place > alpha * max Q_place`` are kept for
+        k-means (paper line 21; the paper does not state its value).
+    w_feas, w_qual : float
+        Weights of ``Q_feas`` and ``Q_qual`` in ``Q_place``, each in (0, 1) (paper: 0.2, 0.8).
+    kmeans_n_init : int
+        k-means restarts (>= 1).
+    max_plan_calls : int
+        Most σ calls per decision (>= 1).
+    plan_budget : int or None
+        σ expansion budget per call (deterministic); ``None`` (default) uses the env's
+        ``planner_budget`` from the reset infos, so σ accepts what the env's σ would (a
+        smaller budget is faster but rejects long multi-robot plans the env could execute).
+    heuristic_weight : float
+        σ heuristic weight (the planner's default, 2.0).
+    place_margin : float
+        Metres of slack (>= 0) added to the env's place rule for perception error.
+    skip_placed : bool
+        Do not pick objects perceived at a target (Φ_pick's label scores them x0.1; moving them
+        only costs time).
+    stall_steps : int
+        Decisions without a newly placed object after which the ``cuts_access`` check is
+        waived (at ``2 * stall_steps``, outside recovery) (>= 1).
+    tabu_steps : int
+        Decisions during which a (robot, object) pair that made no progress, or that σ could
+        not plan (the robot waited), is not offered again (>= 0; 0 disables).
+    avoid_targets : bool
+        Snap region centres only to place points clear of the targets the object cannot fill
+        (an intermediate spot must not block another object's target); suitable targets stay
+        allowed.
+    hold_parked : bool
+        Offer only purposeful moves (ready or blocking objects, see the module docstring),
+        with recovery, step-aside and relocation when none exists; ``False`` offers every
+        reachable unplaced object (the plain reading of Algorithm 1).
+    relocate_distance : float
+        Metres (> 0): an idle robot that relocates after a σ failure re-places a placed object
+        at least this far away (see :meth:`ManerPolicy._step_aside`).
+    num_threads : int or None
+        ``torch.set_num_threads`` value applied when the policy is created (``None``: leave
+        torch's setting).
+    """
+
+    variant: str = "maner"
+    k: int = 3
+    alpha: float = 0.8
+    w_feas: float = 0.2
+    w_qual: float = 0.8
+    kmeans_n_init: int = 2
+    max_plan_calls: int = 4
+    plan_budget: int | None = None
+    heuristic_weight: float = 2.0
+    place_margin: float = 0.02
+    skip_placed: bool = True
+    stall_steps: int = 4
+    tabu_steps: int = 3
+    avoid_targets: bool = True
+    hold_parked: bool = True
+    relocate_distance: float = 1.0
+    num_threads: int | None = 1
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
+        for name, lo in (("k", 1), ("kmeans_n_init", 1), ("max_plan_calls", 1),
+                         ("stall_steps", 1), ("tabu_steps", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise ValueError(f"{name} must be an int >= {lo}, got {v!r}")
+        if not (0.0 < float(self.alpha) < 1.0):
+            raise ValueError(f"alpha must be in (0, 1), got {self.alpha!r}")
+        for name in ("w_feas", "w_qual"):
+            v = getattr(self, name)
+            if not (0.0 < float(v) < 1.0):
+                raise ValueError(f"{name} must be in (0, 1), got {v!r}")
+        if self.plan_budget is not None and (
+            isinstance(self.plan_budget, bool) or int(self.plan_budget) != self.plan_budget
+            or self.plan_budget < 1
+        ):
+            raise ValueError(f"plan_budget must be None or an int >= 1, got {self.plan_budget!r}")
+        if not (math.isfinite(self.heuristic_weight) and self.heuristic_weight >= 1.0):
+            raise ValueError(f"heuristic_weight must be >= 1, got {self.heuristic_weight!r}")
+        if not (math.isfinite(self.relocate_distance) and self.relocate_distance > 0):
+            raise ValueError(
+                f"relocate_distance must be > 0 metres, got {self.relocate_distance!r}"
+            )
+        if not (math.isfinite(self.place_margin) and self.place_margin >= 0):
+            raise ValueError(f"place_margin must be >= 0 metres, got {self.place_margin!r}")
+        if self.num_threads is not None and (
+            isinstance(self.num_threads, bool) or not isinstance(self.num_threads, int)
+            or self.num_threads < 1
+        ):
+            raise ValueError(f"num_threads must be None or an int >= 1, got {self.num_threads!r}")
+
+    @property
+    def effective_k(self) -> int:
+        """Regions per pair actually used (1 for ``variant="k1"``)."""
+        return 1 if self.variant == "k1" else int(self.k)
