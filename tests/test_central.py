@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import warnings
+from contextlib import contextmanager
 
+import gymnasium
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 
+from maner_env import CENTRAL_ENV_ID
 from maner_env.central import RearrangeCentralEnv
 from maner_env.matching import match_targets
 
@@ -18,18 +21,54 @@ def make(**kw) -> RearrangeCentralEnv:
     return RearrangeCentralEnv(**{"patches": 12, "obs_size": 48, **TINY, **kw})
 
 
-def test_gymnasium_check_env():
+#: Checker warnings known to be harmless here: the pose/pixel Boxes are unbounded by design
+#: (odometry drifts without bound; ``robot_uv`` of a robot off the image), and the per-robot
+#: ``(M, 3)`` poses / ``(M, 2)`` pixel positions are 2-D on purpose (SB3's MultiInputPolicy
+#: flattens them; MANER's extractor reads them per robot).
+HARMLESS_WARNINGS = (
+    r".*A Box observation space (maximum|minimum) value is -?infinity",
+    r"Your observation (poses|robot_uv) has an unconventional shape",
+)
+
+
+@contextmanager
+def only_harmless_warnings():
+    """Every warning other than :data:`HARMLESS_WARNINGS` raises (so a checker's complaint
+    fails the test instead of being silenced)."""
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        gym_check_env(make(), skip_render_check=False)
+        warnings.simplefilter("error")
+        for pattern in HARMLESS_WARNINGS:
+            warnings.filterwarnings("ignore", message=pattern, category=UserWarning)
+        yield
+
+
+def test_gymnasium_check_env(monkeypatch):
+    # Made through gymnasium.make (so the env has a spec) with a render mode: the checker then
+    # runs its render checks, including re-making the env in every other render mode, instead
+    # of warning "Not able to test alternative render modes" (which would raise here).
+    calls = []
+    real_render = RearrangeCentralEnv.render
+
+    def counting_render(self):
+        calls.append(self.render_mode)
+        return real_render(self)
+
+    monkeypatch.setattr(RearrangeCentralEnv, "render", counting_render)
+    env = gymnasium.make(CENTRAL_ENV_ID, patches=12, obs_size=48, render_mode="rgb_array",
+                         **TINY)
+    assert env.unwrapped.spec is not None
+    with only_harmless_warnings():
+        gym_check_env(env.unwrapped, skip_render_check=False)
+    assert calls and set(calls) == {"rgb_array"}  # the render check ran
+    frame = env.unwrapped.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
 
 
 def test_sb3_check_env():
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        sb3_check_env(make(), warn=False)
+    with only_harmless_warnings():
+        sb3_check_env(make(), warn=True)
 
 
 def test_spaces_and_observation():

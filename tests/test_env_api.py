@@ -6,6 +6,7 @@ import subprocess
 import sys
 import types
 import warnings
+from contextlib import contextmanager
 from functools import partial
 
 import gymnasium
@@ -27,38 +28,60 @@ from maner_env.parallel import RearrangeParallelEnv
 
 TINY = {"image_size": 96, "n_agents": 2, "n_objects": 3, "n_obstacles": 2, "max_cycles": 12}
 
+#: Checker warnings known to be harmless: the action space is a Dict (mode, pick, place) by
+#: design, which PettingZoo's api_test flags as "probably should be Box or Discrete".
+HARMLESS_WARNINGS = (r"Action space for each agent probably should be gymnasium\.spaces",)
+
+
+@contextmanager
+def only_harmless_warnings():
+    """Every warning other than :data:`HARMLESS_WARNINGS` raises inside the block (checker
+    complaints fail the test instead of passing silently)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for pattern in HARMLESS_WARNINGS:
+            warnings.filterwarnings("ignore", message=pattern, category=UserWarning)
+        yield
+
 
 def test_parallel_api():
     env = maner_env.parallel_env(**TINY)
-    parallel_api_test(env, num_cycles=20)
+    with only_harmless_warnings():
+        parallel_api_test(env, num_cycles=20)
 
 
 def test_parallel_seed():
-    parallel_seed_test(partial(maner_env.parallel_env, **TINY), num_cycles=20)
+    with only_harmless_warnings():
+        parallel_seed_test(partial(maner_env.parallel_env, **TINY), num_cycles=20)
 
 
 def test_aec_api():
     env = maner_env.env(**TINY)
-    api_test(env, num_cycles=20)
+    with only_harmless_warnings():
+        api_test(env, num_cycles=20)
 
 
 def test_aec_seed():
-    seed_test(partial(maner_env.env, **TINY), num_cycles=20)
+    with only_harmless_warnings():
+        seed_test(partial(maner_env.env, **TINY), num_cycles=20)
 
 
 def test_max_cycles():
     small = {k: v for k, v in TINY.items() if k != "max_cycles"}
     module = types.SimpleNamespace(parallel_env=partial(maner_env.parallel_env, **small),
                                    env=partial(maner_env.env, **small))
-    max_cycles_test(module)
+    with only_harmless_warnings():
+        max_cycles_test(module)
 
 
 def test_render():
-    render_test(partial(maner_env.env, **TINY))
+    with only_harmless_warnings():
+        render_test(partial(maner_env.env, **TINY))
 
 
 def test_state():
-    state_test(maner_env.env(**TINY), maner_env.parallel_env(**TINY), num_cycles=5)
+    with only_harmless_warnings():
+        state_test(maner_env.env(**TINY), maner_env.parallel_env(**TINY), num_cycles=5)
 
 
 def test_metadata_and_spaces_are_stable_objects():
@@ -103,8 +126,7 @@ def test_registrations():
     assert isinstance(par.unwrapped, RearrangeParallelEnv)
     aec = pettingzoo.make("aec", maner_env.ENV_ID, **TINY)
     assert isinstance(aec, pettingzoo.AECEnv)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with only_harmless_warnings():
         central = gymnasium.make(maner_env.CENTRAL_ENV_ID, **TINY)
     obs, info = central.reset(seed=0)
     assert central.observation_space.contains(obs)

@@ -51,6 +51,77 @@ def patch_index(xy, size=4.0, patches=24):
     return int(row * patches + col)
 
 
+def expected_pixel_actions(model, central_obs, image, camera, robot, n_robots, patches=24):
+    """What the adapter must return, computed without it: the model's deterministic
+    ``predict`` on the central observation (masks from perception of the full image, as the
+    adapter documents) mapped to pixels by the documented rule: the pick point is the
+    perceived object centroid in the pick patch nearest the patch centre, the place point the
+    place patch's centre, index ``P`` = wait. Returns ``(actions, raw MultiDiscrete action)``."""
+    from maner_agents.perception import perceive
+
+    est = perceive(image, camera, n_robots=n_robots, robot=robot)
+    s = camera.image_size / patches
+    n_patch = patches * patches
+
+    def centre(k):
+        return np.array([(k % patches + 0.5) * s, (k // patches + 0.5) * s])
+
+    from sb3_contrib import MaskablePPO
+
+    kwargs = {}
+    if isinstance(model, MaskablePPO):
+        from maner_env.parallel import under_robot_distance
+
+        pick = np.zeros(n_patch + 1, dtype=bool)
+        cols = np.clip(np.floor(est.object_pixels / s).astype(int), 0, patches - 1)
+        pick[cols[:, 1] * patches + cols[:, 0]] = True
+        pick[-1] = True
+        # Place mask: the adapter's documented rule (disc of the object radius free of
+        # perceived obstacles/objects, inside the image, not under a robot).
+        import cv2
+
+        r = robot.object_radius * camera.pixels_per_meter
+        k = int(np.ceil(r))
+        dil = cv2.dilate(est.blocked.astype(np.uint8),
+                         cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1)))
+        cen = np.array([centre(i) for i in range(n_patch)])
+        ci = np.clip(cen.astype(int), 0, camera.image_size - 1)
+        free = (dil[ci[:, 1], ci[:, 0]] == 0) & np.all(
+            (cen >= r) & (cen <= camera.image_size - r), axis=1)
+        ruv = camera.world_to_pixel(np.asarray(central_obs["poses"])[:, :2].astype(np.float64))
+        free &= (np.linalg.norm(cen[:, None] - ruv[None], axis=-1).min(axis=1)
+                 >= under_robot_distance(robot) * camera.pixels_per_meter)
+        kwargs["action_masks"] = np.tile(np.concatenate([pick, np.append(free, True)]),
+                                         n_robots)
+    action, _ = model.predict(central_obs, deterministic=True, **kwargs)
+    action = np.asarray(action).reshape(-1)
+    out = {}
+    for i in range(n_robots):
+        pk, pl = int(action[2 * i]), int(action[2 * i + 1])
+        if pk >= n_patch or pl >= n_patch:
+            out[f"robot_{i}"] = None
+            continue
+        cols = np.floor(est.object_pixels / s).astype(int)
+        inside = np.flatnonzero(cols[:, 1] * patches + cols[:, 0] == pk)
+        if inside.size:
+            d = np.linalg.norm(est.object_pixels[inside] - centre(pk), axis=1)
+            pick_uv = est.object_pixels[inside[np.argmin(d)]]
+        else:
+            pick_uv = centre(pk)
+        out[f"robot_{i}"] = np.concatenate([pick_uv, centre(pl)])
+    return out, action
+
+
+def assert_same_actions(got, want):
+    assert set(got) == set(want)
+    for a in want:
+        if want[a] is None:
+            assert got[a] is None, (a, got[a])
+        else:
+            assert got[a] is not None, a
+            np.testing.assert_allclose(np.asarray(got[a], dtype=np.float64), want[a], atol=1e-4)
+
+
 def test_observation_memory_fits_a_2048x8_rollout_buffer():
     from sb3_contrib.common.maskable.buffers import MaskableDictRolloutBuffer
 
@@ -68,12 +139,19 @@ def test_observation_memory_fits_a_2048x8_rollout_buffer():
     assert buf.observations["current"].dtype == np.uint8  # stored as uint8, not float32
 
 
+#: Checker warnings known to be harmless: the per-robot ``(M, 3)`` poses and ``(M, 2)`` pixel
+#: positions are 2-D Boxes on purpose (MultiInputPolicy flattens them).
+HARMLESS_WARNINGS = (r"Your observation (poses|robot_uv) has an unconventional shape",)
+
+
 def test_sb3_check_env_on_central_view():
     from stable_baselines3.common.env_checker import check_env
 
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        check_env(gymnasium.make(CENTRAL_ID, **SMALL).unwrapped, warn=False)
+        warnings.simplefilter("error")  # anything else the checker says fails the test
+        for pattern in HARMLESS_WARNINGS:
+            warnings.filterwarnings("ignore", message=pattern, category=UserWarning)
+        check_env(gymnasium.make(CENTRAL_ID, **SMALL).unwrapped, warn=True)
 
 
 def test_subproc_make_vec_env_steps_two_envs():
@@ -187,6 +265,13 @@ def test_adapter_matches_model_prediction_on_the_central_observation(tmp_path):
     assert set(acts) == {"robot_0", "robot_1"}
     for a in acts.values():
         assert a is None or (a.shape == (4,) and np.all((a >= 0) & (a <= 96)))
+    # The same as the model's own deterministic prediction on the env's central observation,
+    # mapped to pixels by the documented rule (computed here without the adapter).
+    want, raw = expected_pixel_actions(MaskablePPO.load(tmp_path / "m.zip"), obs_c,
+                                       par_obs["robot_0"]["current"], central.env.camera,
+                                       central.scene.robot, 2)
+    assert_same_actions(acts, want)
+    assert any(v is not None for v in want.values()), raw  # not a trivial all-wait comparison
     with pytest.raises(ValueError, match="not found"):
         SB3Policy(str(tmp_path / "missing.zip"))
 
@@ -258,4 +343,15 @@ def test_maner_policy_logprobs_masks_and_reload(tmp_path):
     par_obs, infos = penv.reset(seed=2)
     policy.reset(infos, seed=2)
     out = policy.act(par_obs)
-    penv.step(out)
+    # The reloaded MANER model drives the env: its act() is the model's deterministic choice ...
+    want, _ = expected_pixel_actions(again, policy.central_observation(par_obs),
+                                     par_obs["robot_0"]["current"], penv.unwrapped.camera,
+                                     penv.unwrapped.scene.robot, 2)
+    assert_same_actions(out, want)
+    # ... and the env accepts it: robots given a pick-place try it, the others wait.
+    _, rewards, _, _, step_infos = penv.step(out)
+    assert set(step_infos) == set(rewards) == {"robot_0", "robot_1"}
+    for agent, info in step_infos.items():
+        assert info["action_status"] in maner_env.parallel.ACTION_STATUSES
+        assert (info["action_status"] == "wait") == (out[agent] is None), (agent, info)
+        assert np.isfinite(rewards[agent])
