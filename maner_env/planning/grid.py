@@ -30,6 +30,8 @@ import scipy.ndimage as ndi
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
+from maner_env.planning._jit import jit_enabled
+
 __all__ = ["GridMap"]
 
 # Slack used when comparing a disc against a cell square (robots may touch obstacles).
@@ -303,6 +305,14 @@ class GridMap:
         # squares (and the border) is the Euclidean distance transform over the corner lattice
         # where a corner is "blocked" if it touches a blocked half-cell.
         s = self._cell_size
+        if jit_enabled():
+            from maner_env.planning import _grid_jit  # numba: loaded on first use
+
+            d2 = _grid_jit.corner_sq_distance(self._blocked)
+            out = np.sqrt(d2.astype(np.float64)) * (0.5 * s)
+            out[self._blocked] = 0.0
+            out.setflags(write=False)
+            return out
         up = np.kron(self._blocked, np.ones((2, 2), dtype=bool))
         up = np.pad(up, 1, mode="constant", constant_values=True)
         touch = up[:-1, :-1] | up[1:, :-1] | up[:-1, 1:] | up[1:, 1:]
@@ -331,8 +341,13 @@ class GridMap:
     def _build_graph(self, radius: float) -> sp.csr_matrix:
         free = self.free_mask(radius)
         h, w = self.shape
-        idx = np.arange(h * w, dtype=np.int64).reshape(h, w)
         s = self._cell_size
+        if jit_enabled():
+            from maner_env.planning import _grid_jit  # numba: loaded on first use
+
+            indptr, indices, data = _grid_jit.grid_graph(free, s)
+            return sp.csr_matrix((data, indices, indptr), shape=(h * w, h * w))
+        idx = np.arange(h * w, dtype=np.int64).reshape(h, w)
         rows: list[np.ndarray] = []
         cols: list[np.ndarray] = []
         vals: list[np.ndarray] = []
@@ -416,6 +431,12 @@ class GridMap:
         idx = self._sources_to_indices(sources, radius, "sources")
         if idx.size == 0:
             return np.full(self.shape, np.inf)
+        if jit_enabled():
+            from maner_env.planning import _grid_jit  # numba: loaded on first use
+
+            g = self.graph(radius)
+            d = _grid_jit.dijkstra_min(g.indptr, g.indices, g.data, idx.astype(np.int64))
+            return d.reshape(self.shape)
         d = dijkstra(self.graph(radius), directed=True, indices=idx, min_only=True)
         return np.asarray(d, dtype=np.float64).reshape(self.shape)
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from maner_env.planning.constraints import INF, SegmentIndex, make_segment
 from maner_env.planning.grid import GridMap
-from maner_env.planning.sipp import Budget, BudgetExceeded, LegGoal, sipp
+from maner_env.planning.sipp import Budget, BudgetExceeded, LegGoal, sipp, warm_up
 
 __all__ = ["ORDERINGS", "PlanResult", "plan"]
 
@@ -531,6 +531,7 @@ def plan(
         obstacle, overlapping starts, radius/speed <= 0, NaN/inf, empty region mask, bad
         option values. The message names the argument.
     """
+    warm_up()  # numba kernels loaded before the clock starts (no-op on the Python path)
     budget = Budget(max_expansions, time_limit)
     if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
         raise ValueError(f"time_limit must be None or a finite float > 0, got {time_limit!r}")

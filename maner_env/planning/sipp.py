@@ -31,18 +31,20 @@ from typing import Any
 
 import numpy as np
 
+from maner_env.planning._jit import jit_enabled
 from maner_env.planning.constraints import (
     CONTACT_SLACK,
     INF,
     Segment,
     SegmentIndex,
     TimeView,
+    make_segment,
     move_window_end,
     time_view,
 )
 from maner_env.planning.grid import GridMap
 
-__all__ = ["Budget", "BudgetExceeded", "LegGoal", "SippOutcome", "prepare", "sipp"]
+__all__ = ["Budget", "BudgetExceeded", "LegGoal", "SippOutcome", "prepare", "sipp", "warm_up"]
 
 _ANY_ANGLE_SCALE = math.cos(math.pi / 8.0)
 _EPS = 1e-9
@@ -139,6 +141,144 @@ def _centre_lists(grid: GridMap) -> tuple[list[float], list[float]]:
     return (((cols + 0.5) * cs).tolist(), ((rows + 0.5) * cs).tolist())
 
 
+def _centre_arrays(grid: GridMap) -> tuple[np.ndarray, np.ndarray]:
+    h, w = grid.shape
+    cs = grid.cell_size
+    cols = np.tile(np.arange(w), h)
+    rows = np.repeat(np.arange(h), w)
+    return (_readonly((cols + 0.5) * cs), _readonly((rows + 0.5) * cs))
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+def _graph_arrays(grid: GridMap, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    g = grid.graph(radius)
+    return (
+        _readonly_copy(g.indptr, np.int64),
+        _readonly_copy(g.indices, np.int64),
+        _readonly_copy(g.data, np.float64),
+    )
+
+
+def _readonly_copy(a: np.ndarray, dtype: Any) -> np.ndarray:
+    out = np.array(a, dtype=dtype, copy=True)
+    out.setflags(write=False)
+    return out
+
+
+_CODES_REASON = {
+    1: "no collision-free path given the higher-priority robots",
+    4: "start is in collision with a higher-priority robot at t=0",
+    5: "goal unreachable from the start",
+}
+
+
+def _search_compiled(
+    grid: GridMap,
+    radius: float,
+    inv_speed: float,
+    index: SegmentIndex,
+    budget: Budget,
+    any_angle: bool,
+    wgt: float,
+    start_loc: int,
+    ncell: int,
+    base_x: np.ndarray,
+    base_y: np.ndarray,
+    sx: list[float],
+    sy: list[float],
+    extra: dict[int, list[tuple[int, float, float, float]]],
+    h_all: Sequence[Any],
+    goal_sets: Sequence[set[int] | frozenset[int]],
+    dwell: Sequence[float],
+) -> SippOutcome:
+    """The search loop of :func:`sipp`, run by :func:`maner_env.planning._sipp_jit.search`
+    (same plans; see that module)."""
+    from maner_env.planning import _sipp_jit as jit  # numba: loaded on first use
+
+    xs = np.concatenate([base_x, np.asarray(sx, dtype=np.float64)])
+    ys = np.concatenate([base_y, np.asarray(sy, dtype=np.float64)])
+    n_loc = xs.shape[0]
+    n_legs = len(h_all)
+    h_arr = np.empty((n_legs, n_loc))
+    goal_mask = np.zeros((n_legs, n_loc), dtype=np.bool_)
+    for k in range(n_legs):
+        h_arr[k] = np.asarray(h_all[k])
+        goal_mask[k, list(goal_sets[k])] = True
+    indptr, indices, gdata = grid.cached(
+        "maner_env.planning.graph_arrays", radius, lambda r: _graph_arrays(grid, r)
+    )
+    counts = np.zeros(n_loc + 1, dtype=np.int64)
+    for loc, links in extra.items():
+        counts[loc + 1] = len(links)
+    ext_ptr = np.cumsum(counts)
+    ext_v = np.empty(int(ext_ptr[-1]), dtype=np.int64)
+    ext_d = np.empty(int(ext_ptr[-1]))
+    for loc, links in extra.items():
+        a = int(ext_ptr[loc])
+        for q, (v, d, _x, _y) in enumerate(links):
+            ext_v[a + q] = v
+            ext_d[a + q] = d
+    segs = np.asarray(index.segments, dtype=np.float64).reshape(-1, 11)
+    h_, w_ = grid.shape
+    deadline = budget.deadline
+    if deadline < INF:  # the kernel's clock (CLOCK_MONOTONIC) may have another origin
+        deadline = deadline - time.perf_counter() + jit.now(jit.CLOCK_MONOTONIC)
+    code, exp, cl, cg, ck = jit.search(
+        xs, ys, ncell, indptr, indices, gdata, ext_ptr, ext_v, ext_d, h_arr, goal_mask,
+        np.asarray(dwell, dtype=np.float64), segs, float(index.bucket), float(index.pad),
+        grid.clearance().ravel(), float(grid.cell_size), h_, w_, float(radius),
+        float(radius - CONTACT_SLACK), float(inv_speed), bool(any_angle), float(wgt),
+        int(start_loc), int(budget.expansions),
+        -1 if budget.max_expansions is None else int(budget.max_expansions),
+        deadline, jit.CLOCK_MONOTONIC,
+    )
+    budget.expansions = int(exp)
+    if code == jit.EXPANSIONS:
+        budget.exceeded = f"expansion budget of {budget.max_expansions} exhausted"
+        raise BudgetExceeded(budget.exceeded)
+    if code == jit.TIME_UP:
+        budget.exceeded = f"time limit of {budget.time_limit:g} s reached"
+        raise BudgetExceeded(budget.exceeded)
+    if code != jit.FOUND:
+        return SippOutcome(None, (), _CODES_REASON[int(code)])
+    locs = cl.tolist()
+    gs = cg.tolist()
+    kinds = ck.tolist()
+    nodes = [(locs[i], 0, 0, gs[i], i - 1, kinds[i]) for i in range(len(locs))]
+    xl = xs.tolist()
+    yl = ys.tolist()
+    return _reconstruct(len(nodes) - 1, nodes, lambda loc: (xl[loc], yl[loc]), inv_speed)
+
+
+def warm_up() -> None:
+    """Load (or compile, on a fresh install) the numba kernels now, outside any time limit.
+
+    :func:`~maner_env.planning.plan` calls this before it starts its clock; the first call in
+    a process imports numba and loads the cached machine code (about a second; a first
+    compile takes tens of seconds), later calls return at once. No-op on the pure-Python path.
+    """
+    if not jit_enabled():
+        return
+    from maner_env.planning import _sipp_jit as jit
+
+    if jit.search.signatures:
+        return
+    # A tiny problem through the real code path, so every kernel gets the argument types
+    # (dtypes, read-only flags) that planning calls give it.
+    grid = GridMap(np.zeros((3, 4), dtype=bool), 1.0)
+    index = SegmentIndex(4.0, 2.0)
+    index.add(make_segment(0.0, 1.0, 3.5, 2.5, 3.5, 1.5, 0.4))
+    index.add(make_segment(1.0, INF, 3.5, 1.5, 3.5, 1.5, 0.4))
+    goal = LegGoal(cells=np.array([1], dtype=np.int64), point=(1.5, 0.6))
+    sipp(grid, (0.5, 0.5), [goal, LegGoal(cells=np.array([8], dtype=np.int64))], [0.0, 0.0],
+         0.4, 1.0, index, Budget(None, None))
+
+
 def _heuristic_list(grid: GridMap, radius: float, cells: np.ndarray) -> np.ndarray:
     mask = np.zeros(grid.shape, dtype=bool)
     mask.flat[cells] = True
@@ -150,8 +290,16 @@ def prepare(grid: GridMap, radius: float) -> None:
 
     Planning calls build these lazily; call this once per map (per episode) to keep the
     one-off cost out of the first :func:`~maner_env.planning.plan` call and its time limit.
+    With the numba kernels (the default, see :mod:`maner_env.planning._jit`) this also loads
+    them (:func:`warm_up`) and builds the CSR arrays they read instead of the pure-Python
+    path's per-cell neighbour lists.
     """
     grid.components(radius)
+    if jit_enabled():
+        warm_up()
+        grid.cached("maner_env.planning.graph_arrays", radius, lambda r: _graph_arrays(grid, r))
+        grid.cached("maner_env.planning.centre_arrays", 1.0, lambda _r: _centre_arrays(grid))
+        return
     grid.cached(
         "maner_env.planning.neighbour_lists_xy", radius, lambda r: _neighbour_lists(grid, r)
     )
@@ -206,12 +354,16 @@ def sipp(
     h_, w_ = grid.shape
     ncell = h_ * w_
     cs = grid.cell_size
-    nbr_lists: list[list[tuple[int, float, float, float]]] = grid.cached(
-        "maner_env.planning.neighbour_lists_xy", radius, lambda r: _neighbour_lists(grid, r)
-    )
-    base_x, base_y = grid.cached(
-        "maner_env.planning.centre_lists", 1.0, lambda _r: _centre_lists(grid)
-    )
+    use_jit = jit_enabled()
+    if use_jit:
+        # Compiled search: centre coordinates as arrays (the same floats as the lists).
+        base_x, base_y = grid.cached(
+            "maner_env.planning.centre_arrays", 1.0, lambda _r: _centre_arrays(grid)
+        )
+    else:
+        base_x, base_y = grid.cached(
+            "maner_env.planning.centre_lists", 1.0, lambda _r: _centre_lists(grid)
+        )
     free = grid.free_mask(radius).ravel()
     n_legs = len(goals)
     inv_speed = 1.0 / speed
@@ -301,8 +453,8 @@ def sipp(
 
     # Every location's coordinates and heuristic in flat sequences (cell centres, then the
     # special points), so the hot loops index them without branching on ``loc < ncell``.
-    xs = base_x + sx
-    ys = base_y + sy
+    xs = base_x + sx if not use_jit else []
+    ys = base_y + sy if not use_jit else []
     if sx:
         h_all = [
             memoryview(
@@ -314,6 +466,14 @@ def sipp(
         ]
     else:
         h_all = h_lists
+    if use_jit:
+        return _search_compiled(
+            grid, radius, inv_speed, index, budget, any_angle, wgt, start_loc, ncell,
+            base_x, base_y, sx, sy, extra, h_all, goal_sets, dwell,
+        )
+    nbr_lists: list[list[tuple[int, float, float, float]]] = grid.cached(
+        "maner_env.planning.neighbour_lists_xy", radius, lambda r: _neighbour_lists(grid, r)
+    )
 
     # ---------------------------------------------------------------- safe intervals
     rel = radius - CONTACT_SLACK
