@@ -17,18 +17,19 @@ keyword             default              allowed
 ``image_size``      480                  int in [64, 1024]
 ``max_cycles``      None -> 4 * n_objs   int in [1, 100000]; None = 4 * ``n_objects``
 ``render_mode``     None                 None, "rgb_array" or "human"
-``image_noise``     0.0                  float >= 0: std of additive Gaussian pixel noise (grey
-                                         levels, 0-255 scale)
-``blur``            0.0                  float >= 0: Gaussian blur sigma in pixels
+``image_noise``     0.0                  float in [0, 255]: std of additive Gaussian pixel noise
+                                         (grey levels, 0-255 scale)
+``blur``            0.0                  float in [0, 10]: Gaussian blur sigma in pixels
 ``lighting``        0.0                  float in [0, 1]: amplitude of the random illumination
                                          change (0.2 = gain/gradient of up to +-20 %)
-``camera_error``    0.0                  float >= 0: calibration error handed to policies:
+``camera_error``    0.0                  float in [0, 0.2]: calibration error handed to policies:
                                          relative scale std, rotation std (rad) and offset std
-                                         as a fraction of the image side
-``odometry_drift``  0.0                  float >= 0: std of the pose error accumulated per metre
-                                         driven (m/m; heading rad/m)
-``execution_noise`` 0.0                  float >= 0: std in metres of the controller's tracking
-                                         and placement error
+                                         as a fraction of the image side (the scale error is
+                                         clipped to +-50 %)
+``odometry_drift``  0.0                  float in [0, 1]: std of the pose error accumulated per
+                                         metre driven (m/m; heading rad/m)
+``execution_noise`` 0.0                  float in [0, 0.1]: std in metres of the controller's
+                                         tracking and placement error
 ``planner_budget``  200000               int in [1, 10**8]: node expansions per macro-step
 ``success_tol``     0.1                  float in (0, 1] metres: an object counts as placed when
                                          it lies within this distance of a same-coloured target
@@ -78,9 +79,19 @@ PLANNER_BUDGET_RANGE: tuple[int, int] = (1, 10**8)
 CELL_SIZE_RANGE: tuple[float, float] = (0.01, 0.2)
 SUCCESS_TOL_RANGE: tuple[float, float] = (0.0, 1.0)
 
-_NOISE_KNOBS: tuple[str, ...] = (
-    "image_noise", "blur", "lighting", "camera_error", "odometry_drift", "execution_noise",
-)
+#: Allowed ``[0, hi]`` range of each noise knob. Beyond these a knob stops modelling a sensor or
+#: an actuator (blur 10 px already merges every object with its neighbours, 10 cm of tracking
+#: error is half a robot radius) and only costs time or produces non-finite values.
+NOISE_RANGES: dict[str, tuple[float, float]] = {
+    "image_noise": (0.0, 255.0),
+    "blur": (0.0, 10.0),
+    "lighting": (0.0, 1.0),
+    "camera_error": (0.0, 0.2),
+    "odometry_drift": (0.0, 1.0),
+    "execution_noise": (0.0, 0.1),
+}
+
+_NOISE_KNOBS: tuple[str, ...] = tuple(NOISE_RANGES)
 
 
 def _is_int(value: Any) -> bool:
@@ -222,8 +233,7 @@ class EnvConfig:
         if self.render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {self.render_mode!r}")
         for name in _NOISE_KNOBS:
-            hi = 1.0 if name == "lighting" else math.inf
-            put(name, _check_real(name, getattr(self, name), 0.0, hi))
+            put(name, _check_real(name, getattr(self, name), *NOISE_RANGES[name]))
         put("planner_budget",
             _check_int("planner_budget", self.planner_budget, *PLANNER_BUDGET_RANGE))
         put("success_tol",

@@ -292,6 +292,7 @@ class RearrangeParallelEnv(ParallelEnv):
             return camera
         rng = self._rngs["camera"]
         scale, rot = rng.normal(0.0, e, 2)
+        scale = float(np.clip(scale, -0.5, 0.5))  # a camera scale stays in [0.5, 1.5] x true
         off = rng.normal(0.0, e * camera.image_size, 2)
         return Camera(
             camera.image_size,

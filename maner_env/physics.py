@@ -54,6 +54,10 @@ COLLISION_KINDS: tuple[str, ...] = ("robot_robot", "robot_object", "robot_obstac
 
 _WALL_THICKNESS = 0.1
 
+MAX_EXECUTION_NOISE = 1.0
+"""Largest ``execution_noise`` (m) a :class:`PhysicsWorld` accepts (the env config allows less,
+:data:`maner_env.config.NOISE_RANGES`); the sub-stepping keeps bodies out of walls up to it."""
+
 
 @dataclass(frozen=True)
 class PhysicsParams:
@@ -84,6 +88,16 @@ class PhysicsParams:
     collision_debounce : float
         A contact between the same robot and shape that starts again within this many seconds
         of their separation is not counted as a new collision.
+    max_step_move : float
+        A control period in which wheel slip commands a robot faster than the hardware limit
+        ``speed_headroom * max_speed`` is split into equal pymunk sub-steps that move no robot
+        further than this many metres, so no contact is stepped over (commands within the
+        limit, e.g. all noise-free ones, are never split).
+    wall_tolerance : float
+        After every control period a body whose centre lies more than this many metres past
+        the arena wall (centre closer than its radius to the border, minus the tolerance) is
+        put back to that limit and its outward velocity removed: whatever the noise, nothing
+        passes through the border (pymunk's contact slop, 1 mm, is within the tolerance).
     """
 
     dt: float = 0.1
@@ -96,6 +110,8 @@ class PhysicsParams:
     contact_friction: float = 0.3
     iterations: int = 10
     collision_debounce: float = 1.0
+    max_step_move: float = 0.01
+    wall_tolerance: float = 0.002
 
     def __post_init__(self) -> None:
         if not (0.0 < self.dt <= 0.5):
@@ -110,10 +126,10 @@ class PhysicsParams:
                 f"PhysicsParams.speed_headroom must be >= 1, got {self.speed_headroom!r}"
             )
         for name in ("reach_tolerance", "floor_friction", "contact_friction",
-                     "collision_debounce"):
+                     "collision_debounce", "wall_tolerance"):
             if not (getattr(self, name) >= 0.0):
                 raise ValueError(f"PhysicsParams.{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("robot_mass", "object_mass"):
+        for name in ("robot_mass", "object_mass", "max_step_move"):
             if not (getattr(self, name) > 0.0):
                 raise ValueError(f"PhysicsParams.{name} must be > 0, got {getattr(self, name)!r}")
         if int(self.iterations) != self.iterations or self.iterations < 1:
@@ -235,8 +251,9 @@ class PhysicsWorld:
         execution_noise: float = 0.0,
         params: PhysicsParams = DEFAULT_PHYSICS,
     ) -> None:
-        if not (execution_noise >= 0.0):
-            raise ValueError(f"execution_noise must be >= 0, got {execution_noise!r}")
+        if not (0.0 <= execution_noise <= MAX_EXECUTION_NOISE):
+            raise ValueError(f"execution_noise must be a finite float in [0, "
+                             f"{MAX_EXECUTION_NOISE:g}] metres, got {execution_noise!r}")
         self.scene = scene
         self.rng = rng
         self.execution_noise = float(execution_noise)
@@ -423,6 +440,23 @@ class PhysicsWorld:
         unit = direction / norm if norm > 1e-9 else np.array([1.0, 0.0])
         return robot_xy + inner * unit
 
+    def _keep_inside(self) -> None:
+        """Put any body whose centre went past the arena wall back inside (see
+        :attr:`PhysicsParams.wall_tolerance`) and remove its outward velocity."""
+        spec, tol = self.scene.robot, self.params.wall_tolerance
+        size = float(self.scene.arena_size)
+        floor = [b for b, on in zip(self.object_bodies, self._on_floor, strict=True) if on]
+        for bodies, rad in ((self.robot_bodies, spec.radius), (floor, spec.object_radius)):
+            lo, hi = rad - tol, size - rad + tol
+            for body in bodies:
+                (x, y), (vx, vy) = body.position, body.velocity
+                if lo <= x <= hi and lo <= y <= hi:
+                    continue
+                body.position = (min(max(x, lo), hi), min(max(y, lo), hi))
+                body.velocity = (0.0 if (x < lo and vx < 0) or (x > hi and vx > 0) else vx,
+                                 0.0 if (y < lo and vy < 0) or (y > hi and vy > 0) else vy)
+                self.space.reindex_shapes_for_body(body)
+
     # ------------------------------------------------------------------ execution
     def execute(
         self,
@@ -574,12 +608,25 @@ class PhysicsWorld:
         velocity = command(0, pos)
         for body, v in zip(bodies, velocity.tolist(), strict=True):
             body.velocity = tuple(v)
+        current = velocity
         for k in range(n_steps):
             nxt = command(k + 1, pos + velocity * p.dt)
-            for i, v in enumerate(nxt.tolist()):
-                self._command[i] = (v[0], v[1])
-            self._clock["t"] = float(times[k])
-            self.space.step(p.dt)
+            # Wheel slip (execution noise) can command more than the hardware speed: such a
+            # period is split into sub-steps of at most ``max_step_move`` so that no contact is
+            # stepped over; the interval's own command is held in the sub-steps and the next
+            # one set in the last. Commands within the speed limit are never split.
+            fastest = float(np.max(np.hypot(*np.concatenate([current, nxt]).T), initial=0.0))
+            n_sub = 1
+            if fastest > vmax * (1.0 + 1e-9):
+                n_sub = max(1, int(np.ceil(fastest * p.dt / p.max_step_move - 1e-9)))
+            for j in range(n_sub):
+                use = nxt if j == n_sub - 1 else current
+                for i, v in enumerate(use.tolist()):
+                    self._command[i] = (v[0], v[1])
+                self._clock["t"] = float(times[k]) + j * p.dt / n_sub
+                self.space.step(p.dt / n_sub)
+            current = nxt
+            self._keep_inside()
             new = np.array([tuple(b.position) for b in bodies], dtype=np.float64).reshape(m, 2)
             velocity = np.array([tuple(b.velocity) for b in bodies], dtype=np.float64)
             velocity = velocity.reshape(m, 2)

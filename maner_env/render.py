@@ -36,6 +36,7 @@ import cv2
 import numpy as np
 
 from maner_env.camera import Camera
+from maner_env.config import NOISE_RANGES
 from maner_env.palette import (
     OBJECT_CLASS_RGB,
     OBSTACLE_RGB,
@@ -269,9 +270,11 @@ class ImageNoise:
     ----------
     noise_std : float
         Standard deviation of additive i.i.d. Gaussian pixel noise, in grey levels of the
-        0..255 scale, drawn per pixel and channel (the env config's ``image_noise``). >= 0.
+        0..255 scale, drawn per pixel and channel (the env config's ``image_noise``), in
+        [0, 255].
     blur : float
-        Sigma in pixels of an isotropic Gaussian blur (defocus / motion smear). >= 0.
+        Sigma in pixels of an isotropic Gaussian blur (defocus / motion smear), in [0, 10]
+        (:data:`maner_env.config.NOISE_RANGES`: a larger kernel only costs time).
     lighting : float
         Strength of the lighting variation, in [0, 1] (the env config's ``lighting``). With
         strength ``a`` the image is multiplied by ``g * (1 + a/2 * ramp) * (1 - a/2 * vignette)``
@@ -289,12 +292,14 @@ class ImageNoise:
     lighting: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("noise_std", "blur"):
+        for name, knob in (("noise_std", "image_noise"), ("blur", "blur"),
+                           ("lighting", "lighting")):
             v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"ImageNoise.{name} must be a finite number >= 0, got {v!r}")
-        if not (np.isfinite(self.lighting) and 0 <= self.lighting <= 1):
-            raise ValueError(f"ImageNoise.lighting must be in [0, 1], got {self.lighting!r}")
+            lo, hi = NOISE_RANGES[knob]
+            if not (np.isfinite(v) and lo <= v <= hi):
+                raise ValueError(
+                    f"ImageNoise.{name} must be a finite number in [{lo:g}, {hi:g}], got {v!r}"
+                )
 
     @property
     def active(self) -> bool:

@@ -10,7 +10,22 @@ these values from a :class:`RobotSpec`; nothing hard-codes them.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from numbers import Real
+
+#: Allowed ``(lo, hi)`` range of each :class:`RobotSpec` field (inclusive; ``reach`` must also
+#: exceed ``radius + object_radius``). Generous around a TurtleBot3, but finite: a speed of
+#: 1e-9 m/s or a dwell of 1e6 s turns one macro-step into hours of simulated time and gigabytes
+#: of planner state.
+ROBOT_RANGES: dict[str, tuple[float, float]] = {
+    "radius": (0.05, 1.0),
+    "max_speed": (0.05, 2.0),
+    "pick_duration": (0.0, 60.0),
+    "place_duration": (0.0, 60.0),
+    "reach": (0.05, 2.0),
+    "object_radius": (0.01, 0.5),
+}
 
 
 @dataclass(frozen=True)
@@ -34,6 +49,9 @@ class RobotSpec:
         of free cells within ``reach`` of the point), never the point itself.
     object_radius : float
         Radius of the movable objects in metres (paper: objects are 0.1 m across).
+
+    Every field must be a finite number within :data:`ROBOT_RANGES` (else ``ValueError``
+    naming the field and its range).
     """
 
     radius: float = 0.2
@@ -44,14 +62,15 @@ class RobotSpec:
     object_radius: float = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("radius", "max_speed", "reach", "object_radius"):
+        for name, (lo, hi) in ROBOT_RANGES.items():
             value = getattr(self, name)
-            if not (value > 0):
-                raise ValueError(f"RobotSpec.{name} must be > 0, got {value!r}")
-        for name in ("pick_duration", "place_duration"):
-            value = getattr(self, name)
-            if not (value >= 0):
-                raise ValueError(f"RobotSpec.{name} must be >= 0, got {value!r}")
+            if (not isinstance(value, Real) or isinstance(value, bool)
+                    or not math.isfinite(float(value)) or not (lo <= float(value) <= hi)):
+                unit = "s" if name.endswith("duration") else "m/s" if name == "max_speed" else "m"
+                raise ValueError(
+                    f"RobotSpec.{name} must be a finite number in [{lo:g}, {hi:g}] {unit}, "
+                    f"got {value!r}"
+                )
         if self.reach <= self.radius + self.object_radius:
             raise ValueError(
                 f"RobotSpec.reach ({self.reach}) must exceed radius + object_radius "

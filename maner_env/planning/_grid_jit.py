@@ -13,7 +13,6 @@ Each kernel returns exactly what the scipy path returns:
 
 from __future__ import annotations
 
-import heapq
 import math
 
 import numpy as np
@@ -147,19 +146,45 @@ def grid_graph(free: np.ndarray, s: float):
 @njit(cache=True)
 def dijkstra_min(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
                  sources: np.ndarray) -> np.ndarray:
-    """Distance from the nearest source to every node (``inf``: unreachable)."""
+    """Distance from the nearest source to every node (``inf``: unreachable).
+
+    Binary heap in two arrays (keys, nodes) with lazy deletion; at most one entry per edge.
+    """
     n = indptr.shape[0] - 1
     dist = np.full(n, np.inf)
     done = np.zeros(n, np.bool_)
-    heap = [(0.0, np.int64(0))]
-    heap.pop()
+    cap = max(16, sources.shape[0] + indices.shape[0] + 1)
+    hk = np.empty(cap)
+    hv = np.empty(cap, np.int64)
+    size = 0
     for s in sources:
         if dist[s] > 0.0:
             dist[s] = 0.0
-            heap.append((0.0, np.int64(s)))
-    heapq.heapify(heap)
-    while len(heap) > 0:
-        du, u = heapq.heappop(heap)
+            hk[size] = 0.0
+            hv[size] = s
+            size += 1
+    while size > 0:
+        du = hk[0]
+        u = hv[0]
+        size -= 1
+        if size > 0:  # move the last entry to the root and sift it down
+            k = hk[size]
+            x = hv[size]
+            i = 0
+            while True:
+                c = 2 * i + 1
+                if c >= size:
+                    break
+                if c + 1 < size and hk[c + 1] < hk[c]:
+                    c += 1
+                if hk[c] < k:
+                    hk[i] = hk[c]
+                    hv[i] = hv[c]
+                    i = c
+                else:
+                    break
+            hk[i] = k
+            hv[i] = x
         if done[u]:
             continue
         done[u] = True
@@ -168,5 +193,16 @@ def dijkstra_min(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
             nd = du + data[q]
             if nd < dist[v]:
                 dist[v] = nd
-                heapq.heappush(heap, (nd, np.int64(v)))
+                i = size  # push and sift up
+                size += 1
+                while i > 0:
+                    p = (i - 1) >> 1
+                    if hk[p] > nd:
+                        hk[i] = hk[p]
+                        hv[i] = hv[p]
+                        i = p
+                    else:
+                        break
+                hk[i] = nd
+                hv[i] = v
     return dist

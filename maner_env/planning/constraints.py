@@ -372,13 +372,18 @@ class SegmentIndex:
         Every segment is registered in all buckets its bounding box, grown by ``pad``, touches
         (use the largest contact distance so that a query for a point finds every segment that
         can come within contact of it).
+    hashed : bool, default True
+        Keep the buckets. ``False``: only :attr:`segments` (and :meth:`by_time`) are kept, for
+        the compiled search, which rebuilds the same buckets from the segments itself; the
+        spatial queries (``near_*``) then raise ``ValueError``.
     """
 
-    def __init__(self, bucket: float, pad: float) -> None:
+    def __init__(self, bucket: float, pad: float, hashed: bool = True) -> None:
         if not (bucket > 0):
             raise ValueError(f"bucket must be > 0, got {bucket!r}")
         self.bucket = float(bucket)
         self.pad = float(pad)
+        self.hashed = bool(hashed)
         # Purely spatial buckets: the searches test time spans exactly themselves, which is
         # cheaper than keeping space-time buckets up to date for the few short-move queries.
         self._cells: dict[tuple[int, int], list[Segment]] = {}
@@ -387,7 +392,7 @@ class SegmentIndex:
 
     def copy(self) -> SegmentIndex:
         """An independent index holding the same segments (segments are shared, immutable)."""
-        out = SegmentIndex(self.bucket, self.pad)
+        out = SegmentIndex(self.bucket, self.pad, self.hashed)
         out._cells = {k: list(v) for k, v in self._cells.items()}
         out.segments = list(self.segments)
         return out
@@ -401,6 +406,10 @@ class SegmentIndex:
 
     def add(self, seg: Segment) -> None:
         """Register one segment."""
+        if not self.hashed:
+            self.segments.append(seg)
+            self._by_time = None
+            return
         inv = 1.0 / self.bucket
         p = self.pad
         i0 = math.floor((seg[7] - p) * inv)
@@ -435,9 +444,10 @@ class SegmentIndex:
                         del lst[n]
                         return
 
-        for i in range(i0, i1 + 1):
-            for j in range(j0, j1 + 1):
-                drop(self._cells.get((i, j)))
+        if self.hashed:
+            for i in range(i0, i1 + 1):
+                for j in range(j0, j1 + 1):
+                    drop(self._cells.get((i, j)))
         drop(self.segments)
         self._by_time = None
 
@@ -469,6 +479,8 @@ class SegmentIndex:
 
     def near_point(self, x: float, y: float) -> Sequence[Segment]:
         """Segments whose padded bounding box may contain ``(x, y)``."""
+        if not self.hashed:
+            raise ValueError("near_point needs a SegmentIndex built with hashed=True")
         inv = 1.0 / self.bucket
         return self._cells.get((math.floor(x * inv), math.floor(y * inv)), _EMPTY)
 
@@ -482,6 +494,8 @@ class SegmentIndex:
         diagonal query touches ``O(length / bucket)`` buckets instead of its bounding box.
         ``spacing`` is accepted for backward compatibility and ignored (the walk is exact).
         """
+        if not self.hashed:
+            raise ValueError("near_line needs a SegmentIndex built with hashed=True")
         inv = 1.0 / self.bucket
         fx = ax * inv
         fy = ay * inv
@@ -536,6 +550,8 @@ class SegmentIndex:
         self, xmin: float, xmax: float, ymin: float, ymax: float
     ) -> Sequence[Segment]:
         """Segments whose padded bounding box may meet the box (deduplicated)."""
+        if not self.hashed:
+            raise ValueError("near_box needs a SegmentIndex built with hashed=True")
         inv = 1.0 / self.bucket
         i0 = math.floor(xmin * inv)
         i1 = math.floor(xmax * inv)

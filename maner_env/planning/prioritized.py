@@ -24,6 +24,7 @@ import numpy as np
 
 from maner_env.planning.constraints import INF, SegmentIndex, make_segment
 from maner_env.planning.grid import GridMap
+from maner_env.planning._jit import jit_enabled
 from maner_env.planning.sipp import Budget, BudgetExceeded, LegGoal, sipp, warm_up
 
 __all__ = ["ORDERINGS", "PlanResult", "plan"]
@@ -532,6 +533,7 @@ def plan(
         option values. The message names the argument.
     """
     warm_up()  # numba kernels loaded before the clock starts (no-op on the Python path)
+    compiled = jit_enabled()  # the compiled search rebuilds the spatial hash itself
     budget = Budget(max_expansions, time_limit)
     if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
         raise ValueError(f"time_limit must be None or a finite float > 0, got {time_limit!r}")
@@ -598,7 +600,7 @@ def plan(
     exhausted = False
     while True:
         attempts += 1
-        index = SegmentIndex(bucket, pad)
+        index = SegmentIndex(bucket, pad, hashed=not compiled)
         for i in sorted(static):
             index.extend(_segments(_static_path(robots[i]), robots[i].radius))
         paths = {i: _static_path(robots[i]) for i in static}

@@ -250,9 +250,8 @@ def _search_compiled(
     gs = cg.tolist()
     kinds = ck.tolist()
     nodes = [(locs[i], 0, 0, gs[i], i - 1, kinds[i]) for i in range(len(locs))]
-    xl = xs.tolist()
-    yl = ys.tolist()
-    return _reconstruct(len(nodes) - 1, nodes, lambda loc: (xl[loc], yl[loc]), inv_speed)
+    pts = dict(zip(locs, zip(xs[cl].tolist(), ys[cl].tolist(), strict=True), strict=True))
+    return _reconstruct(len(nodes) - 1, nodes, pts.__getitem__, inv_speed)
 
 
 def warm_up() -> None:

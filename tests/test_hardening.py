@@ -1,0 +1,146 @@
+"""Regression tests for the bad-input holes of issue 16 (one probe per hole, as reported).
+
+Each test reproduces a probe that crashed, hung, ran out of memory or returned garbage on the
+code before the fix: physical bounds on the config and the robot, the physics keeping bodies
+inside the arena whatever noise it accepts, bounded perception cost, strict action parsing,
+results files naming the bad file and line, checked reset scenes and checksummed weights.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import maner_env
+import maner_env.parallel as parallel_mod
+from maner_env.actions import pick_place_action
+from maner_env.config import NOISE_RANGES, EnvConfig
+from maner_env.physics import MAX_EXECUTION_NOISE, PhysicsWorld
+from maner_env.render import apply_image_noise
+from maner_env.robot import ROBOT_RANGES, RobotSpec
+
+
+def _inside(scene, tol: float = 0.0021) -> bool:
+    """Every robot and object centre at least its radius (minus ``tol``) from the border."""
+    size, spec = scene.arena_size, scene.robot
+    robots, objects = scene.robot_poses[:, :2], scene.object_positions
+    return bool(np.all(np.isfinite(robots)) and np.all(np.isfinite(objects))
+                and np.all(robots >= spec.radius - tol)
+                and np.all(robots <= size - spec.radius + tol)
+                and np.all(objects >= spec.object_radius - tol)
+                and np.all(objects <= size - spec.object_radius + tol))
+
+
+# ---------------------------------------------------------------- 1. execution noise and walls
+def test_execution_noise_has_a_physical_bound():
+    lo, hi = NOISE_RANGES["execution_noise"]
+    with pytest.raises(ValueError, match=r"execution_noise .*\[0, 0\.1\]"):
+        maner_env.parallel_env(n_agents=1, n_objects=4, execution_noise=0.2)
+    with pytest.raises(ValueError, match="execution_noise"):
+        maner_env.parallel_env(execution_noise=1e308)
+    assert EnvConfig(execution_noise=hi).execution_noise == hi
+    with pytest.raises(ValueError, match="execution_noise"):
+        PhysicsWorld(_scene(), np.random.default_rng(0), execution_noise=1e308)
+
+
+def _scene():
+    env = maner_env.parallel_env(n_agents=1, n_objects=4, image_size=96)
+    env.reset(seed=4)
+    return env.scene
+
+
+@pytest.mark.parametrize("noise", [0.1, 0.2, MAX_EXECUTION_NOISE])
+def test_issue_probe_robot_stays_in_the_arena_under_execution_noise(monkeypatch, noise):
+    # The issue's probe: 1 robot, seed 4, one step picking object 0 and placing it on target 0
+    # left the robot at (5.58, 1.99) in a 5.09 m arena at execution_noise = 0.2. The env now
+    # refuses 0.2, so the physics is run at that noise (and at its own maximum) directly.
+    monkeypatch.setattr(parallel_mod, "PhysicsWorld",
+                        lambda scene, rng, _noise: PhysicsWorld(scene, rng, noise))
+    env = maner_env.parallel_env(n_agents=1, n_objects=4)
+    env.reset(seed=4)
+    scene, cam = env.scene, env.camera
+    action = pick_place_action(cam.world_to_pixel(scene.object_positions[0]),
+                               cam.world_to_pixel(scene.target_positions[0]))
+    _, _, _, _, infos = env.step({"robot_0": action})
+    assert infos["robot_0"]["step_duration_s"] > 0  # the step really executed
+    assert _inside(env.scene), (env.scene.robot_poses, env.scene.arena_size)
+
+
+def test_robot_driven_into_the_wall_with_heavy_slip_never_leaves():
+    from test_physics import box, make_scene, straight
+
+    scene = make_scene([[2.5, 2.5, 0.0]], objects=[[2.5, 1.0]], obstacles=[box(3.2, 0.0, 3.6, 5.0)])
+    for seed in range(3):
+        s = scene.copy()
+        world = PhysicsWorld(s, np.random.default_rng(seed), execution_noise=0.5)
+        # References far beyond the obstacle and beyond the arena border.
+        world.execute([np.array([[0.0, 2.5, 2.5], [20.0, 2.5, -3.0], [40.0, 9.0, 2.5]])])
+        assert _inside(s)
+        assert s.robot_poses[0, 0] < 3.2  # never crossed the 0.4 m obstacle wall
+
+
+# ---------------------------------------------------------------- 2. blur
+def test_blur_has_an_upper_bound():
+    with pytest.raises(ValueError, match=r"blur .*\[0, 10\]"):
+        maner_env.parallel_env(image_size=96, blur=1e308)
+    with pytest.raises(ValueError, match="blur"):
+        maner_env.parallel_env(image_size=96, blur=1e5)
+    image = np.zeros((64, 64, 3), np.uint8)
+    with pytest.raises(ValueError, match="blur"):
+        apply_image_noise(image, blur=1e5)
+    with pytest.raises(ValueError, match="noise_std"):
+        apply_image_noise(image, noise_std=1e308, rng=np.random.default_rng(0))
+    env = maner_env.parallel_env(image_size=96, blur=NOISE_RANGES["blur"][1], n_objects=2)
+    obs, _ = env.reset(seed=0)
+    assert obs["robot_0"]["current"].shape == (96, 96, 3)
+
+
+# ---------------------------------------------------------------- 4. RobotSpec bounds
+@pytest.mark.parametrize(("name", "value"), [
+    ("place_duration", 1e6), ("place_duration", 1e9), ("pick_duration", 1e6),
+    ("max_speed", 1e-9), ("max_speed", math.inf), ("max_speed", math.nan),
+    ("radius", 50.0), ("object_radius", 1e-6), ("reach", 1e3), ("radius", "0.2"),
+    ("pick_duration", True),
+])
+def test_robot_spec_has_physical_bounds(name, value):
+    lo, hi = ROBOT_RANGES[name]
+    with pytest.raises(ValueError, match=rf"RobotSpec\.{name} .*\[{lo:g}, {hi:g}\]"):
+        RobotSpec(**{name: value})
+    with pytest.raises(ValueError, match=name):
+        maner_env.parallel_env(robot={name: value})
+
+
+def test_robot_spec_bounds_admit_the_defaults_and_the_extremes():
+    RobotSpec()
+    RobotSpec(max_speed=ROBOT_RANGES["max_speed"][0], place_duration=60.0, pick_duration=0.0)
+    RobotSpec(radius=1.0, reach=2.0, object_radius=0.5)
+
+
+# ---------------------------------------------------------------- 5. huge noise values
+@pytest.mark.parametrize("name", ["odometry_drift", "camera_error", "image_noise"])
+def test_huge_noise_values_are_rejected_naming_the_range(name):
+    hi = NOISE_RANGES[name][1]
+    with pytest.raises(ValueError, match=rf"{name} .*\[0, {hi:g}\]"):
+        maner_env.parallel_env(**{name: 1e308})
+    EnvConfig(**{name: hi})
+
+
+def test_noise_at_its_bounds_gives_finite_poses_and_cameras():
+    env = maner_env.parallel_env(n_agents=2, n_objects=4, image_size=96,
+                                 odometry_drift=NOISE_RANGES["odometry_drift"][1],
+                                 camera_error=NOISE_RANGES["camera_error"][1])
+    for seed in range(5):
+        obs, infos = env.reset(seed=seed)
+        cam = infos["robot_0"]["camera"]
+        assert math.isfinite(cam.pixels_per_meter) and cam.pixels_per_meter > 0
+        assert all(math.isfinite(v) for v in (*cam.offset, cam.theta))
+        scene = env.scene
+        actions = {a: pick_place_action(env.camera.world_to_pixel(scene.object_positions[i]),
+                                        env.camera.world_to_pixel(scene.target_positions[i]))
+                   for i, a in enumerate(env.agents)}
+        obs, *_ = env.step(actions)
+        for a in obs:
+            pose = obs[a]["pose"]
+            assert np.all(np.isfinite(pose)) and env.observation_space(a)["pose"].contains(pose)
