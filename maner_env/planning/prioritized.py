@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from maner_env.planning._jit import jit_enabled
 from maner_env.planning.constraints import INF, SegmentIndex, make_segment
 from maner_env.planning.grid import GridMap
-from maner_env.planning._jit import jit_enabled
 from maner_env.planning.sipp import Budget, BudgetExceeded, LegGoal, sipp, warm_up
 
 __all__ = ["ORDERINGS", "PlanResult", "plan"]
