@@ -69,7 +69,7 @@ def test_issue_probe_robot_stays_in_the_arena_under_execution_noise(monkeypatch,
 
 
 def test_robot_driven_into_the_wall_with_heavy_slip_never_leaves():
-    from test_physics import box, make_scene, straight
+    from test_physics import box, make_scene
 
     scene = make_scene([[2.5, 2.5, 0.0]], objects=[[2.5, 1.0]], obstacles=[box(3.2, 0.0, 3.6, 5.0)])
     for seed in range(3):
