@@ -4,11 +4,13 @@ Subcommands
 -----------
 ``maner bench``
     Benchmark policies side by side on seeded episodes; writes ``DIR/episodes.jsonl``,
-    ``summary.json``, ``tables.md``, CSV tables and PNG plots; resumes when re-run.
+    ``summary.json``, ``tables.md``, CSV tables, PNG plots and ``report.html``; resumes when
+    re-run; prints the tables, the wall time and whether the run separates its policies.
 ``maner list``
     Registered policies and built-in suites.
-``maner report DIR``
-    Recompute ``summary.json``, tables and plots of a results directory from its records.
+``maner report DIR [--html]``
+    Recompute ``summary.json``, tables and plots of a results directory from its records;
+    ``--html`` also writes ``DIR/report.html`` (``maner bench`` writes it unless ``--no-html``).
 ``maner train``, ``maner datagen``, ``maner render``
     Provided by other modules when they are installed (see :data:`SUBCOMMANDS`).
 
@@ -35,6 +37,7 @@ import importlib.util
 import json
 import os
 import sys
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -119,8 +122,9 @@ def configure_bench(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ray-address", metavar="ADDR",
                         help="existing Ray cluster (default: start a local one)")
     parser.add_argument("--env", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
-                        help="env config keyword for every configuration, e.g. task=sort "
-                             "arena_size=6.0 image_noise=2")
+                        help="env config keywords for every configuration: several after one "
+                             "--env or --env repeated (as in maner render), e.g. --env "
+                             "task=sort arena_size=6.0; --env n_agents=N is --agents N")
     parser.add_argument("--reference", metavar="POLICY",
                         help="policy the paired ratios are relative to (default maner)")
     parser.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
@@ -138,6 +142,10 @@ def configure_bench(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-lower-bound", action="store_true",
                         help="skip the oracle DT lower bound per episode")
     parser.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
+    parser.add_argument("--no-html", action="store_true",
+                        help="do not write report.html (see maner report --html)")
+    parser.add_argument("--no-gifs", action="store_true",
+                        help="no replayed episode GIFs in report.html (one episode per policy)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=_run_bench, _parser=parser)
 
@@ -152,14 +160,24 @@ def _build_suite(args: argparse.Namespace, parser: argparse.ArgumentParser) -> A
         env = parse_env_overrides(args.env)
     except ValueError as exc:
         parser.error(str(exc))
-    for key in ("n_agents", "n_objects"):
-        if key in env:
-            parser.error(f"--env {key}=... is not allowed; use --"
-                         f"{'agents' if key == 'n_agents' else 'objects'}")
+    counts = {"n_agents": args.agents, "n_objects": args.objects}
+    for key, flag in (("n_agents", "--agents"), ("n_objects", "--objects")):
+        if key not in env:
+            continue
+        value = env.pop(key)
+        if counts[key] is not None:
+            parser.error(f"give either {flag} or --env {key}=..., not both")
+        values = value if isinstance(value, list) else [value]
+        if not values or any(isinstance(v, bool) or not isinstance(v, int) or v < 1
+                             for v in values):
+            parser.error(f"--env {key}= must be an integer >= 1 (or a list of them), "
+                         f"got {value!r}")
+        counts[key] = values
     policies = tuple(args.policies) if args.policies else None
     try:
         suite = base.override(
-            policies=policies, agents=args.agents, objects=args.objects, episodes=args.episodes,
+            policies=policies, agents=counts["n_agents"], objects=counts["n_objects"],
+            episodes=args.episodes,
             seed=args.seed, env=env or None, time_limit_s=args.time_limit,
             time_limit_clock=args.time_limit_clock, reference=args.reference,
         )
@@ -216,11 +234,13 @@ def _run_bench(args: argparse.Namespace) -> int:
     if args.ray_address and args.backend != "ray":
         parser.error("--ray-address needs --backend ray")
     out = args.out or os.path.join("results", suite.name)
+    t0 = time.perf_counter()
     try:
         result = run_benchmark(spec, out, backend=args.backend, workers=args.workers,
                                ray_address=args.ray_address, extend=args.extend,
                                progress=not args.no_progress, plots=not args.no_plots,
-                               retry_errors=args.retry_errors)
+                               retry_errors=args.retry_errors, html=not args.no_html,
+                               gifs=not args.no_gifs)
     except SpecMismatchError as exc:
         print(f"maner bench: error: {exc}", file=sys.stderr)
         return 2
@@ -231,13 +251,33 @@ def _run_bench(args: argparse.Namespace) -> int:
         print("\nmaner bench: interrupted; finished episodes are saved in "
               f"{out}/episodes.jsonl - re-run the same command to resume.", file=sys.stderr)
         return 130
+    wall = time.perf_counter() - t0
     tables_md = os.path.join(out, "tables.md")
     with open(tables_md, encoding="utf-8") as fh:
         sys.stdout.write(fh.read())
+    from maner_agents.bench.backends import default_workers
+
+    workers = args.workers or default_workers()
     print(f"\n{result.n_run} episode(s) run, {result.n_skipped} already recorded, "
           f"{result.n_planned} planned. Results in {out}/ "
-          f"(episodes.jsonl, summary.json, tables.md, *.csv, *.png).")
+          f"(episodes.jsonl, summary.json, tables.md, *.csv, *.png"
+          f"{'' if args.no_html else ', report.html'}).")
+    print(f"Wall time: {wall:.1f} s for {result.n_run} episode(s) on {workers} worker(s) "
+          f"(maner bench {suite.name}, including tables, plots"
+          f"{'' if args.no_html else ' and report.html'}).")
+    print(_verdict(out, spec.policy_names))
     return 0
+
+
+def _verdict(out: str, policies: list[str]) -> str:
+    """The separation verdict of the run's records (``INDICATIVE ONLY: ...`` or all
+    separated)."""
+    from maner_agents.bench.results import ResultsDir
+    from maner_agents.bench.separation import pairwise_separation, verdict
+
+    records = ResultsDir(out).load_records()
+    present = [p for p in policies if any(r["policy"] == p for r in records)]
+    return verdict(pairwise_separation(records, present))
 
 
 # ----------------------------------------------------------------------------- list
@@ -278,6 +318,11 @@ def configure_report(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``maner report``."""
     parser.add_argument("dir", metavar="DIR", help="results directory of maner bench")
     parser.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
+    parser.add_argument("--html", action="store_true",
+                        help="also write DIR/report.html: one self-contained page with the "
+                             "tables, plots, breakdowns and one replayed episode GIF per policy")
+    parser.add_argument("--no-gifs", action="store_true",
+                        help="with --html: no episode GIFs (they replay one episode per policy)")
     parser.set_defaults(run=_run_report, _parser=parser)
 
 
@@ -287,10 +332,16 @@ def _run_report(args: argparse.Namespace) -> int:
     path = os.path.join(args.dir, "episodes.jsonl")
     if not os.path.exists(path):
         args._parser.error(f"{path} does not exist")
-    summary, files = report(args.dir, plots=not args.no_plots)
+    if args.no_gifs and not args.html:
+        args._parser.error("--no-gifs needs --html")
+    summary, files = report(args.dir, plots=not args.no_plots, html=args.html,
+                            gifs=not args.no_gifs)
     with open(os.path.join(args.dir, "tables.md"), encoding="utf-8") as fh:
         sys.stdout.write(fh.read())
     print(f"\n{summary['n_records']} episode records; wrote {len(files)} files in {args.dir}/")
+    if args.html:
+        print(f"HTML report: {os.path.join(args.dir, 'report.html')}")
+    print(_verdict(args.dir, list(summary["policies"])))
     return 0
 
 

@@ -118,7 +118,9 @@ def test_builtin_suites_match_the_paper() -> None:
     assert abl.policies == ("maner", "maner-k1", "maner-no-pick", "maner-no-place")
     quick = get_suite("quick")
     assert set(quick.policies) == {"maner", "greedy", "random"} and quick.n_episodes() <= 30
-    assert set(SUITES) == {"quick", "table1-2", "table3", "ablation"}
+    assert set(SUITES) == {"quick", "standard", "table1-2", "table3", "ablation"}
+    standard = get_suite("standard")
+    assert standard.configs() == quick.configs() and standard.episodes > quick.episodes
     with pytest.raises(ValueError, match="unknown suite 'nope'"):
         get_suite("nope")
 

@@ -154,7 +154,8 @@ def test_tables_layout_paper_rows_and_csv(tmp_path) -> None:
                     records.append(rec(p, s, placed, n=o, agents=a, dt=10.0 + o, lb=5.0))
     summary = summarize(records, reference="maner", policies=["random", "maner"])
     tables = build_tables(records, ["random", "maner"], summary, which=("I", "II", "III", "IV"))
-    assert [t.key for t in tables] == ["results", "table1", "table2", "table3", "table4"]
+    assert [t.key for t in tables] == ["results", "table1", "table2", "table3", "table4",
+                                     "separation"]
     t1 = tables[1]
     assert t1.header == ["Algorithm", "8 objects", "12 objects"]
     labels = [r[0] for r in t1.rows]
@@ -172,7 +173,8 @@ def test_tables_layout_paper_rows_and_csv(tmp_path) -> None:
     written = write_tables(tmp_path, records, ["random", "maner"], summary,
                            which=("I", "II", "III", "IV"))
     assert {p.name for p in written} == {"tables.md", "results.csv", "table1.csv",
-                                         "table2.csv", "table3.csv", "table4.csv"}
+                                         "table2.csv", "table3.csv", "table4.csv",
+                                         "separation.csv"}
     rows = list(csv.DictReader(io.StringIO((tmp_path / "table2.csv").read_text())))
     ours = [r for r in rows if r["source"] == "ours" and r["policy"] == "maner"
             and r["metric"] == "dt" and r["n_agents"] == "2" and r["n_objects"] == "8"]

@@ -54,7 +54,8 @@ def run_benchmark(suite: Suite | RunSpec, out_dir: str | os.PathLike[str], *,
                   backend: str = "local", workers: int | None = None,
                   ray_address: str | None = None, extend: bool = False, progress: bool = True,
                   plots: bool = True, retry_errors: bool = False,
-                  on_record: Callable[[dict[str, Any]], None] | None = None) -> BenchReport:
+                  on_record: Callable[[dict[str, Any]], None] | None = None,
+                  html: bool = False, gifs: bool = True) -> BenchReport:
     """Run (or resume) a benchmark and write its results into ``out_dir``.
 
     Parameters
@@ -80,6 +81,10 @@ def run_benchmark(suite: Suite | RunSpec, out_dir: str | os.PathLike[str], *,
         errors; not time limits or max_cycles). The new record replaces the old one.
     on_record : callable, optional
         Called with each new record after it is saved.
+    html : bool
+        Also write the self-contained ``report.html`` (:mod:`maner_agents.bench.html`).
+    gifs : bool
+        Put one replayed episode GIF per policy into ``report.html``.
 
     Returns
     -------
@@ -106,8 +111,9 @@ def run_benchmark(suite: Suite | RunSpec, out_dir: str | os.PathLike[str], *,
             on_record(record)
 
     n_run = run_tasks(todo, save, backend=backend, workers=workers, ray_address=ray_address,
-                      progress=progress, desc=f"{spec.suite.name} ({len(tasks) - len(todo)} done)")
-    summary, files = report(results, spec, plots=plots)
+                      progress=progress, desc=spec.suite.name,
+                      done_before=len(tasks) - len(todo))
+    summary, files = report(results, spec, plots=plots, html=html, gifs=gifs)
     planned = {t.key for t in tasks}
     return BenchReport(results.path, len(tasks), len(planned & done), n_run, summary, files)
 
@@ -121,11 +127,13 @@ def _is_error(reason: Any) -> bool:
 
 
 def report(results: ResultsDir | str | os.PathLike[str], spec: RunSpec | None = None,
-           plots: bool = True) -> tuple[dict[str, Any], tuple[Path, ...]]:
+           plots: bool = True, html: bool = False,
+           gifs: bool = True) -> tuple[dict[str, Any], tuple[Path, ...]]:
     """Recompute ``summary.json``, tables and plots of a results directory from its records.
 
     Without ``spec``, the policy order, reference and tables come from ``DIR/run.json`` when it
-    exists (else sorted names, the default reference and Tables I-III).
+    exists (else sorted names, the default reference and Tables I-III). ``html`` also writes
+    ``report.html`` (with one replayed episode GIF per policy unless ``gifs`` is False).
     """
     if not isinstance(results, ResultsDir):
         results = ResultsDir(results)
@@ -150,6 +158,12 @@ def report(results: ResultsDir | str | os.PathLike[str], spec: RunSpec | None = 
         from maner_agents.bench.plots import write_plots
 
         files += write_plots(results.path, records, summary["policies"])
+    if html:
+        from maner_agents.bench.html import write_html_report
+
+        files.append(write_html_report(results.path, records, summary["policies"], summary,
+                                       which, spec.to_dict() if spec is not None else stored,
+                                       gifs=gifs))
     return summary, tuple(files)
 
 

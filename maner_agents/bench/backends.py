@@ -21,6 +21,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
+from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -29,7 +30,7 @@ from typing import Any
 
 from maner_agents.bench.runner import SINGLE_THREAD_ENV, EpisodeTask, run_episode, single_thread_env
 
-__all__ = ["BACKENDS", "BackendError", "default_workers", "run_tasks"]
+__all__ = ["BACKENDS", "BackendError", "default_workers", "outcome_label", "run_tasks"]
 
 BACKENDS: tuple[str, ...] = ("local", "ray")
 
@@ -38,6 +39,19 @@ OnRecord = Callable[[dict[str, Any]], None]
 
 class BackendError(RuntimeError):
     """A backend cannot run (missing optional dependency, dead workers, ...)."""
+
+
+#: failure_reason classes of an episode that ran to its end without solving the task.
+UNSOLVED_REASONS = frozenset({"max_cycles", "time_limit", "terminated", "incomplete"})
+
+
+def outcome_label(record: dict[str, Any]) -> str:
+    """``"solved"``, ``"unsolved (max_cycles)"`` (or another end of a normal episode) or
+    ``"error (policy_error)"``: how the progress bar and the report name an episode's end."""
+    if record.get("success"):
+        return "solved"
+    reason = str(record.get("failure_reason") or "incomplete").split(":", 1)[0]
+    return f"unsolved ({reason})" if reason in UNSOLVED_REASONS else f"error ({reason})"
 
 
 def default_workers() -> int:
@@ -50,7 +64,7 @@ def default_workers() -> int:
 
 def run_tasks(tasks: Sequence[EpisodeTask], on_record: OnRecord, *, backend: str = "local",
               workers: int | None = None, ray_address: str | None = None,
-              progress: bool = True, desc: str = "episodes") -> int:
+              progress: bool = True, desc: str = "episodes", done_before: int = 0) -> int:
     """Run ``tasks`` and call ``on_record(record)`` in this process as each finishes.
 
     Parameters
@@ -69,6 +83,9 @@ def run_tasks(tasks: Sequence[EpisodeTask], on_record: OnRecord, *, backend: str
         Show a tqdm progress bar on stderr.
     desc : str
         Progress bar label.
+    done_before : int
+        Episodes of the run already recorded (the bar counts from there up to
+        ``done_before + len(tasks)``).
 
     Returns
     -------
@@ -93,15 +110,16 @@ def run_tasks(tasks: Sequence[EpisodeTask], on_record: OnRecord, *, backend: str
         return 0
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=len(tasks), desc=desc, unit="ep", disable=not progress, file=sys.stderr,
-               dynamic_ncols=True)
+    bar = tqdm(total=done_before + len(tasks), initial=done_before, desc=desc, unit="ep",
+               disable=not progress, file=sys.stderr, dynamic_ncols=True)
+    outcomes: Counter[str] = Counter()
 
     def deliver(record: dict[str, Any]) -> None:
         on_record(record)
         bar.update(1)
-        if not record.get("success"):
-            bar.set_postfix_str(f"last failure: {record.get('policy')} "
-                                f"{str(record.get('failure_reason'))[:40]}", refresh=False)
+        outcomes[outcome_label(record)] += 1
+        bar.set_postfix_str(", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())),
+                            refresh=False)
 
     try:
         if backend == "ray":

@@ -1,14 +1,17 @@
 """Figures of a benchmark run (matplotlib, Agg backend, PNG files in the results directory).
 
 ``sr_vs_objects.png``
-    SR (%) against the number of objects, one line per policy (averaged over agent counts, 95 %
-    CI error bars), the paper's Table I as dashed lines.
+    SR (%) against the number of objects, one line per policy (averaged over robot counts, 95 %
+    CI error bars dodged sideways so that no two overlap), the paper's Table I as dashed lines.
 ``dt_ct_bars.png``
-    DT and CT bars per configuration and policy (successful episodes, 95 % CI).
+    DT and CT bars per configuration ("2 robots, 8 objects") and policy (successful episodes,
+    95 % CI), the paper's Table II value of each bar as a black diamond.
 ``inference_time.png``
-    Like the paper's Fig. 3: inference time against the number of objects, one panel per agent
-    count; lines are ``policy.act`` CPU time (IT, 95 % CI), the grey bars the mean wall time
-    spent in ``env.step`` (the env's planner σ and physics) per configuration.
+    Like the paper's Fig. 3, one clock per axis: the top row is ``policy.act`` process CPU time
+    per episode (IT, 95 % CI), the bottom row the wall time spent in ``env.step`` (the env's
+    planner σ and physics) per episode; one column per robot count, successful episodes.
+
+Legends sit outside the axes, so they never cover data.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from maner_agents.bench import paper
 from maner_agents.bench.summary import N_BOOT, group_stats
 from maner_agents.bench.tables import index_records, stratified_sr
 
-__all__ = ["write_plots"]
+__all__ = ["config_label", "dodge_offsets", "write_plots"]
 
 
 def _pyplot() -> Any:
@@ -33,6 +36,18 @@ def _pyplot() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def config_label(n_agents: int, n_objects: int) -> str:
+    """Tick label of one configuration: ``"2 robots, 8 objects"``."""
+    robots = "robot" if n_agents == 1 else "robots"
+    objects = "object" if n_objects == 1 else "objects"
+    return f"{n_agents} {robots}, {n_objects} {objects}"
+
+
+def dodge_offsets(n: int, spacing: float) -> np.ndarray:
+    """Horizontal offsets of ``n`` series centred on 0, ``spacing`` apart."""
+    return (np.arange(n) - (n - 1) / 2.0) * spacing
 
 
 def _err(stat: Mapping[str, Any]) -> tuple[float, float, float]:
@@ -51,6 +66,17 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
+def _legend_outside(ax: Any, **kwargs: Any) -> None:
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=8,
+              **kwargs)
+
+
+def _spacing(xs: Sequence[float], n_series: int) -> float:
+    """Dodge step: the series of one x value fill at most 40 % of the gap to the next."""
+    gap = float(np.min(np.diff(sorted(xs)))) if len(xs) > 1 else 4.0
+    return 0.4 * gap / max(1, n_series)
+
+
 def write_plots(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
                 policies: Sequence[str] | None = None, n_boot: int = N_BOOT) -> list[Path]:
     """Write the three figures into ``out_dir``; returns their paths (none without records)."""
@@ -66,80 +92,119 @@ def write_plots(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
     objects = sorted({o for (_, _, o) in idx})
     agents = sorted({a for (_, a, _) in idx})
     colors = {p: f"C{i % 10}" for i, p in enumerate(policies)}
-    paths: list[Path] = []
+    paths = [
+        _sr_plot(plt, out, idx, policies, objects, agents, colors, n_boot),
+        _dt_ct_plot(plt, out, idx, policies, objects, agents, colors, n_boot),
+        _time_plot(plt, out, idx, policies, objects, agents, colors, n_boot),
+    ]
+    return paths
 
-    # SR vs objects -------------------------------------------------------------------------
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for p in policies:
+
+def _sr_plot(plt: Any, out: Path, idx: Mapping, policies: Sequence[str], objects: list[int],
+             agents: list[int], colors: Mapping[str, str], n_boot: int) -> Path:
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    shown = sorted(set(objects).union(*(paper.TABLE_I[p] for p in policies
+                                        if p in paper.TABLE_I)))
+    offsets = dodge_offsets(len(policies), _spacing(shown, len(policies)))
+    for k, p in enumerate(policies):
         stats = [stratified_sr([idx.get((p, a, o), []) for a in agents], (p, "table1", o),
-                                n_boot) for o in objects]
+                               n_boot) for o in objects]
         e = np.array([_err(s) for s in stats])
-        ax.errorbar(objects, e[:, 0], yerr=e[:, 1:].T, marker="o", capsize=3, label=p,
-                    color=colors[p])
+        ax.errorbar(np.asarray(objects, float) + offsets[k], e[:, 0], yerr=e[:, 1:].T,
+                    marker="o", capsize=3, label=f"{p} (ours, 95 % CI)", color=colors[p])
         if p in paper.TABLE_I:
             xs = sorted(paper.TABLE_I[p])
             ax.plot(xs, [paper.TABLE_I[p][x] for x in xs], "--", color=colors[p], alpha=0.6,
-                    label=f"{p} (paper)")
+                    marker="x", label=f"{p} (paper)")
     ax.set_xlabel("number of objects")
-    ax.set_ylabel("SR (%)")
+    ax.set_ylabel("SR: mean % of targets placed")
     ax.set_ylim(0, 105)
-    shown = set(objects).union(*(paper.TABLE_I[p] for p in policies if p in paper.TABLE_I))
-    ax.set_xticks(sorted(shown))
-    ax.set_title(f"Placement success rate (averaged over {', '.join(map(str, agents))} agents)")
+    ax.set_xticks(shown)
+    pad = _spacing(shown, 1)
+    ax.set_xlim(min(shown) - pad, max(shown) + pad)
+    robots = ", ".join(map(str, agents))
+    ax.set_title(f"Placement success rate (mean over {robots} robots)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    paths.append(_save(fig, out / "sr_vs_objects.png"))
+    _legend_outside(ax)
+    path = _save(fig, out / "sr_vs_objects.png")
     plt.close(fig)
+    return path
 
-    # DT / CT bars --------------------------------------------------------------------------
+
+def _dt_ct_plot(plt: Any, out: Path, idx: Mapping, policies: Sequence[str], objects: list[int],
+                agents: list[int], colors: Mapping[str, str], n_boot: int) -> Path:
     configs = [(a, o) for a in agents for o in objects if any((p, a, o) in idx for p in policies)]
-    fig, axes = plt.subplots(1, 2, figsize=(max(9, 1.6 * len(configs) + 4), 4))
+    fig, axes = plt.subplots(1, 2, figsize=(max(9.0, 2.2 * len(configs) + 5), 4.2))
     width = 0.8 / max(1, len(policies))
     x = np.arange(len(configs))
+    offsets = dodge_offsets(len(policies), width)
+    paper_shown = False
     for k, p in enumerate(policies):
         gs = [group_stats(idx.get((p, a, o), []), identity=(p, "plot", a, o), n_boot=n_boot)
               for a, o in configs]
-        for ax, metric in zip(axes, ("dt", "ct"), strict=True):
+        ref = paper.TABLE_II.get(p, {})
+        for m, (ax, metric) in enumerate(zip(axes, ("dt", "ct"), strict=True)):
             e = np.array([_err(g[metric]) for g in gs])
-            ax.bar(x + (k - (len(policies) - 1) / 2) * width, np.nan_to_num(e[:, 0]), width,
-                   yerr=e[:, 1:].T, capsize=2, label=p, color=colors[p])
-    for ax, label in zip(axes, ("DT (m)", "CT (s)"), strict=True):
+            ax.bar(x + offsets[k], np.nan_to_num(e[:, 0]), width, yerr=e[:, 1:].T, capsize=2,
+                   label=f"{p} (ours, 95 % CI)", color=colors[p])
+            for xi in (x + offsets[k])[~np.isfinite(e[:, 0])]:
+                ax.text(xi, 0, "none\nsolved", ha="center", va="bottom", fontsize=6,
+                        rotation=90, color=colors[p])
+            pv = [ref[(o, a)][m] if (o, a) in ref else np.nan for a, o in configs]
+            if np.isfinite(pv).any():
+                ax.plot(x + offsets[k], pv, linestyle="none", marker="D", markersize=5,
+                        markerfacecolor="black", markeredgecolor="white",
+                        label="paper (Table II)" if not paper_shown and m == 0 else None)
+                paper_shown = paper_shown or m == 0
+    for ax, label in zip(axes, ("DT: distance travelled (m)", "CT: completion time (s)"),
+                         strict=True):
         ax.set_xticks(x)
-        ax.set_xticklabels([f"{a}a/{o}o" for a, o in configs])
+        ax.set_xticklabels([config_label(a, o) for a, o in configs], rotation=20, ha="right")
         ax.set_ylabel(label)
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_title("Distance travelled")
     axes[1].set_title("Completion time")
-    fig.suptitle("Successful episodes, 95 % CI")
+    fig.suptitle("Successful episodes: mean with 95 % CI; ◆ = the paper's value")
+    handles, labels = axes[0].get_legend_handles_labels()
+    axes[1].legend(handles, labels, loc="upper left", bbox_to_anchor=(1.02, 1.0),
+                   borderaxespad=0.0, fontsize=8)
     fig.tight_layout()
-    axes[0].legend(fontsize=7)
-    paths.append(_save(fig, out / "dt_ct_bars.png"))
+    path = _save(fig, out / "dt_ct_bars.png")
     plt.close(fig)
+    return path
 
-    # Inference time (Fig. 3) -----------------------------------------------------------------
-    fig, axes = plt.subplots(1, len(agents), figsize=(4.5 * len(agents), 4), squeeze=False)
-    for ax, a in zip(axes[0], agents, strict=True):
-        env_step = []
-        for o in objects:
-            recs = [r for p in policies for r in idx.get((p, a, o), []) if r.get("success")]
-            vals = [r.get("env_step_wall_s") for r in recs if r.get("env_step_wall_s") is not None]
-            env_step.append(float(np.mean(vals)) if vals else np.nan)
-        gaps = np.diff(objects) if len(objects) > 1 else np.array([8.0])
-        ax.bar(objects, np.nan_to_num(env_step), width=0.6 * float(gaps.min()), color="0.85",
-               label="env.step (planner σ + physics), wall", zorder=0)
-        for p in policies:
-            gs = [group_stats(idx.get((p, a, o), []), identity=(p, "plot", a, o), n_boot=n_boot)
-                  for o in objects]
-            e = np.array([_err(g["it"]) for g in gs])
-            ax.errorbar(objects, e[:, 0], yerr=e[:, 1:].T, marker="o", capsize=3, label=p,
-                        color=colors[p])
-        ax.set_title(f"{a} agents")
-        ax.set_xlabel("number of objects")
-        ax.set_xticks(objects)
-        ax.set_ylabel("inference time per episode (s, CPU)")
-        ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=7)
-    fig.suptitle("Inference time (successful episodes)")
-    paths.append(_save(fig, out / "inference_time.png"))
+
+def _time_plot(plt: Any, out: Path, idx: Mapping, policies: Sequence[str], objects: list[int],
+               agents: list[int], colors: Mapping[str, str], n_boot: int) -> Path:
+    fig, axes = plt.subplots(2, len(agents), figsize=(4.5 * len(agents) + 2.5, 6.5),
+                             squeeze=False, sharex=True)
+    offsets = dodge_offsets(len(policies), _spacing(objects, len(policies)))
+    rows = (("it", "policy.act CPU time\nper episode (s)"),
+            ("env_step_s", "env.step wall time\nper episode (s)"))
+    for col, a in enumerate(agents):
+        for row, (metric, ylabel) in enumerate(rows):
+            ax = axes[row][col]
+            for k, p in enumerate(policies):
+                gs = [group_stats(idx.get((p, a, o), []), identity=(p, "plot", a, o),
+                                  n_boot=n_boot) for o in objects]
+                e = np.array([_err(g[metric]) for g in gs])
+                ax.errorbar(np.asarray(objects, float) + offsets[k], e[:, 0], yerr=e[:, 1:].T,
+                            marker="o", capsize=3, label=p, color=colors[p])
+            ax.set_xticks(objects)
+            pad = _spacing(objects, 1)
+            ax.set_xlim(min(objects) - pad, max(objects) + pad)
+            ax.grid(alpha=0.3)
+            ax.set_ylim(bottom=0)
+            if col == 0:
+                ax.set_ylabel(ylabel)
+            if row == 0:
+                ax.set_title(f"{a} robot{'s' if a != 1 else ''}")
+            else:
+                ax.set_xlabel("number of objects")
+    _legend_outside(axes[0][-1])
+    fig.suptitle("Inference time (top, CPU clock) and env step time (bottom, wall clock); "
+                 "successful episodes, 95 % CI")
+    fig.tight_layout()
+    path = _save(fig, out / "inference_time.png")
     plt.close(fig)
-    return paths
+    return path

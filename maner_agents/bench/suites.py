@@ -9,7 +9,12 @@ policy meets the same scenes and comparisons are paired.
 Built-in suites (paper section V):
 
 ``quick``
-    The README's main job: MANER vs the classical baselines on a few small seeded episodes.
+    The README's main job: MANER vs the classical baselines on a few small seeded episodes
+    (about a minute on 2 cores). Indicative only: 3 episodes per configuration do not separate
+    the policies at 95 % confidence (``tables.md`` and the console say which pairs they do not).
+``standard``
+    The quick configurations with 20 episodes each: enough to separate the policies on SR or DT
+    (paired 95 % intervals, :mod:`maner_agents.bench.separation`).
 ``table1-2``
     Tables I and II: 2 and 3 robots x 8, 12, 16 objects, 50 episodes each, mixed tasks.
 ``table3``
@@ -198,8 +203,16 @@ SUITES: Mapping[str, Suite] = {
     for s in (
         Suite(
             "quick",
-            "MANER vs Classical (Greedy/Random): 2 and 3 robots x 8 objects, 3 episodes each",
+            "MANER vs Classical (Greedy/Random): 2 and 3 robots x 8 objects, 3 episodes each "
+            "(indicative only: too few to separate the policies; see 'standard')",
             policies=("maner", "greedy", "random"), agents=(2, 3), objects=(8,), episodes=3,
+            tables=("I", "II"),
+        ),
+        Suite(
+            "standard",
+            "MANER vs Classical (Greedy/Random): 2 and 3 robots x 8 objects, 20 episodes each "
+            "(separates the policies at 95 % confidence on SR or DT)",
+            policies=("maner", "greedy", "random"), agents=(2, 3), objects=(8,), episodes=20,
             tables=("I", "II"),
         ),
         Suite(

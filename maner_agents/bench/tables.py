@@ -8,8 +8,9 @@ puts the paper's own number in a ``(paper)`` row under the matching policy.
 Files written by :func:`write_tables` into the results directory:
 
 ``tables.md``
-    All tables in Markdown.
-``results.csv``, ``table1.csv`` ... ``table4.csv``
+    All tables in Markdown, opened by the separation verdict (``> INDICATIVE ONLY: ...`` when
+    the run's paired 95 % intervals do not tell every pair of policies apart on SR or DT).
+``results.csv``, ``separation.csv``, ``table1.csv`` ... ``table4.csv``
     The same numbers in long form: one row per (policy, source, n_agents, n_objects, metric)
     with ``value``, ``ci_low``, ``ci_high``, ``n``; ``source`` is ``ours`` or ``paper``.
 
@@ -37,7 +38,7 @@ from maner_agents.bench.summary import (
     stat_rng,
 )
 
-__all__ = ["Table", "build_tables", "fmt", "write_tables"]
+__all__ = ["Table", "build_tables", "fmt", "separation_table", "write_tables"]
 
 CSV_COLUMNS = ("table", "policy", "source", "n_agents", "n_objects", "metric", "value",
                "ci_low", "ci_high", "n")
@@ -311,13 +312,37 @@ def table_iv(records: Sequence[Mapping[str, Any]], policies: Sequence[str],
     return t
 
 
+def separation_table(records: Sequence[Mapping[str, Any]], policies: Sequence[str],
+                     n_boot: int = N_BOOT) -> Table:
+    """Can the run tell its policies apart? Paired SR difference and DT ratio per pair
+    (:mod:`maner_agents.bench.separation`), with the run's verdict as the note."""
+    from maner_agents.bench.separation import pairwise_separation, verdict
+
+    present = [p for p in policies if any(str(r["policy"]) == p for r in records)]
+    seps = pairwise_separation(records, present, n_boot)
+    t = Table("separation", "Can this run tell the policies apart? (paired, 95 % CI)",
+              ["Pair", "Shared episodes", "SR difference (points)", "DT ratio (both solved)",
+               "Separated"])
+    for sep in seps:
+        which = [m for m, ok in (("SR", sep["separated_sr"]), ("DT", sep["separated_dt"])) if ok]
+        t.rows.append([f"{sep['a']} vs {sep['b']}", str(sep["n_episodes"]),
+                       fmt(sep["sr_diff"]), fmt(sep["dt_ratio"], 2, key="ratio"),
+                       f"yes ({', '.join(which)})" if which else "no"])
+        pair = f"{sep['a']} vs {sep['b']}"
+        t.add_stat(pair, "ours", "pooled", "pooled", "sr_diff", sep["sr_diff"])
+        t.add_stat(pair, "ours", "pooled", "pooled", "dt_ratio", sep["dt_ratio"])
+    t.notes.append(verdict(seps))
+    return t
+
+
 _BUILDERS = {"I": table_i, "II": table_ii, "III": table_iii, "IV": table_iv}
 
 
 def build_tables(records: Sequence[Mapping[str, Any]], policies: Sequence[str] | None = None,
                  summary: Mapping[str, Any] | None = None,
                  which: Sequence[str] = ("I", "II", "III"), n_boot: int = N_BOOT) -> list[Table]:
-    """The all-results table followed by the paper tables in ``which``.
+    """The all-results table, the paper tables in ``which`` and (with two or more policies)
+    the separation table (:func:`separation_table`).
 
     Parameters
     ----------
@@ -337,6 +362,8 @@ def build_tables(records: Sequence[Mapping[str, Any]], policies: Sequence[str] |
         policies = sorted({str(r["policy"]) for r in records})
     tables = [results_table(records, policies, summary, n_boot)]
     tables += [_BUILDERS[w](records, policies, n_boot) for w in which]
+    if len(policies) > 1:
+        tables.append(separation_table(records, policies, n_boot))
     return tables
 
 
@@ -349,7 +376,8 @@ def write_tables(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
     out = Path(out_dir)
     tables = build_tables(records, policies, summary, which, n_boot)
     written = [out / "tables.md"]
-    atomic_write_text(written[0], "\n".join(t.markdown() for t in tables))
+    verdicts = [f"> {t.notes[-1]}\n" for t in tables if t.key == "separation"]
+    atomic_write_text(written[0], "\n".join(verdicts + [t.markdown() for t in tables]))
     for t in tables:
         path = out / f"{t.key}.csv"
         atomic_write_text(path, t.csv())

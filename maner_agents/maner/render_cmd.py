@@ -1,58 +1,106 @@
 """``maner render``: write an episode video with MANER's heatmap overlays beside the scene.
 
-Each frame is ``Z_t | Z_T | panel``: the env's side-by-side view (sampled from the physics every
-``--interval`` simulated seconds, :attr:`RearrangeParallelEnv.frame_callback`) and, for
-policies that keep a :attr:`last_decision` (MANER and its variants), the 2 x 2 heatmap panel of
-the decision being executed (:func:`maner_agents.maner.visualize.decision_panel`); other
-policies get a blank panel. Videos are written by :func:`maner_env.video.write_video`
-(``.gif``, or ``.mp4`` with imageio-ffmpeg).
+Each frame is ``Z_t | Z_T | panel``, labelled "current", "target" and "decision": the env's
+side-by-side view (sampled from the physics every ``--interval`` simulated seconds,
+:attr:`RearrangeParallelEnv.frame_callback`) and, for policies that keep a
+:attr:`last_decision` (MANER and its variants), the 2 x 2 heatmap panel of the decision being
+executed (:func:`maner_agents.maner.visualize.decision_panel`); other policies get a blank
+panel. Consecutive identical frames are dropped; videos are written by
+:func:`maner_env.video.write_video` (``.gif``, or ``.mp4`` with imageio-ffmpeg). The command
+prints the episode's outcome (placed / targets, success, DT, CT) and the number of frames in
+the written file.
+
+``--agents``, ``--objects`` and ``--env KEY=VALUE ...`` take the same forms as in
+``maner bench`` (several pairs after one ``--env``, or ``--env`` repeated).
 
 Example::
 
-    maner render --policy maner --seed 3 --out episode.gif --env n_agents=2 --env n_objects=8
-    maner render --policy maner-oracle --out oracle.mp4 --max-steps 10
+    maner render --policy maner --seed 3 --out episode.gif --agents 2 --objects 8
+    maner render --policy maner-oracle --out oracle.mp4 --max-steps 10 --env task=sort arena_size=6
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["configure", "parse_env_options", "render_episode"]
-
-
-def _env_value(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
+__all__ = ["RenderedEpisode", "configure", "parse_env_options", "render_episode",
+           "run_rendered_episode", "video_frame_count"]
 
 
 def parse_env_options(items: list[str] | None) -> dict[str, Any]:
-    """``["KEY=VALUE", ...]`` -> env keywords (values parsed as JSON when possible).
+    """``["KEY=VALUE", ...]`` -> env keywords, parsed as ``maner bench --env`` parses them
+    (:func:`maner_agents.bench.suites.parse_env_overrides`); lists become tuples.
 
     Raises
     ------
     ValueError
-        If an item has no ``=`` or an empty key.
+        If an item has no ``=`` or its key is not an identifier.
     """
-    out: dict[str, Any] = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"--env expects KEY=VALUE, got {item!r}")
-        v = _env_value(value.strip())
-        out[key.strip()] = tuple(v) if isinstance(v, list) else v
-    return out
+    from maner_agents.bench.suites import parse_env_overrides
+
+    return {k: tuple(v) if isinstance(v, list) else v
+            for k, v in parse_env_overrides(items or []).items()}
+
+
+@dataclass(frozen=True)
+class RenderedEpisode:
+    """Frames and outcome of :func:`run_rendered_episode`.
+
+    Attributes
+    ----------
+    frames : list of np.ndarray
+        Equal-shape uint8 frames, consecutive duplicates dropped.
+    outcome : dict
+        The env's episode metrics at the end (``placed``, ``n_targets``, ``success``,
+        ``distance_m``, ``completion_time_s``, ...) and ``steps``, the macro-steps run.
+    """
+
+    frames: list[np.ndarray]
+    outcome: dict[str, Any]
+
+    def summary(self) -> str:
+        """``"placed 7/8, unsolved, DT 41.2 m, CT 130.0 s, 12 steps"``."""
+        o = self.outcome
+        ok = "success" if o.get("success") else "unsolved"
+        return (f"placed {o.get('placed')}/{o.get('n_targets')}, {ok}, "
+                f"DT {float(o.get('distance_m', float('nan'))):.1f} m, "
+                f"CT {float(o.get('completion_time_s', float('nan'))):.1f} s, "
+                f"{o.get('steps')} steps")
+
+
+def video_frame_count(path: str | Path) -> int:
+    """Frames stored in a written ``.gif`` (Pillow) or ``.mp4`` (imageio) file."""
+    path = Path(path)
+    if path.suffix.lower() == ".gif":
+        from PIL import Image
+
+        with Image.open(path) as im:
+            return int(getattr(im, "n_frames", 1))
+    import imageio.v2 as imageio
+
+    reader = imageio.get_reader(path)
+    try:
+        return int(reader.count_frames())
+    finally:
+        reader.close()
 
 
 def render_episode(policy: Any, env: Any, seed: int, max_steps: int | None = None,
                    interval: float = 1.0, panel: bool = True) -> list[np.ndarray]:
-    """Run one episode and return its frames (``Z_t | Z_T [| heatmap panel]``).
+    """Run one episode and return its frames (``Z_t | Z_T [| heatmap panel]``); the frames of
+    :func:`run_rendered_episode`."""
+    return run_rendered_episode(policy, env, seed, max_steps, interval, panel).frames
+
+
+def run_rendered_episode(policy: Any, env: Any, seed: int, max_steps: int | None = None,
+                         interval: float = 1.0, panel: bool = True, labels: bool = True,
+                         height: int | None = None) -> RenderedEpisode:
+    """Run one episode; return its frames (``Z_t | Z_T [| heatmap panel]``) and outcome.
 
     Parameters
     ----------
@@ -68,43 +116,59 @@ def render_episode(policy: Any, env: Any, seed: int, max_steps: int | None = Non
         Simulated seconds between frames during execution (> 0).
     panel : bool
         Add the heatmap panel column.
+    labels : bool
+        Write "current", "target" (and "decision") on the panels.
+    height : int, optional
+        Scale frames to this height in pixels (default: the env's image size).
 
     Returns
     -------
-    list of np.ndarray
-        Equal-shape uint8 frames.
+    RenderedEpisode
     """
+    import cv2
+
     from maner_agents.policy import is_privileged
 
-    from .visualize import decision_panel
+    from .visualize import decision_panel, label_panels
 
     if not (interval > 0):
         raise ValueError(f"interval must be > 0 seconds, got {interval!r}")
+    if height is not None and (int(height) != height or height < 16):
+        raise ValueError(f"height must be an int >= 16 pixels, got {height!r}")
     base = env.unwrapped
     frames: list[np.ndarray] = []
     state: dict[str, Any] = {"panel": None}
 
     def compose(frame: np.ndarray) -> np.ndarray:
-        if not panel:
-            return np.ascontiguousarray(frame)
         side = frame.shape[0]
-        tile = state["panel"]
-        if tile is None:
-            tile = np.full((side, side, 3), 32, dtype=np.uint8)
-        gap = np.full((side, 4, 3), 255, dtype=np.uint8)
-        return np.ascontiguousarray(np.concatenate([frame, gap, tile], axis=1))
+        names = ["current", "target"]
+        if panel:
+            tile = state["panel"]
+            if tile is None:
+                tile = np.full((side, side, 3), 32, dtype=np.uint8)
+            gap = np.full((side, 4, 3), 255, dtype=np.uint8)
+            frame = np.concatenate([frame, gap, tile], axis=1)
+            names.append("decision")
+        if height is not None and height != side:
+            width = max(1, int(round(frame.shape[1] * height / side)))
+            frame = cv2.resize(frame, (width, int(height)), interpolation=cv2.INTER_AREA)
+        if labels:
+            frame = label_panels(frame, names)
+        return np.ascontiguousarray(frame)
 
     def on_frame(frame: np.ndarray, t: float) -> None:
-        frames.append(compose(frame))
+        out = compose(frame)
+        if not frames or not np.array_equal(out, frames[-1]):
+            frames.append(out)
 
     obs, infos = env.reset(seed=int(seed))
     policy.reset(infos, seed=int(seed))
     privileged = is_privileged(policy)
     base.frame_interval = float(interval)
     base.frame_callback = on_frame
+    steps = 0
     try:
-        frames.append(compose(base.renderer.side_by_side(base.scene)))
-        steps = 0
+        on_frame(base.renderer.side_by_side(base.scene), 0.0)
         while env.agents and (max_steps is None or steps < max_steps):
             if privileged:
                 policy.set_scene(base.scene.copy())
@@ -115,10 +179,12 @@ def render_episode(policy: Any, env: Any, seed: int, max_steps: int | None = Non
                 state["panel"] = decision_panel(decision, np.asarray(first))
             obs, _r, _te, _tr, _info = env.step(actions)
             steps += 1
-        frames.append(compose(base.renderer.side_by_side(base.scene)))
+        on_frame(base.renderer.side_by_side(base.scene), 0.0)
     finally:
         base.frame_callback = None
-    return frames
+    outcome = dict(base.episode_metrics())
+    outcome["steps"] = steps
+    return RenderedEpisode(frames, outcome)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -129,8 +195,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     parser.add_argument("--out", default="episode.gif",
                         help="output video, .gif or .mp4 (default episode.gif)")
-    parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
-                        help="env keyword (repeatable), e.g. --env n_agents=2")
+    parser.add_argument("--agents", type=int, default=None, metavar="N",
+                        help="number of robots (same as --env n_agents=N)")
+    parser.add_argument("--objects", type=int, default=None, metavar="N",
+                        help="number of objects (same as --env n_objects=N)")
+    parser.add_argument("--env", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
+                        help="env config keywords, as in maner bench: several after one --env "
+                             "or --env repeated, e.g. --env task=sort arena_size=6.0")
     parser.add_argument("--max-steps", type=int, default=None,
                         help="stop after this many macro-steps")
     parser.add_argument("--interval", type=float, default=1.0,
@@ -157,15 +228,26 @@ def _run(args: argparse.Namespace) -> int:
         parser.error("--interval and --fps must be > 0")
     try:
         env_kwargs = parse_env_options(args.env)
-        env = maner_env.parallel_env(**env_kwargs)
     except ValueError as exc:
         parser.error(str(exc))
+    for flag, key in (("--agents", "n_agents"), ("--objects", "n_objects")):
+        value = getattr(args, flag[2:])
+        if value is None:
+            continue
+        if key in env_kwargs and env_kwargs[key] != value:
+            parser.error(f"{flag} {value} and --env {key}={env_kwargs[key]} disagree; give one")
+        env_kwargs[key] = value
+    try:
+        env = maner_env.parallel_env(**env_kwargs)
+    except (ValueError, TypeError) as exc:
+        parser.error(f"invalid env configuration {env_kwargs}: {exc}")
     try:
         policy = resolve(args.policy).make()
     except ValueError as exc:  # PolicyError and CheckpointError are ValueErrors
         parser.error(str(exc))
-    frames = render_episode(policy, env, args.seed, args.max_steps, args.interval,
-                            panel=not args.no_panel)
-    path = write_video(frames, out, fps=args.fps)
-    print(f"wrote {len(frames)} frames to {path}")
+    episode = run_rendered_episode(policy, env, args.seed, args.max_steps, args.interval,
+                                   panel=not args.no_panel)
+    path = write_video(episode.frames, out, fps=args.fps)
+    print(f"{args.policy}, seed {args.seed}: {episode.summary()}")
+    print(f"wrote {video_frame_count(path)} frames to {path}")
     return 0

@@ -21,6 +21,7 @@ __all__ = [
     "decision_panel",
     "decision_tiles",
     "draw_regions",
+    "label_panels",
     "overlay_heatmap",
 ]
 
@@ -228,3 +229,43 @@ def decision_panel(decision: Any, image: np.ndarray, robots: list[int] | None = 
     panel[half:2 * half, :half] = small[2]
     panel[half:2 * half, half:2 * half] = small[3]
     return panel
+
+
+def label_panels(frame: np.ndarray, names: list[str] | tuple[str, ...],
+                 separator: int | None = None) -> np.ndarray:
+    """Write a name in the top-left corner of each square panel of a side-by-side frame.
+
+    The frame is ``len(names)`` square panels of side ``H`` (the frame's height) in a row,
+    separated by columns of ``separator`` pixels (default: whatever width is left over, split
+    evenly), e.g. ``Z_t | Z_T`` from :meth:`maner_env.render.SceneRenderer.side_by_side` with
+    ``("current", "target")``. White text with a dark outline, scaled to the panel size.
+
+    Returns
+    -------
+    np.ndarray
+        A labelled copy of ``frame``.
+
+    Raises
+    ------
+    ValueError
+        On a bad frame, no names, or panels that do not fit the frame's width.
+    """
+    img = _check_image(frame).copy()
+    h, w = img.shape[:2]
+    n = len(names)
+    if n < 1:
+        raise ValueError("names must hold at least one panel name")
+    spare = w - n * h
+    if spare < 0 or (separator is not None and separator * (n - 1) != spare):
+        raise ValueError(f"a {w} px wide frame does not hold {n} panels of {h} px"
+                         + ("" if separator is None else f" with {separator} px separators"))
+    gap = spare // (n - 1) if n > 1 else 0
+    scale = max(0.3, h / 480.0)
+    thick = max(1, int(round(scale)))
+    for k, name in enumerate(names):
+        org = (k * (h + gap) + max(3, int(6 * scale)), max(10, int(22 * scale)))
+        cv2.putText(img, str(name), org, cv2.FONT_HERSHEY_SIMPLEX, 0.6 * scale, (0, 0, 0),
+                    thick + 2, cv2.LINE_AA)
+        cv2.putText(img, str(name), org, cv2.FONT_HERSHEY_SIMPLEX, 0.6 * scale,
+                    (255, 255, 255), thick, cv2.LINE_AA)
+    return img
