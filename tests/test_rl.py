@@ -189,11 +189,12 @@ def test_masks_on_a_hand_made_scene_and_adapter_masks_agree():
     policy = SB3Policy.__new__(SB3Policy)
     policy.n_robots, policy.patches, policy.n_patches = 2, 24, 576
     policy._camera, policy._robot = info["camera"], info["robot"]
+    policy._cell, policy._occupancy = env.env.scene.cell_size, None
     from maner_agents.perception import perceive
 
     par_obs = env.env._observations()
     est = perceive(par_obs["robot_0"]["current"], info["camera"], n_robots=2)
-    amask = policy._masks(est, obs["poses"]).reshape(2, 2, 577)
+    amask = policy._masks(est, obs["poses"], par_obs["robot_0"]["target"]).reshape(2, 2, 577)
     np.testing.assert_array_equal(amask[0, 0], pick)
     assert np.mean(amask[0, 1] == place) > 0.95
     policy._agents = ["robot_0", "robot_1"]

@@ -3,10 +3,12 @@
 All three labels are ``(H_l, W_l)`` float32 heatmaps in [0, 1] on the patch grid of a
 :class:`~maner_agents.maner.encoding.NetGeometry` (patch ``(i, j)`` is scored at its world centre).
 Distances are driving ("A*") distances from the planner's own machinery
-(:meth:`maner_env.planning.GridMap.distance_map`), on the same planning grid the environment
-gives σ: static occupancy ∪ discs of the floor objects (robots cannot drive over objects),
-robot radius ``robot.radius + PLAN_MARGIN`` (see :mod:`maner_env.parallel`). No second
-path-finding code exists here.
+(:meth:`maner_env.planning.GridMap.distance_map`), on the planning grid the environment gives σ
+(:func:`maner_env.rules.scene_planning_grid`: static occupancy ∪ footprints of the floor objects,
+robots cannot drive over objects), robot radius ``robot.radius + PLAN_MARGIN``; pick and place
+regions are the env's reach regions (:func:`maner_env.rules.reach_region`) and "placeable" is
+the env's place rule (:func:`maner_env.rules.place_points_ok`, robots left out: they move). No
+second path-finding code or rule exists here.
 
 Distance -> score maps (:class:`LabelConfig` holds every constant)
 --------------------------------------------------------------------
@@ -18,7 +20,8 @@ Distance -> score maps (:class:`LabelConfig` holds every constant)
   the patch holding the object centre (maximum when several objects share a patch); every
   other patch is 0. The nearest reachable misplaced object therefore has the highest value.
 * **feas** (object ``o`` picked, objects ``P`` picked by the other robots): the robot starts at
-  the pick region of ``o``; ``o`` is lifted (removed from the planning grid). For every patch
+  the pick region of ``o`` (on the grid with ``o`` on the floor, as σ plans the pick leg);
+  ``o`` is then lifted (removed from the planning grid). For every patch
   centre ``l`` (the sampled locations), ``d(o, l)`` = driving distance from the pick region to
   the nearest free cell within ``robot.reach`` of ``l`` (a minimum filter of the distance map
   over the reach disc). ``score = exp(-d / feas_scale)``, times ``dense_factor`` (0.5) when the
@@ -42,8 +45,8 @@ import numpy as np
 import scipy.ndimage as ndi
 
 from maner_env.matching import match_targets
-from maner_env.parallel import PLAN_MARGIN, disc_cells, discs_hit_blocked
 from maner_env.planning import GridMap
+from maner_env.rules import PLAN_MARGIN, place_points_ok, reach_region, scene_planning_blocked
 from maner_env.scene import Scene
 
 from .encoding import NetGeometry
@@ -116,7 +119,8 @@ def _plan_radius(scene: Scene) -> float:
 
 
 def planning_grid(scene: Scene, exclude: Sequence[int] = ()) -> GridMap:
-    """The env's planning grid: static occupancy ∪ discs of the floor objects.
+    """The env's planning grid (:func:`maner_env.rules.scene_planning_blocked`): static
+    occupancy ∪ footprints of the floor objects (those a robot already touches left out).
 
     Parameters
     ----------
@@ -129,11 +133,7 @@ def planning_grid(scene: Scene, exclude: Sequence[int] = ()) -> GridMap:
     GridMap
         A fresh grid (its per-radius machinery is built on first use).
     """
-    occ = np.asarray(scene.occupancy, dtype=bool)
-    keep = np.ones(scene.n_objects, dtype=bool)
-    keep[list(exclude)] = False
-    pts = scene.object_positions[keep]
-    blocked = occ | disc_cells(pts, scene.robot.object_radius, occ.shape, scene.cell_size)
+    blocked = scene_planning_blocked(scene, None, list(exclude))
     return GridMap(blocked, scene.cell_size)
 
 
@@ -201,7 +201,7 @@ def pick_scores(
     radius = _plan_radius(scene)
     dist = grid.distance_map(_snap_source(grid, scene.robot_poses[r, :2], radius), radius)
     d = np.array([
-        np.min(dist[grid.reach_region(p, scene.robot.reach, radius)], initial=np.inf)
+        np.min(dist[reach_region(grid, scene.robot, p, radius)], initial=np.inf)
         for p in scene.object_positions
     ])
     score = _exp_score(d, config.pick_scale)
@@ -228,19 +228,6 @@ def pick_label(
 
 
 # ============================================================================ feas
-def _placeable(scene: Scene, points: np.ndarray, exclude: int) -> np.ndarray:
-    """The env's place rule (``RearrangeParallelEnv._place_ok``) at ``points`` (K, 2)."""
-    ro = scene.robot.object_radius
-    ext = np.array([scene.occupancy.shape[1], scene.occupancy.shape[0]]) * scene.cell_size
-    ok = np.all((points >= ro) & (points <= ext - ro), axis=1)
-    ok &= ~discs_hit_blocked(points, ro, scene.occupancy, scene.cell_size)
-    others = np.delete(scene.object_positions, exclude, axis=0)
-    if len(others):
-        d = np.linalg.norm(points[:, None, :] - others[None, :, :], axis=-1)
-        ok &= d.min(axis=1) >= 2 * ro
-    return ok
-
-
 def feas_label(
     scene: Scene,
     picked_object: int,
@@ -263,9 +250,9 @@ def feas_label(
     o = _check_index("picked_object", picked_object, scene.n_objects)
     others = [_check_index("other_picked", p, scene.n_objects) for p in other_picked]
     g = geometry.grid_size
-    grid = planning_grid(scene, exclude=[o])
     radius = _plan_radius(scene)
-    src = grid.reach_region(scene.object_positions[o], scene.robot.reach, radius)
+    src = reach_region(planning_grid(scene), scene.robot, scene.object_positions[o], radius)
+    grid = planning_grid(scene, exclude=[o])
     if not src.any():
         return np.zeros((g, g), dtype=np.float32)
     dist = grid.distance_map(src, radius)
@@ -274,7 +261,7 @@ def feas_label(
     centers = geometry.patch_centers_world().reshape(-1, 2)
     rows, cols = _patch_cells(grid, centers)
     score = _exp_score(near[rows, cols], config.feas_scale)
-    score[~_placeable(scene, centers, o)] = 0.0
+    score[~place_points_ok(scene, centers, o, check_robots=False)] = 0.0
     floor = np.delete(scene.object_positions, o, axis=0)
     dense = np.zeros(len(centers), dtype=bool)
     if len(floor):

@@ -186,13 +186,13 @@ class ObjectSelection:
         ``relocate_distance`` away and puts it back where it lies. Returns ``{robot: target}``
         of the relocating robots (``choice`` is updated in place).
         """
-        from maner_env.parallel import under_robot_distance
+        from maner_env.rules import under_robot_distance
 
         relocate: dict[int, int] = {}
         need = self._open_needed
         if not self.config.hold_parked or need is None or not len(need) or self._movable is None:
             return relocate
-        limit = under_robot_distance(ws.spec) + ws.margin
+        limit = under_robot_distance(ws.spec, ws.margin)
         taken = {c for c in choice if c is not None}
         for r, c in enumerate(choice):
             pos = ctx.robot_positions[r]

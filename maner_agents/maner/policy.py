@@ -49,7 +49,6 @@ The last decision's heatmaps, regions and plan are kept in :attr:`ManerPolicy.la
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Mapping
 from dataclasses import replace
@@ -59,6 +58,7 @@ from typing import Any
 import numpy as np
 
 from maner_agents.policy import BasePolicy
+from maner_agents.world import perceived_scene, static_occupancy
 
 from .checkpoint import DEFAULT_WEIGHTS_DIR, find_weights
 from .config import NET_NAMES
@@ -84,74 +84,6 @@ __all__ = [
 ]
 
 _NETS: tuple[str, ...] = NET_NAMES
-
-
-# ============================================================================ perceived scene
-def perceived_scene(estimate: Any, target_estimate: Any, camera: Any, robot: Any,
-                    cell_size: float, robot_positions: np.ndarray | None = None) -> Any:
-    """A :class:`~maner_env.scene.Scene` built from perception (no privileged information).
-
-    The static occupancy is the perceived obstacle mask sampled at the centres of a
-    ``cell_size`` grid covering the (estimated) arena, ``floor(side / cell_size)`` cells a side
-    as the generator makes it; objects, robots and targets are the perceived ones.
-
-    Parameters
-    ----------
-    estimate, target_estimate : SceneEstimate
-        Perception of ``Z_t`` and of ``Z_T``.
-    camera : Camera
-        The calibration perception used.
-    robot : RobotSpec
-    cell_size : float
-        Planning cell side in metres (the env's ``cell_size``), > 0.
-    robot_positions : np.ndarray, optional
-        ``(M, 2)`` positions to use instead of the perceived ones (e.g. odometry fallbacks).
-
-    Returns
-    -------
-    Scene
-    """
-    import cv2
-
-    from maner_env.palette import OBJECT_CLASS_RGB
-    from maner_env.scene import Scene
-
-    if not (math.isfinite(cell_size) and cell_size > 0):
-        raise ValueError(f"cell_size must be a finite float > 0 metres, got {cell_size!r}")
-    side = camera.image_size / camera.pixels_per_meter
-    n = max(1, int(math.floor(side / cell_size + 1e-6)))
-    c = (np.arange(n) + 0.5) * cell_size
-    xx, yy = np.meshgrid(c, c)
-    uv = camera.world_to_pixel(np.stack([xx, yy], axis=-1)) - 0.5
-    sampled = cv2.remap(np.asarray(estimate.obstacle_mask, dtype=np.float32),
-                        uv[..., 0].astype(np.float32), uv[..., 1].astype(np.float32),
-                        cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
-    occ = sampled >= 0.5
-    pos = (np.asarray(estimate.robot_positions, dtype=np.float64).reshape(-1, 2)
-           if robot_positions is None else np.asarray(robot_positions, dtype=np.float64))
-    heading = np.asarray(getattr(estimate, "robot_headings", np.zeros(len(pos))), np.float64)
-    heading = np.nan_to_num(heading[: len(pos)], nan=0.0)
-    if len(heading) < len(pos):
-        heading = np.concatenate([heading, np.zeros(len(pos) - len(heading))])
-    obj_c = np.asarray(estimate.object_colors, dtype=np.int64)
-    tgt_c = np.asarray(target_estimate.object_colors, dtype=np.int64)
-    palette = np.asarray(OBJECT_CLASS_RGB, dtype=np.uint8)
-    return Scene(
-        arena_size=float(side),
-        robot_poses=np.column_stack([pos, heading]),
-        object_positions=np.asarray(estimate.object_positions, dtype=np.float64).reshape(-1, 2),
-        object_colors=obj_c,
-        object_rgb=palette[obj_c] if obj_c.size else np.zeros((0, 3), np.uint8),
-        target_positions=np.asarray(target_estimate.object_positions,
-                                    dtype=np.float64).reshape(-1, 2),
-        target_colors=tgt_c,
-        obstacles=(),
-        occupancy=occ,
-        cell_size=float(cell_size),
-        floor_gray=int(round(float(getattr(estimate, "floor_gray", 200.0)))),
-        task="unknown",
-        robot=robot,
-    )
 
 
 # ============================================================================ the policy
@@ -272,6 +204,7 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         self._rng = np.random.default_rng(seed)
         self._step = 0
         self._target_est: Any = None
+        self._occupancy: np.ndarray | None = None
         self._camera: Any = None
         self._spec: Any = None
         self._tol = 0.1
@@ -384,7 +317,11 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
             r = index[a]
             if not np.all(np.isfinite(pos[r])) and "pose" in observations[a]:
                 pos[r] = np.asarray(observations[a]["pose"], dtype=np.float64)[:2]
-        scene = perceived_scene(est, self._target_est, self._camera, self._spec, self._cell, pos)
+        if self._occupancy is None:  # the static map of Z_T, fixed for the episode
+            self._occupancy = static_occupancy(self._target_est.obstacle_mask, self._camera,
+                                               self._cell)
+        scene = perceived_scene(est, self._target_est, self._camera, self._spec, self._cell, pos,
+                                occupancy=self._occupancy)
         ws = Workspace(scene, self.config.place_margin)
         geometry = NetGeometry.from_config(self._camera, self.net_config)
         ctx = Context(current, target, est, self._target_est, pos, geometry, self._spec)

@@ -85,7 +85,7 @@ class RegionProposal:
         if self._open_needed is not None and len(self._open_needed) and len(cand):
             # A parking move: keep the robot from ending it where it would stand on a target
             # still to fill (the env refuses place points under a robot).
-            from maner_env.parallel import under_robot_distance
+            from maner_env.rules import under_robot_distance
 
             far = ws.spec.reach + under_robot_distance(ws.spec)
             d = np.linalg.norm(cand[:, None] - self._open_needed[None], axis=-1).min(axis=1)

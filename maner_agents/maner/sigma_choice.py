@@ -3,7 +3,8 @@
 The ``prod_r k_r`` region combinations are ranked cheaply -- first by the number of distinct
 suitable targets they fill (descending), then by the summed driving distance robot -> pick
 region -> place point from the distance maps (ascending); combinations whose place points are
-closer than two object radii (plus margin) are dropped. σ (:func:`maner_env.planning.plan`, the
+closer than two object radii (plus margin) are dropped (the claims part of the env's place
+rule, :meth:`maner_env.rules.PlaceRule.claims`). σ (:func:`maner_env.planning.plan`, the
 env's semantics: reach-region goals, pick/place dwell (:mod:`maner_env.rules`), the env's
 deterministic expansion budget, ``partial=True``) is called on them in that order until one
 plans every robot, at most ``max_plan_calls`` times; otherwise the combination that planned the
@@ -39,15 +40,12 @@ class SigmaChoice:
         for rd in robots:
             finite = np.flatnonzero(np.isfinite(rd.place_cost))
             opts.append([int(j) for j in finite])
-        need = 2.0 * ws.spec.object_radius + ws.margin
         ranked = []
         for combo in itertools.product(*opts):
             pts = np.array([rd.place_xy[j] for rd, j in zip(robots, combo, strict=True)])
-            if len(pts) > 1:
-                d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
-                np.fill_diagonal(d, np.inf)
-                if d.min() < need:
-                    continue
+            # The env accepts each place point only clear of the ones accepted before it.
+            if not all(ws.rule.claims(pts[i], pts[:i])[0] for i in range(1, len(pts))):
+                continue
             hits = {int(rd.place_target[j]) for rd, j in zip(robots, combo, strict=True)
                     if rd.place_target[j] >= 0}
             cost = float(sum(rd.place_cost[j] for rd, j in zip(robots, combo, strict=True)))

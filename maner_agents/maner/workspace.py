@@ -1,13 +1,15 @@
 """Per-decision planning geometry of MANER's Algorithm 1 on the perceived scene.
 
-:class:`Workspace` mirrors what the environment gives σ (static occupancy ∪ object discs, robot
-radius ``radius + PLAN_MARGIN`` shrunk at tight starts, start links), and answers the questions
-:mod:`maner_agents.maner.policy` asks every decision: which objects each robot can reach and at
-what driving cost, which points are valid place points (the env's place rule with a margin),
+:class:`Workspace` applies the env's rule book (:mod:`maner_env.rules`) to the perceived scene
+(:func:`maner_agents.world.perceived_scene`): σ's planning grid and radii
+(:func:`~maner_env.rules.scene_planning_blocked`, :func:`~maner_env.rules.planning_radii`), the
+reach regions, and the place rule (:class:`~maner_env.rules.PlaceRule` with MANER's safety
+margin ``place_margin``). On top it answers the questions Algorithm 1's steps ask every
+decision: which objects each robot can reach and at what driving cost, which points are valid
+place points for a robot (the place rule and a free cell of its component within reach),
 whether a place keeps the robot's own route (:meth:`Workspace.keeps_route`) and the team's
 access to the remaining work (:meth:`Workspace.cuts_access`, :meth:`Workspace.opens_access`).
-:func:`sigma_grid` and :func:`goals_for` build σ's grid and goals through
-:mod:`maner_env.tasking`, the env's own implementation.
+:func:`sigma_grid` and :func:`goals_for` build σ's grid and goals with the env's functions.
 """
 
 from __future__ import annotations
@@ -23,36 +25,48 @@ __all__ = ["Workspace", "goals_for", "sigma_grid"]
 class Workspace:
     """Per-decision planning geometry of the perceived scene (distance maps, place rule).
 
-    Mirrors what the env gives σ: static occupancy ∪ object discs, robot radius ``radius +
-    PLAN_MARGIN`` shrunk per robot where its start has less clearance (as
-    ``RearrangeParallelEnv._planning_grid`` does), starts linked to the free cells of their 3x3
-    window reachable by a straight clear move (as the planner does).
+    What the env gives σ (:mod:`maner_env.rules`): the planning grid of the scene, robot radius
+    ``radius + PLAN_MARGIN`` shrunk per robot where its start has less clearance; starts linked
+    to the free cells of their 3x3 window reachable by a straight clear move (as the planner
+    does). Robots whose perceived position is not finite are left out of the grid.
+
+    Parameters
+    ----------
+    scene : Scene
+        The perceived scene.
+    margin : float
+        Safety margin (m, >= 0) of the place rule (:class:`maner_env.rules.PlaceRule`).
+
+    Attributes
+    ----------
+    rule : PlaceRule
+        The env's place rule on ``scene`` with ``margin``.
     """
 
     def __init__(self, scene: Any, margin: float) -> None:
         from maner_env.planning import GridMap
-        from maner_env.tasking import (
+        from maner_env.rules import (
             PLAN_MARGIN,
-            START_SHRINK_MAX,
-            planning_blocked,
+            PlaceRule,
             planning_radii,
+            scene_planning_blocked,
+            start_pinned,
         )
 
         self.scene = scene
         spec = scene.robot
         self.spec = spec
         self.cell = float(scene.cell_size)
-        self.margin = float(margin)
+        self.rule = PlaceRule(scene, margin)
+        self.margin = self.rule.margin
         self.radius = float(spec.radius + PLAN_MARGIN)
         occ = np.asarray(scene.occupancy, dtype=bool)
         self.occ = occ
-        self.static = GridMap(occ, self.cell)
         starts = np.asarray(scene.robot_poses[:, :2], dtype=np.float64)
         m, n = scene.n_robots, scene.n_objects
         found = np.all(np.isfinite(starts), axis=1)
         self.starts_found = starts[found]
-        blocked = planning_blocked(occ, self.cell, spec, scene.object_positions, None,
-                                   starts[found])
+        blocked = scene_planning_blocked(scene, None, (), starts[found])
         self.base = GridMap(blocked, self.cell)
         self.extent = np.array(self.base.extent, dtype=np.float64)
         radii = np.full(m, self.radius)
@@ -66,7 +80,7 @@ class Workspace:
         for r in range(m):
             comps: set[int] = set()
             links: list[int] = []
-            if found[r] and radii[r] >= spec.radius - START_SHRINK_MAX:
+            if found[r] and not start_pinned(spec, float(radii[r])):
                 links = self._links(starts[r], float(radii[r]))
                 labels = self.base.components(float(radii[r]))
                 comps = {int(labels.flat[c]) for c in links} - {0}
@@ -87,16 +101,15 @@ class Workspace:
                 if region.any():
                     self.pick_cost[r, o] = float(self.dmaps[r][region].min())
         self._from_object: dict[tuple[int, float], np.ndarray] = {}
-        # Candidate place points: every cell centre whose object disc clears the static map.
-        ro = float(spec.object_radius)
-        ok = self.static.free_mask(ro + self.margin)
-        rows, cols = np.nonzero(ok)
-        self.cand_rc = (rows, cols)
-        self.cand = np.column_stack([(cols + 0.5) * self.cell, (rows + 0.5) * self.cell])
-        self.cand_gaps = self._robot_gaps(self.cand)
+        # Candidate place points: every cell centre the place rule's static part accepts.
+        rows, cols = np.indices(occ.shape)
+        centres = np.column_stack([(cols.ravel() + 0.5) * self.cell,
+                                   (rows.ravel() + 0.5) * self.cell])
+        ok = self.rule.static(centres)
+        self.cand_rc = (rows.ravel()[ok], cols.ravel()[ok])
+        self.cand = centres[ok]
+        self.cand_clear = self.rule.robots(self.cand)
         self._cand_reach: dict[int, np.ndarray] = {}
-        self._obj_d = (np.linalg.norm(self.cand[:, None, :] - scene.object_positions[None], axis=-1)
-                       if n else np.zeros((len(self.cand), 0)))
         self._access: tuple[np.ndarray, Any, np.ndarray, np.ndarray] | None = None
         self._lifted_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
@@ -135,13 +148,9 @@ class Workspace:
             return free, before
         if obj not in self._lifted_cache:
             from maner_env.planning import GridMap
-            from maner_env.tasking import planning_blocked
+            from maner_env.rules import scene_planning_blocked
 
-            keep = np.ones(self.scene.n_objects, dtype=bool)
-            keep[obj] = False
-            blocked = planning_blocked(self.occ, self.cell, self.spec,
-                                       self.scene.object_positions[keep], None,
-                                       self.starts_found)
+            blocked = scene_planning_blocked(self.scene, None, [obj], self.starts_found)
             # Only cells within radius + object radius of the lifted disc can change: redo the
             # inflation on a window around it (padded by more than the radius, so the
             # window's own border cannot matter) instead of the whole grid.
@@ -213,26 +222,15 @@ class Workspace:
         return out
 
     def pick_region(self, obj: int, radius: float) -> np.ndarray:
-        """Free cells within reach of object ``obj`` at planning radius ``radius`` (cached)."""
+        """σ's pick region of object ``obj`` at planning radius ``radius``
+        (:func:`maner_env.rules.reach_region`, cached)."""
+        from maner_env.rules import reach_region
+
         key = (int(obj), round(float(radius), 9))
         if key not in self._regions:
-            self._regions[key] = self.base.reach_region(self.scene.object_positions[obj],
-                                                        self.spec.reach, radius)
+            self._regions[key] = reach_region(self.base, self.spec,
+                                              self.scene.object_positions[obj], radius)
         return self._regions[key]
-
-    def _robot_gaps(self, pts: np.ndarray) -> np.ndarray:
-        """``(K, M)``: whether each point's object disc clears each robot (NaN robots clear)."""
-        starts = self.scene.robot_poses[:, :2]
-        if not len(starts) or not len(pts):
-            return np.ones((len(pts), len(starts)), dtype=bool)
-        need = self.radius + self.spec.object_radius + self.margin  # under_robot_distance
-        d = np.linalg.norm(pts[:, None, :] - starts[None], axis=-1)
-        return ~(d < need)
-
-    def _clear_of_robots(self, pts: np.ndarray) -> np.ndarray:
-        """Whether each point's object disc clears every robot (the env rejects a place point
-        under a robot, :func:`maner_env.parallel.under_robot_distance`)."""
-        return self._robot_gaps(pts).all(axis=1)
 
     def _ring(self) -> tuple[float, float]:
         # Cells closer than ``inner`` to a placed object's centre are blocked once it is placed.
@@ -286,43 +284,23 @@ class Workspace:
         return self._cand_reach[robot]
 
     # -- place rule ---------------------------------------------------------------------------
-    def _objects_clear(self, dist: np.ndarray, exclude: int) -> np.ndarray:
-        if dist.shape[1] == 0:
-            return np.ones(len(dist), dtype=bool)
-        d = dist.copy()
-        if 0 <= exclude < d.shape[1]:
-            d[:, exclude] = np.inf
-        need = 2.0 * self.spec.object_radius + self.margin
-        return d.min(axis=1) >= need
-
     def candidates(self, robot: int, obj: int) -> np.ndarray:
-        """Valid place points (cell centres) for ``robot`` carrying object ``obj``: ``(K, 2)``."""
+        """Valid place points (cell centres) for ``robot`` carrying object ``obj``: ``(K, 2)``
+        (:attr:`rule` with robots, and a free cell of the robot's component within reach)."""
         if not self.robot_comps[robot]:
             return np.zeros((0, 2))
-        ok = (self.cand_gaps.all(axis=1) & self._cand_reachable(robot)
-              & self._objects_clear(self._obj_d, obj))
+        ok = self.cand_clear & self._cand_reachable(robot)
+        ok[ok] = self.rule.objects(self.cand[ok], obj)
         return self.cand[ok]
 
     def valid_points(self, pts: np.ndarray, robot: int, obj: int,
                      check_robots: bool = True) -> np.ndarray:
-        """The same place rule at arbitrary points ``(K, 2)`` (e.g. targets): ``(K,)`` bool
+        """The same test at arbitrary points ``(K, 2)`` (e.g. targets): ``(K,)`` bool
         (``check_robots=False`` ignores the robots' current discs: they may move away)."""
-        from maner_env.parallel import discs_hit_blocked
-
         pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
         if not len(pts) or not self.robot_comps[robot]:
             return np.zeros(len(pts), dtype=bool)
-        ro = self.spec.object_radius + self.margin
-        ok = np.all((pts >= ro) & (pts <= self.extent - ro), axis=1)
-        ok &= ~discs_hit_blocked(pts, ro, self.occ, self.cell)
-        if check_robots:
-            ok &= self._clear_of_robots(pts)
-        n = self.scene.n_objects
-        dist = (np.linalg.norm(pts[:, None, :] - self.scene.object_positions[None], axis=-1)
-                if n else np.zeros((len(pts), 0)))
-        ok &= self._objects_clear(dist, obj)
-        ok &= self._reachable(pts, robot)
-        return ok
+        return self.rule.ok(pts, obj, check_robots=check_robots) & self._reachable(pts, robot)
 
     def keeps_route(self, robot: int, obj: int, place: np.ndarray) -> bool:
         """Whether, with ``place`` accepted, σ's goals of this pick-place stay connected to the
@@ -349,26 +327,25 @@ class Workspace:
 
 
 def sigma_grid(scene: Any, starts: np.ndarray, places: np.ndarray) -> tuple[Any, np.ndarray]:
-    """σ's macro-step grid and radii for given place points (:func:`maner_env.tasking.
-    planning_grid`, the env's own implementation, on the perceived scene)."""
-    from maner_env.tasking import planning_grid
+    """σ's macro-step grid and radii for given place points
+    (:func:`maner_env.rules.scene_planning_grid`, the env's own, on the perceived scene)."""
+    from maner_env.rules import scene_planning_grid
 
-    return planning_grid(scene.occupancy, scene.cell_size, scene.robot, scene.object_positions,
-                         places.reshape(-1, 2), starts)
+    return scene_planning_grid(scene, places.reshape(-1, 2), (), starts)
 
 
 def goals_for(scene: Any, places: np.ndarray, robot: int, obj: int, place: np.ndarray,
               grid: Any = None, radii: np.ndarray | None = None) -> Any:
-    """σ's goals of ``robot`` moving ``obj`` to ``place`` (:func:`maner_env.tasking.
+    """σ's goals of ``robot`` moving ``obj`` to ``place`` (:func:`maner_env.rules.
     pick_place_goals`), or ``None`` when the robot cannot be planned (start pinned, a region
     empty or not connected to its start)."""
-    from maner_env.tasking import START_SHRINK_MAX, connected, pick_place_goals
+    from maner_env.rules import connected, pick_place_goals, start_pinned
 
     starts = scene.robot_poses[:, :2]
     if grid is None or radii is None:
         grid, radii = sigma_grid(scene, starts, places)
     spec = scene.robot
-    if radii[robot] < spec.radius - START_SHRINK_MAX:
+    if start_pinned(spec, float(radii[robot])):
         return None
     goals = pick_place_goals(grid, spec, starts[robot], scene.object_positions[obj], place,
                              float(radii[robot]))

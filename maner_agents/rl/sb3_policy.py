@@ -9,9 +9,12 @@ models) with SB3's own ``load`` and drives the PettingZoo env with it:
    ``pixels_per_meter`` through the reset ``infos`` camera), exactly as
    :class:`~maner_env.central.RearrangeCentralEnv` builds it;
 2. masks (for MaskablePPO) are computed *without* the privileged scene, from classical
-   perception (:func:`maner_agents.perception.perceive`) of the full-resolution image: picks on
-   patches holding a perceived object, places on patches whose object disc meets no perceived
-   obstacle/object pixel, stays inside the image and is not under a robot; wait always;
+   perception (:func:`maner_agents.perception.perceive`) of the full-resolution image turned
+   into the shared perceived world model (:func:`maner_agents.world.perceived_scene`, static map
+   of ``Z_T``, robots at their odometry poses): picks on patches holding a perceived object,
+   places on patches whose centre the env's place rule accepts on that scene
+   (:class:`maner_env.rules.PlaceRule`, every floor object counting, as in the central env's
+   own masks); wait always;
 3. the deterministic MultiDiscrete action maps back to per-robot pixel actions: the pick point
    is the perceived object centroid in the pick patch nearest the patch centre (the patch centre
    if none), the place point the place patch's centre; index ``P`` in either entry = wait.
@@ -31,7 +34,6 @@ import cv2
 import numpy as np
 
 from maner_agents.policy import BasePolicy
-from maner_env.parallel import under_robot_distance
 from maner_env.robot import DEFAULT_ROBOT
 
 from .model_zip import read_model_meta
@@ -125,7 +127,9 @@ class SB3Policy(BasePolicy):
         first = infos[self._agents[0]]
         self._camera = first["camera"]
         self._robot = first.get("robot", DEFAULT_ROBOT)
+        self._cell = float((first.get("config") or {}).get("cell_size", 0.05))
         self._target_small = None
+        self._occupancy: np.ndarray | None = None
 
     # ------------------------------------------------------------------ conversion
     def _resize(self, image: np.ndarray) -> np.ndarray:
@@ -162,25 +166,24 @@ class SB3Policy(BasePolicy):
 
         return perceive(image, self._camera, n_robots=self.n_robots, robot=self._robot)
 
-    def _masks(self, est: Any, poses: np.ndarray) -> np.ndarray:
+    def _masks(self, est: Any, poses: np.ndarray, target_image: np.ndarray) -> np.ndarray:
         """Perception-based MaskablePPO mask (flat, ``2M (P + 1)``)."""
+        from maner_agents.world import perceived_scene, static_occupancy
+        from maner_env.rules import PlaceRule
+
         cam = self._camera
         pick = np.zeros(self.n_patches + 1, dtype=bool)
         if len(est.object_pixels):
             pick[np.unique(self._patch_of(est.object_pixels))] = True
         pick[-1] = True
-        centres = self._patch_centres()
-        r = self._robot.object_radius * cam.pixels_per_meter
-        blocked = est.blocked.astype(np.uint8)
-        k = int(np.ceil(r))
-        dil = cv2.dilate(blocked, cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
-                                                            (2 * k + 1, 2 * k + 1)))
-        s = cam.image_size
-        ci = np.clip(centres.astype(np.int64), 0, s - 1)
-        free = (dil[ci[:, 1], ci[:, 0]] == 0) & np.all((centres >= r) & (centres <= s - r), axis=1)
-        robot_uv = cam.world_to_pixel(poses[:, :2].astype(np.float64))
-        d = np.linalg.norm(centres[:, None] - robot_uv[None], axis=-1).min(axis=1)
-        free &= d >= under_robot_distance(self._robot) * cam.pixels_per_meter
+        if self._occupancy is None:  # the static map of Z_T, fixed for the episode
+            from maner_agents.perception import perceive_target
+
+            target = perceive_target(target_image, cam, robot=self._robot)
+            self._occupancy = static_occupancy(target.obstacle_mask, cam, self._cell)
+        scene = perceived_scene(est, None, cam, self._robot, self._cell,
+                                robot_positions=poses[:, :2], occupancy=self._occupancy)
+        free = PlaceRule(scene).ok(cam.pixel_to_world(self._patch_centres()))
         place = np.append(free, True)
         return np.tile(np.concatenate([pick, place]), self.n_robots)
 
@@ -213,6 +216,7 @@ class SB3Policy(BasePolicy):
         est = self._perceive(np.asarray(observations[self._agents[0]]["current"]))
         kwargs: dict[str, Any] = {}
         if self.maskable and self.use_masks:
-            kwargs["action_masks"] = self._masks(est, obs["poses"])
+            kwargs["action_masks"] = self._masks(
+                est, obs["poses"], np.asarray(observations[self._agents[0]]["target"]))
         action, _ = self.model.predict(obs, deterministic=self.deterministic, **kwargs)
         return self.to_pixel_actions(action, est)
