@@ -12,8 +12,9 @@ Accepted forms (:func:`parse_action`):
 * a plain length-4 sequence/array ``(pick_u, pick_v, place_u, place_v)`` = pick-place;
 * ``None`` or :func:`wait_action` ``()`` = wait.
 
-Anything else (wrong type or shape, NaN/inf, points outside ``[0, S]``, an unknown mode) raises a
-``ValueError`` that names the agent and what was wrong.
+Anything else (wrong type or shape; booleans, complex numbers, strings or integers too large for
+a float; NaN/inf; points outside ``[0, S]``; an unknown mode) raises a ``ValueError`` that names
+the agent and what was wrong.
 """
 
 from __future__ import annotations
@@ -86,12 +87,41 @@ def pick_place_action(pick_uv: Any, place_uv: Any) -> dict[str, Any]:
     }
 
 
-def _point(agent: str, name: str, value: Any, image_size: int) -> tuple[float, float]:
+def _real_array(agent: str, what: str, value: Any) -> np.ndarray:
+    """``value`` as a float64 array, accepting only real numbers (ints and floats).
+
+    Booleans, complex numbers, strings, bytes, objects (e.g. ints too large for int64) and
+    ragged nestings raise ``ValueError``; numpy would silently convert most of them.
+    """
+    if isinstance(value, (str, bytes)):
+        raise ValueError(f"action for {agent!r}: {what} must be real numbers, got {value!r}")
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"action for {agent!r}: {name} must be 2 numbers (u, v), "
-                         f"got {value!r}") from exc
+        raw = np.asarray(value)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ValueError(f"action for {agent!r}: {what} must be real numbers, "
+                         f"got {type(value).__name__}") from exc
+    if raw.dtype.kind not in "iuf" or _holds_bool(value):
+        raise ValueError(
+            f"action for {agent!r}: {what} must be real numbers (int or float), got an array "
+            f"of dtype {raw.dtype} ({_short(value)})"
+        )
+    return raw.astype(np.float64)
+
+
+def _holds_bool(value: Any) -> bool:
+    """Whether a (nested) list/tuple holds a bool (numpy turns ``[True, 1]`` into ints)."""
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    return isinstance(value, (list, tuple)) and any(_holds_bool(v) for v in value)
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _point(agent: str, name: str, value: Any, image_size: int) -> tuple[float, float]:
+    arr = _real_array(agent, name, value)
     if arr.shape != (2,):
         raise ValueError(f"action for {agent!r}: {name} must have shape (2,), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -150,11 +180,7 @@ def parse_action(agent: str, action: Any, image_size: int) -> MacroAction | None
     if isinstance(action, (str, bytes)):
         raise ValueError(f"action for {agent!r}: expected a dict, a length-4 array or None, "
                          f"got {action!r}")
-    try:
-        arr = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"action for {agent!r}: expected a dict, a length-4 array or None, "
-                         f"got {type(action).__name__}") from exc
+    arr = _real_array(agent, "an array action (pick_u, pick_v, place_u, place_v)", action)
     if arr.shape != (4,):
         raise ValueError(
             f"action for {agent!r}: an array action must have shape (4,) "

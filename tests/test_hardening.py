@@ -144,3 +144,45 @@ def test_noise_at_its_bounds_gives_finite_poses_and_cameras():
         for a in obs:
             pose = obs[a]["pose"]
             assert np.all(np.isfinite(pose)) and env.observation_space(a)["pose"].contains(pose)
+
+
+# ---------------------------------------------------------------- 6. malformed actions
+@pytest.fixture(scope="module")
+def small_env():
+    env = maner_env.parallel_env(n_agents=1, n_objects=2, image_size=96)
+    env.reset(seed=0)
+    return env
+
+
+@pytest.mark.parametrize("action", [
+    [10**400, 1, 1, 1],
+    np.array([1, 2, 3, 4], dtype=complex),
+    [1 + 0j, 2, 3, 4],
+    ["1", "2", "3", "4"],
+    np.array(["1", "2", "3", "4"]),
+    np.array([True, True, False, True]),
+    [True, 1, 1, 1],
+    [1.5, True, 1, 1],
+    [1, 2, [3], 4],
+    {"mode": 1, "pick": [10**400, 1], "place": [1, 1]},
+    {"mode": 1, "pick": np.array([1, 2], dtype=complex), "place": [1, 1]},
+    {"mode": 1, "pick": ["1", "2"], "place": [1, 1]},
+    {"mode": 1, "pick": [True, False], "place": [1, 1]},
+    {"mode": 10**400, "pick": [1, 1], "place": [1, 1]},
+    {"mode": 0, "pick": "12", "place": [1, 1]},
+])
+def test_every_malformed_action_raises_value_error(small_env, action):
+    before = small_env.scene.robot_poses.copy()
+    with pytest.raises(ValueError, match="robot_0"):
+        small_env.step({"robot_0": action})
+    np.testing.assert_array_equal(small_env.scene.robot_poses, before)  # nothing changed
+    assert small_env.agents == ["robot_0"]
+
+
+def test_real_number_actions_of_any_int_or_float_dtype_are_accepted(small_env):
+    from maner_env.actions import parse_action
+
+    for arr in ([1, 2, 3, 4], np.array([1, 2, 3, 4], np.uint8), np.float32([1.5, 2, 3, 4]),
+                np.float16([1, 2, 3, 4]), (np.int64(1), 2.0, 3, 4)):
+        act = parse_action("robot_0", arr, 96)
+        assert act is not None and act.pick[0] in (1.0, 1.5)
