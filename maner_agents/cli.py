@@ -203,7 +203,7 @@ def _run_bench(args: argparse.Namespace) -> int:
     parser: argparse.ArgumentParser = args._parser
     from maner_agents.bench.api import run_benchmark
     from maner_agents.bench.backends import BackendError
-    from maner_agents.bench.results import SpecMismatchError
+    from maner_agents.bench.results import ResultsFileError, SpecMismatchError
     from maner_agents.bench.runner import RunSpec
     from maner_agents.registry import PolicyError, resolve
 
@@ -241,7 +241,7 @@ def _run_bench(args: argparse.Namespace) -> int:
                                progress=not args.no_progress, plots=not args.no_plots,
                                retry_errors=args.retry_errors, html=not args.no_html,
                                gifs=not args.no_gifs)
-    except SpecMismatchError as exc:
+    except (SpecMismatchError, ResultsFileError) as exc:
         print(f"maner bench: error: {exc}", file=sys.stderr)
         return 2
     except BackendError as exc:
@@ -334,8 +334,14 @@ def _run_report(args: argparse.Namespace) -> int:
         args._parser.error(f"{path} does not exist")
     if args.no_gifs and not args.html:
         args._parser.error("--no-gifs needs --html")
-    summary, files = report(args.dir, plots=not args.no_plots, html=args.html,
-                            gifs=not args.no_gifs)
+    from maner_agents.bench.results import ResultsFileError
+
+    try:
+        summary, files = report(args.dir, plots=not args.no_plots, html=args.html,
+                                gifs=not args.no_gifs)
+    except ResultsFileError as exc:
+        print(f"maner report: error: {exc}", file=sys.stderr)
+        return 2
     with open(os.path.join(args.dir, "tables.md"), encoding="utf-8") as fh:
         sys.stdout.write(fh.read())
     print(f"\n{summary['n_records']} episode records; wrote {len(files)} files in {args.dir}/")

@@ -186,3 +186,73 @@ def test_real_number_actions_of_any_int_or_float_dtype_are_accepted(small_env):
                 np.float16([1, 2, 3, 4]), (np.int64(1), 2.0, 3, 4)):
         act = parse_action("robot_0", arr, 96)
         assert act is not None and act.pick[0] in (1.0, 1.5)
+
+
+# ---------------------------------------------------------------- 7. results folder
+TINY_BENCH = ["--policies", "wait", "--agents", "1", "--objects", "2", "--episodes", "1",
+              "--workers", "1", "--no-progress", "--no-plots", "--no-html", "--no-lower-bound",
+              "--env", "n_obstacles=0", "image_size=96", "max_cycles=2"]
+
+
+@pytest.fixture()
+def bench_dir(tmp_path, capsys):
+    from maner_agents.cli import main
+
+    out = tmp_path / "res"
+    assert main(["bench", *TINY_BENCH, "--out", str(out), "--reference", "wait"]) == 0
+    capsys.readouterr()
+    return out
+
+
+def test_bench_names_the_file_and_line_of_a_record_without_keys(bench_dir, capsys):
+    from maner_agents.cli import main
+
+    with open(bench_dir / "episodes.jsonl", "a") as fh:
+        fh.write('{"policy": "wait", "placed": 1}\n')  # a JSON line without the expected keys
+    code = main(["bench", *TINY_BENCH, "--out", str(bench_dir), "--reference", "wait"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert f"{bench_dir / 'episodes.jsonl'}:2" in err and "config_key" in err
+    assert main(["report", str(bench_dir), "--no-plots"]) == 2
+    assert f"{bench_dir / 'episodes.jsonl'}:2" in capsys.readouterr().err
+
+
+def test_bench_names_a_truncated_run_json(bench_dir, capsys):
+    from maner_agents.cli import main
+
+    run = bench_dir / "run.json"
+    run.write_text(run.read_text()[:40])
+    code = main(["bench", *TINY_BENCH, "--out", str(bench_dir), "--reference", "wait"])
+    err = capsys.readouterr().err
+    assert code == 2 and str(run) in err and "not valid JSON" in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ('{"config_key": "c", "seed": 1}\n', "policy"),
+    ('{"policy": "a", "config_key": "c", "seed": "1"}\n', "seed"),
+    ('{"policy": "a", "config_key": "c", "seed": true}\n', "seed"),
+])
+def test_results_dir_rejects_unkeyable_records_naming_file_and_line(tmp_path, text, message):
+    from maner_agents.bench.results import ResultsDir, ResultsFileError
+    from maner_agents.bench.summary import summarize_file
+
+    rd = ResultsDir(tmp_path)
+    rd.append({"policy": "a", "config_key": "c", "seed": 0})
+    with open(rd.episodes_path, "a") as fh:
+        fh.write(text)
+    for call in (rd.load_records, lambda: summarize_file(str(rd.episodes_path))):
+        with pytest.raises(ResultsFileError, match=rf"episodes\.jsonl:2: .*{message}"):
+            call()
+
+
+def test_results_dir_names_malformed_json_files(tmp_path):
+    from maner_agents.bench.results import ResultsDir, ResultsFileError
+
+    rd = ResultsDir(tmp_path)
+    rd.run_path.write_text('{"suite": {"name": "q"')
+    with pytest.raises(ResultsFileError, match=r"run\.json:1:\d+: not valid JSON"):
+        rd.load_spec()
+    rd.summary_path.write_text("[1, 2]")
+    with pytest.raises(ResultsFileError, match=r"summary\.json: expected a JSON object"):
+        rd.load_summary()

@@ -16,7 +16,10 @@ Layout of ``DIR``:
     Written atomically (temporary file in ``DIR`` + ``os.replace``).
 
 Episode records are keyed by ``(policy, config_key, seed)``; if a key appears twice (a retried
-episode) the last record wins.
+episode) the last record wins. A complete line that is a JSON object but lacks one of these keys
+(or has a non-integer seed), and a ``run.json`` or ``summary.json`` that is not a JSON object,
+raise :class:`ResultsFileError` naming the file and line: such a file was not written by this
+module, and guessing what it meant could silently re-run or drop episodes.
 """
 
 from __future__ import annotations
@@ -32,12 +35,15 @@ from typing import Any
 
 __all__ = [
     "EPISODE_FIELDS",
+    "KEY_FIELDS",
     "ResultsDir",
+    "ResultsFileError",
     "SpecMismatchError",
     "atomic_write_json",
     "atomic_write_text",
     "episode_key",
     "read_jsonl",
+    "read_records",
 ]
 
 #: Fields every episode record has (the DESIGN.md "Benchmark results" contract plus extras).
@@ -48,8 +54,16 @@ EPISODE_FIELDS: tuple[str, ...] = (
 )
 
 
+#: Fields that identify an episode record (:func:`episode_key`).
+KEY_FIELDS: tuple[str, ...] = ("policy", "config_key", "seed")
+
+
 class SpecMismatchError(RuntimeError):
     """``DIR/run.json`` describes a different run than the one requested."""
+
+
+class ResultsFileError(ValueError):
+    """A file of a results directory is malformed; the message names the file (and line)."""
 
 
 def episode_key(record: Mapping[str, Any]) -> tuple[str, str, int]:
@@ -120,11 +134,45 @@ def read_jsonl(path: str | os.PathLike[str]) -> tuple[list[dict[str, Any]], int]
     RuntimeWarning
         For an unparseable line in the middle of the file (skipped).
     """
+    numbered, good = _read_numbered(Path(path))
+    return [r for _, r in numbered], good
+
+
+def read_records(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """:func:`read_jsonl` of an ``episodes.jsonl``, every record checked to be keyable.
+
+    Raises
+    ------
+    ResultsFileError
+        A line lacks one of :data:`KEY_FIELDS` or has a seed that is not an integer; the
+        message names the file and the line number.
+    """
     path = Path(path)
+    numbered, _ = _read_numbered(path)
+    for lineno, record in numbered:
+        missing = [k for k in KEY_FIELDS if k not in record]
+        if missing:
+            raise ResultsFileError(
+                f"{path}:{lineno}: episode record lacks the key(s) {missing} (every line needs "
+                f"{list(KEY_FIELDS)}); remove or fix that line"
+            )
+        seed = record["seed"]
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            raise ResultsFileError(f"{path}:{lineno}: episode record has seed {seed!r}, "
+                                   f"expected an integer; remove or fix that line")
+    return [r for _, r in numbered]
+
+
+def _read_numbered(path: Path) -> tuple[list[tuple[int, dict[str, Any]]], int]:
+    """The parseable JSON-object lines of ``path`` with their 1-based line numbers, and the
+    length of the valid prefix (see :func:`read_jsonl`)."""
     if not path.exists():
         return [], 0
-    data = path.read_bytes()
-    records: list[dict[str, Any]] = []
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ResultsFileError(f"{path}: cannot be read: {exc}") from None
+    records: list[tuple[int, dict[str, Any]]] = []
     good = 0
     pos = 0
     lineno = 0
@@ -146,12 +194,38 @@ def read_jsonl(path: str | os.PathLike[str]) -> tuple[list[dict[str, Any]], int]
             if pos >= len(data):  # torn (partly overwritten) last line
                 break
             warnings.warn(f"{path}:{lineno}: skipping unparseable line ({exc})",
-                          RuntimeWarning, stacklevel=2)
+                          RuntimeWarning, stacklevel=3)
             good = pos
             continue
-        records.append(obj)
+        records.append((lineno, obj))
         good = pos
     return records, good
+
+
+def read_json_object(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read a JSON file that must hold one object (``run.json``, ``summary.json``).
+
+    Raises
+    ------
+    ResultsFileError
+        The file cannot be read, is not valid JSON (truncated, edited) or not an object; the
+        message names the file, and the line and column of a parse error.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ResultsFileError(f"{path}: cannot be read: {exc}") from None
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ResultsFileError(
+            f"{path}:{exc.lineno}:{exc.colno}: not valid JSON ({exc.msg}); the file is "
+            f"truncated or was edited - restore it or use a new results directory"
+        ) from None
+    if not isinstance(obj, dict):
+        raise ResultsFileError(f"{path}: expected a JSON object, got {type(obj).__name__}")
+    return obj
 
 
 class ResultsDir:
@@ -184,8 +258,7 @@ class ResultsDir:
     # -- episode records ---------------------------------------------------------------------
     def load_records(self) -> list[dict[str, Any]]:
         """All episode records, de-duplicated by :func:`episode_key` (last wins, first order)."""
-        raw, _ = read_jsonl(self.episodes_path)
-        return dedupe(raw)
+        return dedupe(read_records(self.episodes_path))
 
     def finished_keys(self) -> set[tuple[str, str, int]]:
         """Keys of the episodes already recorded."""
@@ -221,7 +294,7 @@ class ResultsDir:
         """The stored run specification, or ``None``."""
         if not self.run_path.exists():
             return None
-        return json.loads(self.run_path.read_text(encoding="utf-8"))
+        return read_json_object(self.run_path)
 
     def check_spec(self, spec: Mapping[str, Any], *, extend: bool = False) -> None:
         """Store ``spec`` in ``run.json``, or check it matches the stored one.
@@ -262,8 +335,8 @@ class ResultsDir:
         atomic_write_json(self.summary_path, summary)
 
     def load_summary(self) -> dict[str, Any]:
-        """Read ``summary.json``."""
-        return json.loads(self.summary_path.read_text(encoding="utf-8"))
+        """Read ``summary.json`` (:class:`ResultsFileError` naming it when malformed)."""
+        return read_json_object(self.summary_path)
 
 
 #: run.json keys that do not define the episodes (may change between resumes).

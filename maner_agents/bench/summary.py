@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from maner_agents.bench.results import dedupe, read_jsonl
+from maner_agents.bench.results import dedupe, read_records
 
 __all__ = [
     "DEFINITIONS",
@@ -364,6 +364,7 @@ def summarize(records: Iterable[Mapping[str, Any]], reference: str | None = None
 
 def summarize_file(path: str, reference: str | None = None,
                    policies: Sequence[str] | None = None, n_boot: int = N_BOOT) -> dict[str, Any]:
-    """:func:`summarize` of the records in an ``episodes.jsonl`` file (torn tail ignored)."""
-    records, _ = read_jsonl(path)
+    """:func:`summarize` of the records in an ``episodes.jsonl`` file (torn tail ignored; a
+    record without its key fields raises ``ResultsFileError`` naming the file and line)."""
+    records = read_records(path)
     return summarize(records, reference=reference, policies=policies, n_boot=n_boot)
