@@ -1,34 +1,60 @@
 """Benchmark of the multi-robot planner σ (AA-SIPP(m), ``maner_env.planning.plan``).
 
-Instances look like the env's macro-steps: a 5 m square arena with random box obstacles,
+Arena instances look like the env's macro-steps: a 5 m square arena with random box obstacles,
 robots of radius 0.2 m (TurtleBot3-class speed and pick/place durations from
 :class:`maner_env.robot.RobotSpec`), and for every robot a pick leg and a place leg whose goals
 are *reach regions* (free cells within ``reach`` of the object / place point) with the pick and
 place durations as dwell. Instances are statically solvable: every start and goal lies in one
 connected component, starts and place points are well separated.
 
-The occupancy grid (and its per-radius cache) is built once per instance *before* timing, as
-the env does once per episode; its build time is printed separately.
+Default run (paired, one process, the same instances):
 
-Usage::
+* **arena**, 100 x 100 cells, 3 and 4 robots: every instance is planned by the pure-Python
+  path (``MANER_NUMBA=0``, "old") and by the numba kernels ("new"), in alternating order, *grid
+  preparation included* as the env pays it every macro-step (a new ``GridMap`` from the blocked
+  cells, so its clearance / inflation, graph, components and goal distance maps are built
+  inside the timed ``plan`` call; the goals are the reach-region masks). Prints CPU medians /
+  p95 of both, the median per-instance speed-up and how many plans differ (paths, goal times,
+  costs).
+* **empty 32 x 32 grid, 32 agents** of radius 0.5 cell, point goals (MAPF-style), paired too.
+* **heuristic weights** 1, 2, 8 on both instance sets (new path): flowtime (sum of arrival
+  times) relative to weight 1 and median runtime.
 
-    python benchmarks/planner.py            # full table (a few minutes on one idle core)
-    python benchmarks/planner.py --quick    # a few instances per cell
-    python benchmarks/planner.py --cells 100 --robots 3 4   # the target cells only (30 each)
+Other modes::
+
+    python benchmarks/planner.py --quick          # a few instances per cell
+    python benchmarks/planner.py --table          # the per-size table (50/100/200 cells,
+                                                  #   2/3/4/8 robots, grid built before timing)
+    python benchmarks/planner.py --map F.map --scen F.scen --agents 20   # MovingAI scenario
+
+Times are process CPU time (``time.process_time``): the machine may be shared, and wall time
+then includes waiting for a core; run with ``OMP_NUM_THREADS=1``.
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
+import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from maner_env.planning import GridMap, plan, prepare, validate_paths
+from maner_env.planning import (
+    GridMap,
+    plan,
+    prepare,
+    read_movingai_map,
+    read_movingai_scen,
+    validate_paths,
+)
+from maner_env.planning.sipp import warm_up
 from maner_env.robot import DEFAULT_ROBOT
 
 ARENA = 5.0
+DEFAULT_WEIGHT = float(inspect.signature(plan).parameters["heuristic_weight"].default)
 
 
 @dataclass(frozen=True)
@@ -116,21 +142,178 @@ def path_length(res: object) -> float:
     return float(sum(np.hypot(np.diff(p[:, 1]), np.diff(p[:, 2])).sum() for p in res.paths))
 
 
-def main() -> None:
+@dataclass(frozen=True)
+class Problem:
+    """A planning problem as raw inputs, so that a timed run can include building the grid."""
+
+    blocked: np.ndarray
+    cell_size: float
+    starts: list[tuple[float, float]]
+    goals: list[list[object]]  # per robot: goal points or region masks
+    radius: float
+    speed: float
+    dwell: list[list[float]]
+
+
+def arena_problem(inst: Instance) -> Problem:
+    """The arena instance as raw inputs (its reach-region masks as goals)."""
+    spec = DEFAULT_ROBOT
+    return Problem(np.array(inst.grid.blocked), inst.grid.cell_size, inst.starts,
+                   [list(gl) for gl in inst.goals], spec.radius,
+                   spec.max_speed, [[spec.pick_duration, spec.place_duration]] * len(inst.starts))
+
+
+def empty_problem(rng: np.random.Generator, side: int, agents: int) -> Problem:
+    """Empty ``side`` x ``side`` grid (cell 1), agents of radius 0.5 at distinct random cell
+    centres with distinct random point goals."""
+    cells = rng.choice(side * side, 2 * agents, replace=False)
+    pts = [((c % side) + 0.5, (c // side) + 0.5) for c in cells.tolist()]
+    return Problem(np.zeros((side, side), dtype=bool), 1.0, pts[:agents],
+                   [[p] for p in pts[agents:]], 0.5, 1.0, [[0.0]] * agents)
+
+
+def solve(pb: Problem, jit: bool, **kw: object) -> tuple[float, float, object]:
+    """Build the grid and plan (timed together); returns (CPU s, wall s, PlanResult)."""
+    os.environ["MANER_NUMBA"] = "1" if jit else "0"
+    t = time.perf_counter()
+    c = time.process_time()
+    grid = GridMap(pb.blocked, pb.cell_size)  # fresh: inflation, graph, distance maps timed
+    res = plan(grid, pb.starts, pb.goals, pb.radius, pb.speed, dwell=pb.dwell,
+               **kw)  # type: ignore[arg-type]
+    return time.process_time() - c, time.perf_counter() - t, res
+
+
+def same_plan(a: object, b: object) -> bool:
+    """Same success, goal times, costs and bit-identical paths."""
+    return (a.success == b.success and a.goal_times == b.goal_times and a.cost == b.cost
+            and len(a.paths) == len(b.paths)
+            and all(np.array_equal(p, q) for p, q in zip(a.paths, b.paths, strict=True)))
+
+
+def paired(name: str, problems: list[Problem], kw: dict, targets: str) -> dict[str, float]:
+    """Old (pure Python) vs new (numba) on the same problems, alternating the order."""
+    old, new, ratio, diffs, succ = [], [], [], 0, 0
+    for i, pb in enumerate(problems):
+        order = (False, True) if i % 2 == 0 else (True, False)
+        out = {}
+        for jit in order:
+            cpu, _wall, res = solve(pb, jit, **kw)
+            out[jit] = (cpu, res)
+        old.append(out[False][0] * 1e3)
+        new.append(out[True][0] * 1e3)
+        ratio.append(out[False][0] / max(out[True][0], 1e-9))
+        succ += bool(out[True][1].success)
+        if not same_plan(out[False][1], out[True][1]):
+            diffs += 1
+            ra, rb = out[False][1], out[True][1]
+            print(f"  {name} #{i}: plans differ: old success {ra.success} cost {ra.cost:.6f}, "
+                  f"new success {rb.success} cost {rb.cost:.6f}")
+    o, n = np.asarray(old), np.asarray(new)
+    print(f"{name:<30} n={len(problems):>3}  old median {np.median(o):7.1f} p95 "
+          f"{np.percentile(o, 95):7.1f} | new median {np.median(n):6.1f} p95 "
+          f"{np.percentile(n, 95):6.1f} ms | speed-up median x{np.median(ratio):.2f} "
+          f"(of the medians x{np.median(o) / np.median(n):.2f}) | solved {succ}/{len(problems)}"
+          f" | plans differing {diffs}   [{targets}]")
+    return {"new_median": float(np.median(n)), "ratio": float(np.median(ratio))}
+
+
+def weights(name: str, problems: list[Problem], kw: dict, ws: tuple[float, ...]) -> None:
+    """Flowtime (sum of arrival times) and runtime per heuristic weight (new path)."""
+    rows = {w: [solve(pb, True, **dict(kw, heuristic_weight=w)) for pb in problems] for w in ws}
+    both = [i for i in range(len(problems)) if all(rows[w][i][2].success for w in ws)]
+    ref = sum(rows[ws[0]][i][2].cost for i in both)
+    for w in ws:
+        ft = sum(rows[w][i][2].cost for i in both)
+        print(f"  {name:<26} w={w:<4g} flowtime x{ft / max(ref, 1e-9):.4f} of w={ws[0]:g} "
+              f"({len(both)}/{len(problems)} solved by all)  median cpu "
+              f"{1e3 * np.median([r[0] for r in rows[w]]):7.1f} ms  success "
+              f"{np.mean([r[2].success for r in rows[w]]):.0%}")
+
+
+def movingai(map_path: str, scen_path: str, agents: int, radius: float, kw: dict) -> None:
+    """Plan the first ``agents`` rows of a MovingAI scenario; print success/flowtime/runtime."""
+    grid = read_movingai_map(map_path)
+    rows = read_movingai_scen(scen_path)
+    if agents < 1 or agents > len(rows):
+        raise ValueError(f"--agents must be in [1, {len(rows)}] for {scen_path}, got {agents}")
+    starts = [s for s, _g in rows[:agents]]
+    goals = [[g] for _s, g in rows[:agents]]
+    warm_up()
+    t = time.perf_counter()
+    c = time.process_time()
+    res = plan(grid, starts, goals, radius, 1.0, **kw)  # type: ignore[arg-type]
+    cpu = time.process_time() - c
+    wall = time.perf_counter() - t
+    valid = ""
+    if res.success:
+        errs = validate_paths(grid, res.paths, radius, 1.0, starts, goals)
+        valid = "valid" if not errs else f"INVALID: {errs[:2]}"
+    print(f"movingai {Path(map_path).name} {Path(scen_path).name} agents {agents} radius "
+          f"{radius:g}: success {res.success} flowtime {res.cost:.3f} makespan "
+          f"{res.makespan:.3f} runtime cpu {cpu * 1e3:.1f} ms wall {wall * 1e3:.1f} ms "
+          f"expansions {res.expansions} {valid}{'' if res.success else ' ' + res.reason}")
+
+
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="few instances per cell")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--time-limit", type=float, default=1.0)
     ap.add_argument("--max-expansions", type=int, default=200_000)
-    ap.add_argument("--weight", type=float, default=8.0, help="heuristic weight")
+    ap.add_argument("--weight", type=float, default=None,
+                    help="heuristic weight (default: plan()'s default)")
+    ap.add_argument("--table", action="store_true",
+                    help="the per-size table instead of the paired run")
+    ap.add_argument("--time-limit", type=float, default=1.0, help="--table/--map only")
     ap.add_argument("--cells", type=int, nargs="+", default=[50, 100, 200],
-                    help="grid sides to run (default 50 100 200)")
+                    help="--table: grid sides (default 50 100 200)")
     ap.add_argument("--robots", type=int, nargs="+", default=[2, 3, 4, 8],
-                    help="robot counts to run (default 2 3 4 8)")
-    args = ap.parse_args()
+                    help="--table: robot counts (default 2 3 4 8)")
+    ap.add_argument("--map", help="MovingAI .map file (with --scen and --agents)")
+    ap.add_argument("--scen", help="MovingAI .scen file")
+    ap.add_argument("--agents", type=int, default=0, help="agents from the .scen (first K)")
+    ap.add_argument("--radius", type=float, default=0.5, help="--map: agent radius in cells")
+    args = ap.parse_args(argv)
+    kw: dict = dict(max_expansions=args.max_expansions)
+    if args.weight is not None:
+        kw["heuristic_weight"] = args.weight
+    if args.map or args.scen:
+        if not (args.map and args.scen and args.agents):
+            ap.error("--map needs --scen and --agents")
+        movingai(args.map, args.scen, args.agents, args.radius,
+                 dict(kw, time_limit=args.time_limit))
+        return
+    if args.table:
+        table(args, dict(kw, time_limit=args.time_limit))
+        return
     rng = np.random.default_rng(args.seed)
-    kw = dict(time_limit=args.time_limit, max_expansions=args.max_expansions,
-              heuristic_weight=args.weight)
+    n_arena = 6 if args.quick else 30
+    n_empty = 4 if args.quick else 20
+    # Deterministic budget, no wall-clock limit: both paths do the same work, so the plans can
+    # be compared bit for bit.
+    pkw = dict(kw, time_limit=None)
+    warm_up()
+    print(f"paired σ benchmark (old = pure Python, MANER_NUMBA=0; new = numba), grid "
+          f"preparation included, CPU ms, max_expansions {args.max_expansions}, no time limit, "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    arena = {k: [arena_problem(make_instance(rng, 100, k)) for _ in range(n_arena)]
+             for k in (3, 4)}
+    for k in (3, 4):
+        paired(f"arena 100x100, {k} robots", arena[k], pkw,
+               "targets: new median <= 20, p95 <= 100 ms, speed-up >= 3")
+    empty = [empty_problem(rng, 32, 32) for _ in range(n_empty)]
+    paired("empty 32x32, 32 agents r=0.5", empty, pkw, "target: new median <= 25 ms")
+    print("heuristic weight (new path; flowtime = sum of arrival times):")
+    ws = (1.0, 2.0, 8.0)
+    weights("arena 100x100, 3-4 robots", arena[3][: n_arena // 2] + arena[4][: n_arena // 2],
+            pkw, ws)
+    weights("empty 32x32, 32 agents", empty, pkw, ws)
+
+
+def table(args: argparse.Namespace, kw: dict) -> None:
+    """The per-size table (current path; the grid is built before timing, as in a re-plan)."""
+    rng = np.random.default_rng(args.seed)
+    warm_up()
+    args.weight = kw.get("heuristic_weight", DEFAULT_WEIGHT)
     robots = tuple(args.robots)
     sizes = tuple(args.cells)
 

@@ -26,6 +26,8 @@ from collections.abc import Iterable, Sequence
 from itertools import accumulate
 from operator import itemgetter
 
+import numpy as np
+
 __all__ = [
     "CONTACT_SLACK",
     "Segment",
@@ -389,12 +391,27 @@ class SegmentIndex:
         self._cells: dict[tuple[int, int], list[Segment]] = {}
         self.segments: list[Segment] = []
         self._by_time: TimeView | None = None
+        # Unhashed: the segments also as rows of a float array (same order), for the kernel.
+        self._rows = np.empty((0 if hashed else 64, 11))
+        self._n = 0
 
     def copy(self) -> SegmentIndex:
         """An independent index holding the same segments (segments are shared, immutable)."""
         out = SegmentIndex(self.bucket, self.pad, self.hashed)
         out._cells = {k: list(v) for k, v in self._cells.items()}
         out.segments = list(self.segments)
+        out._rows = self._rows.copy()
+        out._n = self._n
+        return out
+
+    def rows(self) -> np.ndarray:
+        """:attr:`segments` as an ``(n, 11)`` float64 array (a read-only view; same order)."""
+        if self.hashed:
+            out = np.asarray(self.segments, dtype=np.float64).reshape(-1, 11)
+        else:
+            out = self._rows[: self._n]
+        out = out.view()
+        out.setflags(write=False)
         return out
 
     def near_point_during(self, x: float, y: float, t0: float, t1: float) -> Sequence[Segment]:
@@ -407,6 +424,12 @@ class SegmentIndex:
     def add(self, seg: Segment) -> None:
         """Register one segment."""
         if not self.hashed:
+            if self._n == self._rows.shape[0]:
+                grown = np.empty((2 * self._rows.shape[0], 11))
+                grown[: self._n] = self._rows[: self._n]
+                self._rows = grown
+            self._rows[self._n] = seg
+            self._n += 1
             self.segments.append(seg)
             self._by_time = None
             return
@@ -437,18 +460,22 @@ class SegmentIndex:
         j0 = math.floor((seg[9] - p) * inv)
         j1 = math.floor((seg[10] + p) * inv)
 
-        def drop(lst: list[Segment] | None) -> None:
+        def drop(lst: list[Segment] | None) -> int:
             if lst is not None:
                 for n, s in enumerate(lst):
                     if s is seg:
                         del lst[n]
-                        return
+                        return n
+            return -1
 
         if self.hashed:
             for i in range(i0, i1 + 1):
                 for j in range(j0, j1 + 1):
                     drop(self._cells.get((i, j)))
-        drop(self.segments)
+        k = drop(self.segments)
+        if not self.hashed and k >= 0:
+            self._rows[k : self._n - 1] = self._rows[k + 1 : self._n]
+            self._n -= 1
         self._by_time = None
 
     def extend(self, segs: Iterable[Segment]) -> None:

@@ -187,7 +187,10 @@ def _parse_goal(
         x, y = float(pts[0]), float(pts[1])
         if not grid.segment_clear((x, y), (x, y), radius):
             raise ValueError(f"{name} = {[x, y]} is inside an (inflated) obstacle")
-        cell = int(grid.point_to_index(pts)[0])
+        # grid.point_to_index for one point, without the array round trip (same floor).
+        h, w = grid.shape
+        cs = grid.cell_size
+        cell = min(max(math.floor(y / cs), 0), h - 1) * w + min(max(math.floor(x / cs), 0), w - 1)
         return np.array([cell], dtype=np.int64), (x, y)
     if pts.ndim == 2 and pts.shape[1] == 2 and pts.shape[0] >= 1:
         if not np.isfinite(pts).all():

@@ -223,7 +223,7 @@ def _search_compiled(
         for q, (v, d, _x, _y) in enumerate(links):
             ext_v[a + q] = v
             ext_d[a + q] = d
-    segs = np.asarray(index.segments, dtype=np.float64).reshape(-1, 11)
+    segs = index.rows()
     h_, w_ = grid.shape
     deadline = budget.deadline
     if deadline < INF:  # the kernel's clock (CLOCK_MONOTONIC) may have another origin
