@@ -11,44 +11,23 @@ from maner_agents.maner import encoding as E
 from maner_agents.maner import labels as L
 from maner_agents.maner.config import preset
 from maner_env.camera import Camera
-from maner_env.scene import Obstacle, Scene
 
 ARENA = 4.0
 CS = 0.05
 
 
-def _box(x0: float, y0: float, x1: float, y1: float) -> Obstacle:
-    return Obstacle("box", (np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float),))
+@pytest.fixture
+def make_scene(make_scene):
+    """The shared builder (tests/conftest.py) on an ARENA-metre square, targets by default on a
+    column at x = 3.8 m (away from the objects), ``walls`` the obstacles."""
 
+    def make(objects, colors, robots, targets=None, target_colors=None, walls=()):
+        tgt = targets if targets is not None else [(3.8, 0.2 + 0.3 * i)
+                                                    for i in range(len(objects))]
+        return make_scene(ARENA, robots, objects, colors, tgt, target_colors, walls,
+                          cell_size=CS, floor_gray=200)
 
-def make_scene(
-    objects: list[tuple[float, float]],
-    colors: list[int],
-    robots: list[tuple[float, float]],
-    targets: list[tuple[float, float]] | None = None,
-    target_colors: list[int] | None = None,
-    walls: tuple[Obstacle, ...] = (),
-) -> Scene:
-    """A square ARENA-metre scene with box obstacles rasterised like the generator (centres)."""
-    n = int(round(ARENA / CS))
-    c = (np.arange(n) + 0.5) * CS
-    occ = np.zeros((n, n), dtype=bool)
-    for w in walls:
-        (x0, y0), (x1, y1) = w.parts[0][0], w.parts[0][2]
-        occ |= ((c[:, None] >= y0) & (c[:, None] <= y1)) & ((c[None, :] >= x0) & (c[None, :] <= x1))
-    obj = np.array(objects, dtype=float).reshape(-1, 2)
-    tgt = np.array(targets if targets is not None else [(3.8, 0.2 + 0.3 * i)
-                                                         for i in range(len(obj))], dtype=float)
-    tcol = np.array(target_colors if target_colors is not None else colors, dtype=np.int64)
-    poses = np.array([(x, y, 0.0) for x, y in robots], dtype=float)
-    return Scene(
-        arena_size=ARENA, robot_poses=poses, object_positions=obj,
-        object_colors=np.array(colors, dtype=np.int64),
-        object_rgb=np.array([[210, 40, 40], [40, 180, 60], [40, 70, 210]], dtype=np.uint8)[
-            np.array(colors, dtype=int)],
-        target_positions=tgt.reshape(-1, 2), target_colors=tcol, obstacles=tuple(walls),
-        occupancy=occ, cell_size=CS, floor_gray=200, task="random",
-    )
+    return make
 
 
 @pytest.fixture
@@ -57,7 +36,7 @@ def geometry() -> E.NetGeometry:
 
 
 # ================================================================================ pick
-def test_pick_nearest_reachable_object_scores_highest(geometry: E.NetGeometry) -> None:
+def test_pick_nearest_reachable_object_scores_highest(geometry: E.NetGeometry, make_scene) -> None:
     sc = make_scene([(1.2, 1.0), (2.8, 1.0), (1.0, 3.0)], [0, 1, 2], [(0.5, 1.0)])
     lab = L.pick_label(sc, 0, geometry)
     ij = geometry.patch_of_world(sc.object_positions)
@@ -68,7 +47,7 @@ def test_pick_nearest_reachable_object_scores_highest(geometry: E.NetGeometry) -
     assert lab.dtype == np.float32 and lab.shape == (geometry.grid_size,) * 2
 
 
-def test_pick_placed_object_scaled_by_tenth(geometry: E.NetGeometry) -> None:
+def test_pick_placed_object_scaled_by_tenth(geometry: E.NetGeometry, make_scene) -> None:
     objs = [(1.2, 1.0), (2.8, 1.0)]
     away = make_scene(objs, [0, 1], [(0.5, 1.0)])
     placed = make_scene(objs, [0, 1], [(0.5, 1.0)], targets=[(1.2, 1.0), (3.6, 3.6)])
@@ -79,8 +58,9 @@ def test_pick_placed_object_scaled_by_tenth(geometry: E.NetGeometry) -> None:
     assert s_placed[1] > s_placed[0]  # the misplaced object is now preferred
 
 
-def test_pick_object_behind_wall_is_farther_than_euclid(geometry: E.NetGeometry) -> None:
-    wall = _box(1.4, 0.0, 1.6, 3.0)  # gap of 1 m at the top
+def test_pick_object_behind_wall_is_farther_than_euclid(geometry: E.NetGeometry, make_scene,
+                                                        box) -> None:
+    wall = box(1.4, 0.0, 1.6, 3.0)  # gap of 1 m at the top
     robot = (0.6, 1.0)
     behind, open_ = (2.2, 1.0), (0.6, 2.9)  # Euclidean 1.6 m vs 1.9 m
     sc = make_scene([behind, open_], [0, 1], [robot], walls=(wall,))
@@ -93,22 +73,22 @@ def test_pick_object_behind_wall_is_farther_than_euclid(geometry: E.NetGeometry)
     assert L.pick_scores(no_wall, 0)[0] > L.pick_scores(no_wall, 0)[1]
 
 
-def test_pick_unreachable_object_scores_zero(geometry: E.NetGeometry) -> None:
-    walls = (_box(2.5, 2.5, 4.0, 2.6), _box(2.5, 2.5, 2.6, 4.0))  # closed corner pocket
+def test_pick_unreachable_object_scores_zero(geometry: E.NetGeometry, make_scene, box) -> None:
+    walls = (box(2.5, 2.5, 4.0, 2.6), box(2.5, 2.5, 2.6, 4.0))  # closed corner pocket
     sc = make_scene([(3.3, 3.3), (1.0, 1.0)], [0, 1], [(0.5, 0.5)], walls=walls)
     s = L.pick_scores(sc, 0)
     assert s[0] == 0.0 and s[1] > 0
 
 
-def test_pick_bad_robot_index(geometry: E.NetGeometry) -> None:
+def test_pick_bad_robot_index(geometry: E.NetGeometry, make_scene) -> None:
     sc = make_scene([(1.0, 1.0)], [0], [(0.5, 0.5)])
     with pytest.raises(ValueError, match="robot_index"):
         L.pick_label(sc, 1, geometry)
 
 
 # ================================================================================ feas
-def test_feas_blocked_patches_are_zero(geometry: E.NetGeometry) -> None:
-    wall = _box(1.4, 0.0, 1.6, 3.0)
+def test_feas_blocked_patches_are_zero(geometry: E.NetGeometry, make_scene, box) -> None:
+    wall = box(1.4, 0.0, 1.6, 3.0)
     sc = make_scene([(0.6, 1.5), (0.6, 2.5)], [0, 1], [(0.5, 0.5)], walls=(wall,))
     lab = L.feas_label(sc, 0, [], geometry)
     centers = geometry.patch_centers_world()
@@ -119,7 +99,7 @@ def test_feas_blocked_patches_are_zero(geometry: E.NetGeometry) -> None:
     assert lab.max() > 0.5 and np.all((lab >= 0) & (lab <= 1))
 
 
-def test_feas_near_beats_far(geometry: E.NetGeometry) -> None:
+def test_feas_near_beats_far(geometry: E.NetGeometry, make_scene) -> None:
     sc = make_scene([(0.6, 1.0)], [0], [(0.5, 3.5)])
     lab = L.feas_label(sc, 0, [], geometry)
     near = geometry.patch_of_world(np.array([1.2, 1.0]))
@@ -127,7 +107,7 @@ def test_feas_near_beats_far(geometry: E.NetGeometry) -> None:
     assert lab[near[0], near[1]] > lab[far[0], far[1]] > 0
 
 
-def test_feas_dense_area_is_halved(geometry: E.NetGeometry) -> None:
+def test_feas_dense_area_is_halved(geometry: E.NetGeometry, make_scene) -> None:
     cluster = [(2.8, 2.8), (3.0, 2.8), (2.9, 3.0), (3.1, 3.05)]
     sc = make_scene([(0.8, 0.8), *cluster], [0, 1, 2, 0, 1], [(0.5, 3.5)])
     dense = L.feas_label(sc, 0, [], geometry)
@@ -143,7 +123,7 @@ def test_feas_dense_area_is_halved(geometry: E.NetGeometry) -> None:
     np.testing.assert_allclose(ratio, np.where(expect_dense, 0.5, 1.0), rtol=1e-5)
 
 
-def test_feas_other_picked_area_is_halved(geometry: E.NetGeometry) -> None:
+def test_feas_other_picked_area_is_halved(geometry: E.NetGeometry, make_scene) -> None:
     sc = make_scene([(0.8, 0.8), (3.0, 3.0)], [0, 1], [(0.5, 3.5), (3.5, 0.5)])
     alone = L.feas_label(sc, 0, [], geometry)
     shared = L.feas_label(sc, 0, [1], geometry)
@@ -152,7 +132,7 @@ def test_feas_other_picked_area_is_halved(geometry: E.NetGeometry) -> None:
 
 
 # ================================================================================ qual
-def test_qual_peak_at_target_of_own_colour(geometry: E.NetGeometry) -> None:
+def test_qual_peak_at_target_of_own_colour(geometry: E.NetGeometry, make_scene) -> None:
     sc = make_scene([(1.0, 1.0), (2.0, 2.0)], [0, 1], [(0.5, 3.5)],
                     targets=[(3.05, 1.05), (1.05, 3.05)], target_colors=[1, 0])
     lab = L.qual_label(sc, 0, geometry)  # red object -> red target at (1.05, 3.05)
@@ -161,7 +141,7 @@ def test_qual_peak_at_target_of_own_colour(geometry: E.NetGeometry) -> None:
     assert lab.max() > 0.9 and lab.min() > 0
 
 
-def test_qual_skips_targets_already_filled(geometry: E.NetGeometry) -> None:
+def test_qual_skips_targets_already_filled(geometry: E.NetGeometry, make_scene) -> None:
     # two red targets: the near one is already filled by the other red object
     sc = make_scene([(1.0, 1.0), (1.5, 1.0)], [0, 0], [(0.5, 3.5)],
                     targets=[(1.5, 1.0), (3.55, 3.55)], target_colors=[0, 0])

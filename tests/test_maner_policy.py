@@ -342,26 +342,21 @@ def test_shipped_weights_solve_simple_scene():
     assert final["success"] is True
 
 
-def _corridor_scene(object_xy):
-    """4 m x 4 m arena split at x = 2 m by a wall with one 0.8 m gap (y in [1.6, 2.4]); one
-    robot on the left, one object at ``object_xy``."""
-    from maner_env.scene import Scene
+@pytest.fixture
+def corridor_scene(make_scene):
+    """``corridor_scene(object_xy)``: a 4 m x 4 m arena split at x = 2 m by a wall with one
+    0.8 m gap (y in [1.6, 2.4]); one robot on the left, one object at ``object_xy``."""
 
-    cs, n = 0.05, 80
-    occ = np.zeros((n, n), dtype=bool)
-    occ[:, 39:41] = True
-    occ[32:48, 39:41] = False
-    return Scene(
-        arena_size=4.0, robot_poses=np.array([[0.8, 2.0, 0.0]]),
-        object_positions=np.array([object_xy], dtype=np.float64),
-        object_colors=np.array([0]), object_rgb=np.array([[255, 0, 0]], dtype=np.uint8),
-        target_positions=np.array([[3.2, 3.2]]), target_colors=np.array([0]),
-        obstacles=(), occupancy=occ, cell_size=cs, floor_gray=180, task="random",
-    )
+    def make(object_xy):
+        walls = [(1.95, 0.0, 2.05, 1.6), (1.95, 2.4, 2.05, 4.0)]
+        return make_scene(4.0, [(0.8, 2.0)], [object_xy], [0], [(3.2, 3.2)], [0], walls,
+                          floor_gray=180)
+
+    return make
 
 
-def test_cuts_access_detects_a_place_that_walls_off_a_key_point():
-    ws = Workspace(_corridor_scene((3.0, 1.0)), 0.02)
+def test_cuts_access_detects_a_place_that_walls_off_a_key_point(corridor_scene):
+    ws = Workspace(corridor_scene((3.0, 1.0)), 0.02)
     ws.set_key_points(np.array([[3.0, 1.0], [3.2, 3.2]]))  # the object and its target
     assert ws.key_reach.tolist() == [True, True]
     assert ws.cuts_access(np.array([2.0, 2.0]))  # an object in the gap walls the right half
@@ -371,8 +366,8 @@ def test_cuts_access_detects_a_place_that_walls_off_a_key_point():
     assert ws.opens_access(0) == 0  # lifting the object opens nothing new
 
 
-def test_opens_access_counts_what_a_blocking_object_frees():
-    ws = Workspace(_corridor_scene((2.0, 2.0)), 0.02)  # the object sits in the gap
+def test_opens_access_counts_what_a_blocking_object_frees(corridor_scene):
+    ws = Workspace(corridor_scene((2.0, 2.0)), 0.02)  # the object sits in the gap
     ws.set_key_points(np.array([[3.2, 3.2], [3.0, 1.0]]))
     assert ws.key_reach.tolist() == [False, False]
     assert ws.opens_access(0) == 2

@@ -1,4 +1,5 @@
-"""maner_env.tasking: σ's macro-step grid, planning radii, connectivity and pick-place goals."""
+"""maner_env.rules (the env's rule book, formerly maner_env.tasking): σ's macro-step grid,
+planning radii, connectivity, pick-place goals, the place rule and pick selection."""
 
 from __future__ import annotations
 
@@ -6,16 +7,30 @@ import numpy as np
 import pytest
 
 import maner_env
+from maner_env.camera import Camera
 from maner_env.robot import DEFAULT_ROBOT
-from maner_env.tasking import (
+from maner_env.rules import (
     OBJECT_FOOTPRINT_PAD,
+    PICK_TOLERANCE_PX,
     PLAN_MARGIN,
+    START_SHRINK_MAX,
+    PlaceRule,
     connected,
     disc_centre_cells,
+    goal_min_distance,
+    pick_place_dwell,
     pick_place_goals,
+    pick_tolerance_px,
+    place_points_ok,
     planning_blocked,
     planning_grid,
     planning_radii,
+    reach_region,
+    scene_planning_blocked,
+    scene_planning_grid,
+    select_pick_object,
+    start_pinned,
+    under_robot_distance,
 )
 
 SPEC = DEFAULT_ROBOT
@@ -147,3 +162,100 @@ def test_bad_arguments_raise(kwargs, match):
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         planning_blocked(**args)
+
+
+# ------------------------------------------------------------------------- scene forms
+def test_scene_planning_grid_drops_objects_and_blocks_place_points(random_scene):
+    scene = random_scene(4)
+    starts = scene.robot_poses[:, :2]
+    places = scene.target_positions[:2]
+    grid, radii = scene_planning_grid(scene, places, drop=[1])
+    keep = np.delete(scene.object_positions, 1, axis=0)
+    ref, ref_radii = planning_grid(scene.occupancy, scene.cell_size, scene.robot, keep, places,
+                                   starts)
+    np.testing.assert_array_equal(grid.blocked, ref.blocked)
+    np.testing.assert_array_equal(radii, ref_radii)
+    # Dropping an object frees its footprint (unless a robot already carves it); nothing else.
+    full = scene_planning_blocked(scene)
+    lifted = scene_planning_blocked(scene, drop=[1])
+    assert not (lifted & ~full).any()
+    foot = disc_centre_cells(scene.object_positions[1:2],
+                             scene.robot.object_radius + OBJECT_FOOTPRINT_PAD * scene.cell_size,
+                             full.shape, scene.cell_size)
+    assert not ((full & ~lifted) & ~foot).any()
+
+
+def test_reach_region_dwell_and_pinned_follow_the_spec():
+    cs = 0.05
+    grid, _ = planning_grid(_empty(3.0, cs), cs, SPEC, np.zeros((0, 2)))
+    p = np.array([1.5, 1.5])
+    region = reach_region(grid, SPEC, p, NOMINAL)
+    rows, cols = np.indices(grid.shape)
+    d = np.hypot((cols + 0.5) * cs - p[0], (rows + 0.5) * cs - p[1])
+    np.testing.assert_array_equal(region, (d >= goal_min_distance(SPEC)) & (d <= SPEC.reach))
+    assert goal_min_distance(SPEC) == pytest.approx(SPEC.radius + SPEC.object_radius)
+    assert pick_place_dwell(SPEC) == (SPEC.pick_duration, SPEC.place_duration)
+    assert start_pinned(SPEC, SPEC.radius - START_SHRINK_MAX - 1e-6)
+    assert not start_pinned(SPEC, SPEC.radius - START_SHRINK_MAX)
+
+
+# ------------------------------------------------------------------------- place rule
+def test_place_rule_checks_each_clearance(make_scene):
+    ro, cs = SPEC.object_radius, 0.05
+    scene = make_scene(3.0, [(0.6, 0.6)], [(2.0, 2.0), (2.5, 0.5)],
+                       obstacles=[(1.0, 2.0, 1.5, 2.5)], cell_size=cs)
+    rule = PlaceRule(scene)
+    u = under_robot_distance(SPEC)
+    assert u == pytest.approx(SPEC.radius + ro + PLAN_MARGIN)
+    pts = np.array([
+        [1.5, 1.0],                 # open floor: valid
+        [ro - 1e-3, 1.5],           # disc leaves the arena
+        [1.25, 2.25],               # inside the box
+        [1.5 + ro - 0.01, 2.25],    # disc overlaps the box's edge cells
+        [2.0 + 2 * ro - 1e-3, 2.0],  # overlaps object 0
+        [2.0 + 2 * ro, 2.0],        # exactly 2 ro from object 0: valid
+        [0.6 + u - 1e-3, 0.6],      # under the robot
+        [0.6 + u, 0.6],             # exactly the under-robot distance: valid
+    ])
+    np.testing.assert_array_equal(rule.ok(pts), [1, 0, 0, 0, 0, 1, 0, 1])
+    # The carried object does not count; claims and robots can be left out.
+    assert rule.ok(pts[4:5], obj=0)[0]
+    assert not rule.ok(pts[:1], claimed=pts[:1] + [2 * ro - 1e-3, 0])[0]
+    assert rule.ok(pts[6:7], check_robots=False)[0]
+    np.testing.assert_array_equal(place_points_ok(scene, pts), rule.ok(pts))
+
+
+def test_the_margin_is_added_to_every_clearance(make_scene):
+    ro, m = SPEC.object_radius, 0.03
+    scene = make_scene(3.0, [(0.6, 0.6)], [(2.0, 2.0)])
+    strict, loose = PlaceRule(scene, m), PlaceRule(scene)
+    assert under_robot_distance(SPEC, m) == pytest.approx(under_robot_distance(SPEC) + m)
+    just_ok = np.array([[2.0 + 2 * ro + 0.01, 2.0],                       # object gap
+                        [0.6 + under_robot_distance(SPEC) + 0.01, 0.6],   # robot gap
+                        [ro + 0.01, 1.5]])                                # border gap
+    assert loose.ok(just_ok).all()
+    assert not strict.ok(just_ok).any()
+    assert strict.ok(just_ok + [[m, 0], [m, 0], [m, 0]]).all()
+    with pytest.raises(ValueError, match="margin"):
+        PlaceRule(scene, -0.01)
+    with pytest.raises(ValueError, match="points"):
+        place_points_ok(scene, np.zeros((2, 3)))
+
+
+def test_pick_selection_is_the_nearest_object_within_tolerance():
+    cam = Camera.for_arena(4.0, 480)
+    tol = pick_tolerance_px(SPEC, cam)
+    assert tol == pytest.approx(SPEC.object_radius * cam.pixels_per_meter + PICK_TOLERANCE_PX)
+    uv = np.array([[100.0, 100.0], [130.0, 100.0]])
+    assert select_pick_object(uv, (106.0, 100.0), tol) == 0
+    assert select_pick_object(uv, (124.0, 100.0), tol) == 1
+    assert select_pick_object(uv, (100.0, 100.0 + tol + 0.1), tol) == -1
+    assert select_pick_object(np.zeros((0, 2)), (1.0, 1.0), tol) == -1
+
+
+def test_tasking_is_a_re_export_of_rules():
+    import maner_env.rules as rules
+    import maner_env.tasking as tasking
+
+    assert tasking.__all__ == rules.__all__
+    assert all(getattr(tasking, n) is getattr(rules, n) for n in rules.__all__)
