@@ -35,6 +35,9 @@ keyword             default              allowed
                                          it lies within this distance of a same-coloured target
 ``cell_size``       0.05                 float in [0.01, 0.2] metres: occupancy-grid cell side
 ``robot``           RobotSpec()          a :class:`~maner_env.robot.RobotSpec`
+``certified``       False                bool: every reset draws a scene that comes with a checked
+                                         witness solution (:mod:`maner_env.certify`); False =
+                                         the uncertified scenes of earlier releases, bit-identical
 ==================  ===================  ========================================================
 
 ``max_cycles`` rule: a macro-step lets every robot move one object, so ``n_objects`` macro-steps
@@ -214,6 +217,7 @@ class EnvConfig:
     success_tol: float = 0.1
     cell_size: float = 0.05
     robot: RobotSpec = field(default_factory=RobotSpec)
+    certified: bool = False
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -241,6 +245,9 @@ class EnvConfig:
         put("cell_size", _check_real("cell_size", self.cell_size, *CELL_SIZE_RANGE))
         if not isinstance(self.robot, RobotSpec):
             raise ValueError(f"robot must be a RobotSpec, got {type(self.robot).__name__}")
+        if not isinstance(self.certified, (bool, np.bool_)):
+            raise ValueError(f"certified must be a bool, got {self.certified!r}")
+        put("certified", bool(self.certified))
 
     # ------------------------------------------------------------------ construction
     @classmethod

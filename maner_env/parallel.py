@@ -253,6 +253,11 @@ class RearrangeParallelEnv(ParallelEnv):
 
         if scene_option is not None:
             scene = scene_option.copy()
+        elif cfg.certified:  # redraw until a witness solves it in a copy (maner_env.certify)
+            from maner_env.certify import certify_scene
+
+            stream = self._rngs["scene"]
+            scene = certify_scene(self, lambda: generate_scene(cfg, stream), stream)
         else:
             scene = generate_scene(cfg, self._rngs["scene"])
         self.scene = scene

@@ -73,6 +73,10 @@ class Scene:
         Floor grey level in ``[128, 255]``.
     task : str
         ``"shuffle"``, ``"sort"`` or ``"random"`` (a ``"mixed"`` config draws one of these).
+    witness : maner_env.certify.Witness or None
+        PRIVILEGED: on a certified scene (``certified=True``), the checked sequence of
+        macro-actions that solves it from the start (:mod:`maner_env.certify`); ``None``
+        otherwise. Kept by :meth:`copy`; it describes the *start*, not the current state.
 
     Notes
     -----
@@ -94,6 +98,7 @@ class Scene:
     floor_gray: int
     task: str
     robot: RobotSpec = field(default_factory=lambda: DEFAULT_ROBOT)
+    witness: Any = field(default=None, repr=False, compare=False)
     _grid: Any = field(default=None, repr=False, compare=False)
 
     @property
@@ -133,5 +138,6 @@ class Scene:
             floor_gray=self.floor_gray,
             task=self.task,
             robot=self.robot,
+            witness=self.witness,
             _grid=self._grid,
         )

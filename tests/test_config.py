@@ -74,6 +74,7 @@ BAD = [
     ("success_tol", 0.0), ("success_tol", 1.5), ("success_tol", NAN),
     ("cell_size", 0.0), ("cell_size", 0.5), ("cell_size", NAN),
     ("robot", {"radius": 0.2, "wheels": 2}), ("robot", "turtlebot"), ("robot", {"radius": -1.0}),
+    ("certified", 1), ("certified", "yes"), ("certified", None),
 ]
 
 

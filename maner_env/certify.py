@@ -1,0 +1,824 @@
+"""Certified-solvable scenes: every generated episode comes with a witness that solves it.
+
+With ``certified=True`` (:class:`~maner_env.config.EnvConfig`) the env's reset draws scenes as
+usual (:func:`maner_env.generator.generate_scene`) and keeps the first one for which a
+privileged search, run **in a copy of the env itself**, finds a sequence of macro-actions that
+places every object within ``max_cycles`` macro-steps. That sequence is the scene's
+:class:`Witness` (``env.unwrapped.scene.witness``, privileged like the rest of the scene).
+
+How the witness is checked
+--------------------------
+The copy is a :class:`~maner_env.parallel.RearrangeParallelEnv` with the same config, started
+from the candidate scene, whose random streams (planner seeds, physics noise) are copies of
+the real env's streams right after the scene draw. Every macro-step of the search is a real
+``env.step`` of that copy: σ plans, pymunk executes, the env's matching counts. A step that
+makes no progress is undone (the copy is restored from a deep copy taken before it) and the
+search tries another joint action. When the copy reports ``placed == n_targets`` the committed
+steps are replayed once more, from the candidate scene, in a fresh copy (skipped when no step
+was ever undone: the search trajectory is then that replay); the scene is certified only if
+the replay also ends with every target placed. Because the real env starts from the same scene
+with the same random streams, replaying the witness's actions in it (policy ``witness``,
+:mod:`maner_agents.witness`) reproduces the replay exactly: 100 % solved.
+
+The search (privileged, simple on purpose)
+------------------------------------------
+Every candidate is first checked statically: each object and target must have an env reach
+region (free cells between ``radius + object_radius`` and ``reach``) in the robots' component
+of the static map (the generator's own check omits the inner distance). Then, each macro-step,
+on the true scene of the copy and σ's planning grid at the bare robot radius
+(:func:`maner_env.rules.planning_grid`):
+
+1. **Direct moves**: misplaced objects to open targets of their colour whose spot is free
+   (the env's place rule), for robots whose free component meets both reach regions;
+   Hungarian assignment on ``|robot - object| + |object - target|``.
+2. **Clearing moves** for the robots left: an object that walls off a dead end (a misplaced
+   object or open target no robot reaches, or a robot walled in), else a misplaced object on
+   an open target, goes to a parking spot (open floor, away from targets and objects, in the
+   main free component when possible).
+3. The joint action is stepped and kept when the potential ``(-(dead ends + walled-in
+   robots), targets placed, -blocked open targets)`` improves. Otherwise it is undone and
+   single-robot variants (the other robots stepping aside: each picks a nearby object far from
+   the active points and puts it back), then random relocations are tried, up to
+   :data:`TRIALS_PER_STEP` per step. A few neutral steps (something moved, no gain) are
+   accepted in a row; after :data:`MAX_STALE_STEPS` committed steps without a new best
+   potential, or ``max_cycles`` steps, the candidate is given up.
+
+Scenes the search cannot solve are redrawn (at most :data:`MAX_CERTIFY_ATTEMPTS` draws); the
+share of redrawn scenes and the IV-A statistics before and after are reported by
+``benchmarks/scenes.py``. The witness is an *upper reference* (its distance and time are
+recorded), not an optimal plan.
+
+Failure diagnosis
+-----------------
+:func:`dead_end_objects` says which misplaced objects (or their open targets) no robot can
+reach on the current planning grid: the harness uses it to tell a dead end (an object made
+unreachable) from a livelock or plan failures when a certified episode is not solved.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from maner_env.matching import match_targets
+from maner_env.scene import Scene
+from maner_env.tasking import planning_grid
+
+if TYPE_CHECKING:
+    from maner_env.parallel import RearrangeParallelEnv
+
+__all__ = [
+    "MAX_CERTIFY_ATTEMPTS",
+    "TRIALS_PER_STEP",
+    "CertificationError",
+    "Witness",
+    "WitnessMove",
+    "certify_scene",
+    "dead_end_objects",
+    "replay_witness",
+    "search_witness",
+]
+
+#: Scene draws per reset before a certified reset gives up (``RuntimeError``).
+MAX_CERTIFY_ATTEMPTS: int = 20
+
+#: Joint actions tried (stepped in the copy) per committed macro-step of the search.
+TRIALS_PER_STEP: int = 8
+
+#: Consecutive committed steps without potential gain the search accepts.
+MAX_NEUTRAL_STEPS: int = 4
+
+#: Committed steps without a new best potential before the search gives a scene up.
+MAX_STALE_STEPS: int = 10
+
+#: A parking spot keeps this distance (m) from every target and from the other objects.
+PARK_CLEARANCE: float = 0.25
+
+#: Extra distance (m) beyond two object radii within which an object blocks a target spot.
+BLOCK_SLACK: float = 0.01
+
+
+class CertificationError(RuntimeError):
+    """No certifiable scene in :data:`MAX_CERTIFY_ATTEMPTS` draws."""
+
+
+@dataclass(frozen=True)
+class WitnessMove:
+    """One robot's pick-place of a witness step.
+
+    Attributes
+    ----------
+    robot : int
+        Robot index.
+    obj : int
+        Index of the object picked (into ``Scene.object_positions``).
+    pick_xy, place_xy : tuple of float
+        World points (m) the action was computed from.
+    pick_uv, place_uv : tuple of float
+        The exact pixel action stepped (float32 values, the env's true camera).
+    """
+
+    robot: int
+    obj: int
+    pick_xy: tuple[float, float]
+    place_xy: tuple[float, float]
+    pick_uv: tuple[float, float]
+    place_uv: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Witness:
+    """A checked solution of a certified scene (privileged: part of the ground truth).
+
+    Attributes
+    ----------
+    steps : tuple of tuple of WitnessMove
+        Macro-steps in order; robots without a move wait in that step.
+    image_size : int
+        Image side the pixel actions are for (the env's ``image_size``).
+    n_agents : int
+        Robots of the scene.
+    distance_m : float
+        Distance all robots drove in the checking replay (an upper reference for DT).
+    completion_time_s : float
+        Simulated completion time of the replay.
+    scenes_drawn : int
+        Scenes drawn until this one was certified (1 = the first draw).
+    trials : int
+        Macro-steps the search stepped in the copy (committed and undone).
+    """
+
+    steps: tuple[tuple[WitnessMove, ...], ...]
+    image_size: int
+    n_agents: int
+    distance_m: float
+    completion_time_s: float
+    scenes_drawn: int = 1
+    trials: int = 0
+
+    def __len__(self) -> int:
+        return len(self.steps)
+
+    def actions(self, index: int, agents: list[str] | None = None) -> dict[str, Any]:
+        """The joint action of step ``index`` in the env's action format.
+
+        Parameters
+        ----------
+        index : int
+            Step index in ``[0, len(self))``.
+        agents : list of str, optional
+            Agent names in robot order (default ``robot_0 ... robot_{M-1}``).
+
+        Returns
+        -------
+        dict
+            ``{agent: action}`` with a pick-place action for each robot that moves and a
+            wait action for the others.
+        """
+        from maner_env.actions import pick_place_action, wait_action
+
+        if not (0 <= int(index) < len(self.steps)):
+            raise ValueError(f"witness step index must be in [0, {len(self.steps)}), got {index}")
+        names = agents if agents is not None else [f"robot_{i}" for i in range(self.n_agents)]
+        if len(names) != self.n_agents:
+            raise ValueError(f"agents must name {self.n_agents} robots, got {len(names)}")
+        out: dict[str, Any] = {a: wait_action() for a in names}
+        for mv in self.steps[int(index)]:
+            out[names[mv.robot]] = pick_place_action(mv.pick_uv, mv.place_uv)
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe form."""
+        return {
+            "image_size": self.image_size, "n_agents": self.n_agents,
+            "distance_m": self.distance_m, "completion_time_s": self.completion_time_s,
+            "scenes_drawn": self.scenes_drawn, "trials": self.trials,
+            "steps": [[{"robot": m.robot, "obj": m.obj, "pick_xy": list(m.pick_xy),
+                        "place_xy": list(m.place_xy), "pick_uv": list(m.pick_uv),
+                        "place_uv": list(m.place_uv)} for m in step] for step in self.steps],
+        }
+
+
+# ------------------------------------------------------------------------------ the copy
+def _copy_env(env: RearrangeParallelEnv, scene: Scene) -> RearrangeParallelEnv:
+    """A render-free copy of ``env`` started from ``scene`` with ``env``'s random streams."""
+    from maner_env.parallel import RearrangeParallelEnv
+
+    cfg = replace(env.config, certified=False, render_mode=None)
+    clone = RearrangeParallelEnv(config=cfg)
+    clone.reset(seed=0, options={"scene": scene})
+    clone._rngs = {k: copy.deepcopy(g) for k, g in env._rngs.items()}
+    return clone
+
+
+def _snapshot(env: RearrangeParallelEnv) -> RearrangeParallelEnv:
+    scene = env.scene
+    assert scene is not None
+    memo = {id(scene._grid): scene._grid, id(scene.obstacles): scene.obstacles,
+            id(scene.occupancy): scene.occupancy}
+    if env.renderer is not None:
+        memo[id(env.renderer)] = env.renderer
+    return copy.deepcopy(env, memo)
+
+
+def _done(infos: dict[str, Any]) -> bool:
+    return any(bool(i.get("success")) for i in infos.values())
+
+
+# ------------------------------------------------------------------------------ geometry
+class _View:
+    """The search's picture of one state: matching, planning grid, who reaches what."""
+
+    def __init__(self, scene: Scene, tol: float) -> None:
+        spec = scene.robot
+        self.scene = scene
+        self.obj = np.asarray(scene.object_positions, dtype=np.float64)
+        self.tgt = np.asarray(scene.target_positions, dtype=np.float64)
+        self.robots = np.asarray(scene.robot_poses, dtype=np.float64)[:, :2]
+        match = match_targets(scene, tolerance=tol)
+        self.placed = int(match.placed)
+        self.misplaced = np.flatnonzero(match.object_target < 0)
+        self.open = np.flatnonzero(match.target_object < 0)
+        self.grid, self.radii = planning_grid(scene.occupancy, scene.cell_size, spec, self.obj,
+                                              None, self.robots)
+        self.rad = float(spec.radius)
+        self.comps = self.grid.components(self.rad)
+        block = 2.0 * spec.object_radius + BLOCK_SLACK
+        d = np.linalg.norm(self.tgt[self.open, None, :] - self.obj[None, :, :], axis=-1)
+        self.target_blockers = [np.flatnonzero(row < block) for row in d]
+        self.robot_labels = [self._labels_near(p) for p in self.robots]
+        counts = np.bincount(self.comps.ravel())
+        counts[0] = 0
+        self.main = int(np.argmax(counts)) if counts.max(initial=0) > 0 else 0
+        self.isolated = [r for r, lab in enumerate(self.robot_labels) if self.main not in lab]
+        self._dead: tuple[list[int], list[int]] | None = None
+        self._walls: list[int] | None = None
+
+    def _labels_near(self, xy: np.ndarray) -> set[int]:
+        cs = self.grid.cell_size
+        h, w = self.grid.shape
+        r0 = min(max(int(xy[1] // cs), 0), h - 1)
+        c0 = min(max(int(xy[0] // cs), 0), w - 1)
+        win = self.comps[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2]
+        return set(np.unique(win[win > 0]).tolist())
+
+    def point_labels(self, xy: np.ndarray) -> set[int]:
+        spec = self.scene.robot
+        region = self.grid.reach_region(xy, spec.reach, self.rad,
+                                        spec.radius + spec.object_radius)
+        return set(np.unique(self.comps[region]).tolist()) - {0}
+
+    def free_spot(self, pts: np.ndarray, obj: int) -> np.ndarray:
+        """The env's place rule (without other claims) for carrying ``obj`` to ``pts``."""
+        from maner_env.tasking import discs_hit_blocked
+
+        spec = self.scene.robot
+        ro = spec.object_radius
+        pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+        h, w = self.scene.occupancy.shape
+        ext = np.array([w, h], dtype=np.float64) * self.scene.cell_size
+        ok = np.all((pts >= ro) & (pts <= ext - ro), axis=1)
+        ok &= ~discs_hit_blocked(pts, ro, self.scene.occupancy, self.scene.cell_size)
+        others = np.delete(self.obj, obj, axis=0)
+        if len(others):
+            ok &= np.linalg.norm(pts[:, None] - others[None], axis=-1).min(axis=1) >= 2 * ro
+        from maner_env.tasking import PLAN_MARGIN
+
+        under = spec.radius + ro + PLAN_MARGIN
+        ok &= np.linalg.norm(pts[:, None] - self.robots[None], axis=-1).min(axis=1) >= under
+        return ok
+
+    def dead_ends(self) -> tuple[list[int], list[int]]:
+        """(misplaced objects, open targets) that no robot can use now (cached): an object
+        whose pick region, or a target whose place region, meets no robot's component, or an
+        object none of whose same-coloured open targets a robot reaching it also reaches."""
+        if self._dead is None:
+            col_o = np.asarray(self.scene.object_colors)
+            col_t = np.asarray(self.scene.target_colors)
+            t_labels = {int(t): self.point_labels(self.tgt[t]) for t in self.open}
+            dead_t = [t for t, lab in t_labels.items()
+                      if not any(lab & rl for rl in self.robot_labels)]
+            dead_o = []
+            for o in self.misplaced:
+                lo = self.point_labels(self.obj[o])
+                if not any(lo & rl & t_labels[int(t)] for t in self.open
+                           if col_t[t] == col_o[o] for rl in self.robot_labels):
+                    dead_o.append(int(o))
+            self._dead = (sorted(dead_o), sorted(dead_t))
+        return self._dead
+
+    def walls(self) -> list[int]:
+        """Objects that may wall off a dead end (cached): floor objects that touch both the
+        pocket of an unreachable object/target (its reach region's free components, or the
+        statically free cells of its reach annulus) and a robot's component, nearest first."""
+        if self._walls is None:
+            from scipy.ndimage import distance_transform_edt
+
+            dead_o, dead_t = self.dead_ends()
+            self._walls = []
+            if dead_o or dead_t or self.isolated:
+                spec = self.scene.robot
+                cs = self.grid.cell_size
+                robot_mask = np.isin(self.comps, list(set().union(*self.robot_labels)
+                                                      | {self.main}))
+                d_main = distance_transform_edt(~robot_mask) * cs
+                static = self.scene.static_grid()
+                score: dict[int, float] = {}
+                touch = self.rad + spec.object_radius + 2.0 * cs
+                cells = self.grid.point_to_cell(np.clip(self.obj, 0.0,
+                                                        np.array(self.grid.extent) - 1e-9))
+                pockets: list[Any] = [self.obj[o] for o in dead_o] + [self.tgt[t] for t in dead_t]
+                pockets += [self.robot_labels[r] for r in self.isolated]
+                for p in pockets:
+                    if isinstance(p, set):  # a walled-in robot: its own component
+                        labels = p
+                        d_ref = distance_transform_edt(self.comps != self.main) * cs
+                    else:
+                        region = self.grid.reach_region(p, spec.reach, self.rad,
+                                                        spec.radius + spec.object_radius)
+                        labels = set(np.unique(self.comps[region]).tolist()) - {0}
+                        d_ref = d_main
+                    if labels:
+                        pocket = np.isin(self.comps, list(labels))
+                    else:
+                        pocket = static.reach_region(p, spec.reach, self.rad,
+                                                     spec.radius + spec.object_radius)
+                    if not pocket.any():
+                        continue
+                    d_pocket = distance_transform_edt(~pocket) * cs
+                    for j, (r, c) in enumerate(cells):
+                        a, b = float(d_pocket[r, c]), float(d_ref[r, c])
+                        if a <= touch and b <= touch and j not in dead_o:
+                            score[j] = min(score.get(j, np.inf), a + b)
+                self._walls = sorted(score, key=score.__getitem__)
+        return self._walls
+
+    def potential(self) -> tuple[int, int, int]:
+        """(- dead ends and walled-in robots, targets placed, - open targets with a blocker):
+        larger is better."""
+        dead_o, dead_t = self.dead_ends()
+        return (-(len(dead_o) + len(dead_t) + len(self.isolated)), self.placed,
+                -sum(1 for b in self.target_blockers if len(b)))
+
+
+def dead_end_objects(scene: Scene, tolerance: float) -> list[int]:
+    """Misplaced objects that no robot can carry to any open target of their colour now.
+
+    On σ's planning grid of the current state (static map, floor objects, robots' planning
+    radii; :func:`maner_env.rules.planning_grid`) an object is a dead end when, for every
+    robot, its pick region or every same-coloured open target's place region lies outside the
+    robot's free component at the bare robot radius. In a certified scene nothing is a dead
+    end at the start (the witness moves every object), so a non-empty list at the end of an
+    unsolved episode means the policy made an object unreachable.
+
+    Parameters
+    ----------
+    scene : Scene
+        Current ground truth.
+    tolerance : float
+        The env's ``success_tol`` (metres).
+
+    Returns
+    -------
+    list of int
+        Indices of the dead-end objects (sorted).
+    """
+    return _View(scene, tolerance).dead_ends()[0]
+
+
+def _statically_possible(scene: Scene) -> bool:
+    """Every object and target has an env reach region (cells between ``radius +
+    object_radius`` and ``reach`` from it) in the robots' free component of the static map.
+
+    The generator checks reach without the inner distance, so a point whose only nearby free
+    cells lie closer than ``radius + object_radius`` passes it yet can never be picked or
+    placed by the env's rule: such a scene is rejected before any search.
+    """
+    spec = scene.robot
+    grid = scene.static_grid()
+    rad = float(spec.radius)
+    comps = grid.components(rad)
+    robots = np.asarray(scene.robot_poses)[:, :2]
+    cells = grid.point_to_cell(np.clip(robots, 0.0, np.array(grid.extent) - 1e-9))
+    labels = set(int(comps[r, c]) for r, c in cells) - {0}
+    if not labels:
+        return False
+    inner = spec.radius + spec.object_radius
+    for p in np.concatenate([scene.object_positions, scene.target_positions]):
+        region = grid.reach_region(p, spec.reach, rad, inner)
+        if not (set(np.unique(comps[region]).tolist()) & labels):
+            return False
+    return True
+
+
+# ------------------------------------------------------------------------------ moves
+def _parking_spots(view: _View, rng: np.random.Generator, k: int = 400) -> np.ndarray:
+    """Candidate parking spots, best first: free cells away from every target, object and
+    robot, preferring open floor (static clearance that leaves a robot room around the
+    object, so a parked object does not narrow a passage) in the main free component."""
+    scene = view.scene
+    spec = scene.robot
+    static = scene.static_grid()
+    free = static.free_mask(float(spec.object_radius) + 0.02)
+    rows, cols = np.nonzero(free)
+    if not len(rows):
+        return np.zeros((0, 2))
+    pick = rng.choice(len(rows), size=min(k, len(rows)), replace=False)
+    rows, cols = rows[pick], cols[pick]
+    pts = np.stack([static.cell_centers_x[cols], static.cell_centers_y[rows]], axis=1)
+    keep = np.linalg.norm(pts[:, None] - view.tgt[None], axis=-1).min(axis=1) >= PARK_CLEARANCE
+    d_obj = np.linalg.norm(pts[:, None] - view.obj[None], axis=-1).min(axis=1)
+    d_rob = np.linalg.norm(pts[:, None] - view.robots[None], axis=-1).min(axis=1)
+    keep &= (d_obj >= PARK_CLEARANCE) & (d_rob >= PARK_CLEARANCE)
+    room = 2.0 * (spec.radius + 0.02) + spec.object_radius
+    open_floor = static.clearance()[rows, cols] >= room
+    apart = d_obj >= room + spec.object_radius
+    vcells = view.grid.point_to_cell(np.clip(pts, 0.0, np.array(view.grid.extent) - 1e-9))
+    in_main = view.comps[vcells[:, 0], vcells[:, 1]] == view.main
+    tier = (2 * (~(open_floor & apart))).astype(int) + (~in_main).astype(int)
+    order = np.lexsort((rng.random(len(pts)), tier))
+    order = order[keep[order]]
+    return pts[order]
+
+
+def _direct_moves(view: _View) -> list[tuple[int, int, int, float]]:
+    """(robot, object, target, cost) triples with free spots and connected reach regions."""
+    scene = view.scene
+    col_o = np.asarray(scene.object_colors)
+    col_t = np.asarray(scene.target_colors)
+    free_t = [int(t) for t, b in zip(view.open, view.target_blockers, strict=True)
+              if not len(b) or all(int(x) in view.misplaced for x in b)]
+    out = []
+    o_labels: dict[int, set[int]] = {}
+    t_labels: dict[int, set[int]] = {}
+    for o in view.misplaced:
+        o = int(o)
+        for t in free_t:
+            if col_t[t] != col_o[o]:
+                continue
+            if not view.free_spot(view.tgt[t], o)[0]:
+                continue
+            if o not in o_labels:
+                o_labels[o] = view.point_labels(view.obj[o])
+            if t not in t_labels:
+                t_labels[t] = view.point_labels(view.tgt[t])
+            for r, labels in enumerate(view.robot_labels):
+                if labels & o_labels[o] and labels & t_labels[t]:
+                    cost = float(np.linalg.norm(view.robots[r] - view.obj[o])
+                                 + np.linalg.norm(view.obj[o] - view.tgt[t]))
+                    out.append((r, o, t, cost))
+    return out
+
+
+def _assign(view: _View, moves: list[tuple[int, int, int, float]],
+            rng: np.random.Generator, noise: float) -> dict[int, tuple[int, np.ndarray]]:
+    """Robots -> (object, place point): Hungarian on the direct moves, distinct objects and
+    targets, place points apart."""
+    if not moves:
+        return {}
+    pairs = sorted({(o, t) for _, o, t, _ in moves})
+    index = {p: j for j, p in enumerate(pairs)}
+    m = len(view.robots)
+    big = 1e9
+    cost = np.full((m, len(pairs)), big)
+    for r, o, t, c in moves:
+        cost[r, index[(o, t)]] = c + noise * float(rng.uniform(0.0, 1.0))
+    rows, cols = linear_sum_assignment(cost)
+    out: dict[int, tuple[int, np.ndarray]] = {}
+    used_o: set[int] = set()
+    used_t: set[int] = set()
+    for r, j in zip(rows, cols, strict=True):
+        if cost[r, j] >= big:
+            continue
+        o, t = pairs[j]
+        if o in used_o or t in used_t:
+            continue
+        used_o.add(o)
+        used_t.add(t)
+        out[int(r)] = (o, view.tgt[t].copy())
+    return out
+
+
+def _clearing(view: _View, busy: set[int], robot: int, spots: np.ndarray,
+              rng: np.random.Generator, random_pick: bool, useful_only: bool = False
+              ) -> tuple[int, np.ndarray] | None:
+    """A relocation for ``robot``: a blocker (or any reachable misplaced object when
+    ``random_pick``) to a reachable parking spot."""
+    labels = view.robot_labels[robot]
+    if not labels or not len(spots):
+        return None
+    walls = [j for j in view.walls() if j not in busy]
+    if walls and not random_pick:
+        cand = walls
+    else:
+        blockers = sorted({int(x) for b in view.target_blockers for x in b
+                           if int(x) in set(view.misplaced.tolist())} - busy)
+        pool = [int(o) for o in view.misplaced if int(o) not in busy]
+        if not random_pick and not blockers and useful_only:
+            return None
+        cand = pool if random_pick or not blockers else blockers
+        if random_pick:
+            cand = [int(o) for o in rng.permutation(cand)]
+        else:
+            cand = sorted(cand, key=lambda o: float(np.linalg.norm(view.obj[o]
+                                                                   - view.robots[robot])))
+    for o in cand[:6]:
+        if not (view.point_labels(view.obj[o]) & labels):
+            continue
+        ok = view.free_spot(spots, o)
+        sp = spots[ok]
+        if not len(sp):
+            continue
+        if random_pick:
+            order = rng.permutation(len(sp))[:12]
+        else:  # the best tier first, nearest within it (spots come sorted by tier)
+            head = sp[:max(12, len(sp) // 4)]
+            order = np.argsort(np.linalg.norm(head - view.obj[o], axis=1))[:12]
+            sp = head
+        for j in order:
+            if view.point_labels(sp[j]) & labels:
+                return o, sp[j].copy()
+    return None
+
+
+def _claims_ok(plan: dict[int, tuple[int, np.ndarray]], ro: float
+              ) -> dict[int, tuple[int, np.ndarray]]:
+    """Drop moves whose place points come closer than two object radii to an earlier one."""
+    out: dict[int, tuple[int, np.ndarray]] = {}
+    for r in sorted(plan):
+        o, p = plan[r]
+        if all(np.linalg.norm(p - q) >= 2 * ro for _, q in out.values()):
+            out[r] = (o, p)
+    return out
+
+
+def _step_aside(view: _View, plan: dict[int, tuple[int, np.ndarray]], robot: int
+                ) -> tuple[int, np.ndarray] | None:
+    """A move that only takes ``robot`` out of the way: pick the reachable object farthest
+    from the points the other moves use and put it back where it lies."""
+    labels = view.robot_labels[robot]
+    if not labels:
+        return None
+    busy = {o for o, _ in plan.values()}
+    points = [view.obj[o] for o in busy] + [p for _, p in plan.values()]
+    if not points:
+        return None
+    pts = np.asarray(points)
+    cand = [j for j in range(len(view.obj)) if j not in busy]
+    if not cand:
+        return None
+    far = np.linalg.norm(view.obj[cand][:, None] - pts[None], axis=-1).min(axis=1)
+    own = np.linalg.norm(view.obj[cand] - view.robots[robot], axis=1)
+    clear = 2.0 * view.scene.robot.reach + view.scene.robot.radius
+    order = np.argsort(np.where(far >= clear, own, np.inf))
+    for k in order[:8]:
+        if far[k] < clear:
+            break
+        j = cand[int(k)]
+        if view.point_labels(view.obj[j]) & labels and view.free_spot(view.obj[j], j)[0]:
+            return j, view.obj[j].copy()
+    return None
+
+
+def _with_asides(view: _View, plan: dict[int, tuple[int, np.ndarray]]
+                 ) -> dict[int, tuple[int, np.ndarray]]:
+    """``plan`` plus a step-aside for every robot without a move (waiting robots wall off)."""
+    out = dict(plan)
+    for r in range(len(view.robots)):
+        if r not in out:
+            mv = _step_aside(view, out, r)
+            if mv is not None:
+                out[r] = mv
+    return out
+
+
+def _candidates(view: _View, rng: np.random.Generator, trial: int
+                ) -> dict[int, tuple[int, np.ndarray]]:
+    """The joint action of trial ``trial`` (0: greedy; then variants and relocations)."""
+    moves = _direct_moves(view)
+    m = len(view.robots)
+    spots = _parking_spots(view, rng)
+    ro = float(view.scene.robot.object_radius)
+    if trial == 0:
+        plan = _assign(view, moves, rng, 1e-3)
+        busy = {o for o, _ in plan.values()}
+        for r in range(m):
+            if r in plan:
+                continue
+            mv = _clearing(view, busy, r, spots, rng, random_pick=False, useful_only=True)
+            if mv is not None:
+                plan[r] = mv
+                busy.add(mv[0])
+        return _claims_ok(plan, ro)
+    # Variants: one robot alone (a direct move if it has one, else a clearing move) or a
+    # random relocation, the other robots stepping aside; the robot rotates with the trial.
+    r = (trial - 1) % m
+    plan = {}
+    if trial <= m:
+        own = [mv for mv in moves if mv[0] == r]
+        if own:
+            _, o, t, _ = own[int(rng.integers(len(own)))]
+            plan = {r: (o, view.tgt[t].copy())}
+        else:
+            mv = _clearing(view, set(), r, spots, rng, random_pick=False)
+            plan = {r: mv} if mv is not None else {}
+    else:
+        r = int(rng.integers(m))
+        mv = _clearing(view, set(), r, spots, rng, random_pick=True)
+        plan = {r: mv} if mv is not None else {}
+    if not plan:
+        return {}
+    if trial % 2 == 0 or m == 1:
+        return plan
+    return _claims_ok(_with_asides(view, plan), ro)
+
+
+def _joint_action(env: RearrangeParallelEnv, plan: dict[int, tuple[int, np.ndarray]]
+                  ) -> tuple[dict[str, Any], tuple[WitnessMove, ...]]:
+    from maner_env.actions import pick_place_action, wait_action
+
+    scene, camera = env.scene, env.camera
+    assert scene is not None and camera is not None
+    actions: dict[str, Any] = {a: wait_action() for a in env.possible_agents}
+    moves = []
+    limit = float(camera.image_size)
+    for r in sorted(plan):
+        o, place = plan[r]
+        pick_xy = np.asarray(scene.object_positions[o], dtype=np.float64)
+        act = pick_place_action(np.clip(camera.world_to_pixel(pick_xy), 0, limit),
+                                np.clip(camera.world_to_pixel(place), 0, limit))
+        actions[env.possible_agents[r]] = act
+        moves.append(WitnessMove(
+            int(r), int(o), (float(pick_xy[0]), float(pick_xy[1])),
+            (float(place[0]), float(place[1])),
+            (float(act["pick"][0]), float(act["pick"][1])),
+            (float(act["place"][0]), float(act["place"][1]))))
+    return actions, tuple(moves)
+
+
+# ------------------------------------------------------------------------------ search
+@dataclass
+class _SearchResult:
+    steps: list[tuple[WitnessMove, ...]]
+    solved: bool
+    trials: int
+    restored: bool
+    distance_m: float
+    completion_time_s: float
+
+
+def search_witness(env: RearrangeParallelEnv, scene: Scene, rng: np.random.Generator,
+                   max_steps: int | None = None) -> _SearchResult:
+    """Search a solution of ``scene`` by stepping a copy of ``env`` (see the module docstring).
+
+    Parameters
+    ----------
+    env : RearrangeParallelEnv
+        The env whose random streams and config the copy takes (not modified).
+    scene : Scene
+        The candidate start (not modified).
+    rng : np.random.Generator
+        The search's own choices (parking spots, tie-breaking, relocations).
+    max_steps : int, optional
+        Committed macro-steps allowed (default: the config's ``max_cycles``).
+
+    Returns
+    -------
+    _SearchResult
+        ``steps`` (committed witness steps), ``solved``, ``trials`` (env steps taken),
+        ``restored`` (whether a step was ever undone), distance and time of the copy.
+    """
+    cfg = env.config
+    tol = float(cfg.success_tol)
+    limit = int(cfg.max_cycles if max_steps is None else max_steps)
+    cur = _copy_env(env, scene)
+    steps: list[tuple[WitnessMove, ...]] = []
+    trials = 0
+    restored = False
+    neutral = 0
+    first = _View(cur.scene, tol) if cur.scene is not None else None
+    if first is None or not _statically_possible(scene):
+        return _SearchResult(steps, False, trials, restored, 0.0, 0.0)
+    best = first.potential()
+    stale = 0
+    while len(steps) < limit and stale <= MAX_STALE_STEPS:
+        assert cur.scene is not None
+        view = _View(cur.scene, tol)
+        accepted = False
+        fallback: tuple[RearrangeParallelEnv, tuple[WitnessMove, ...], bool] | None = None
+        for trial in range(TRIALS_PER_STEP):
+            plan = _candidates(view, rng, trial)
+            if not plan:
+                continue
+            snap = _snapshot(cur)
+            actions, moves = _joint_action(cur, plan)
+            _, _, _, _, infos = cur.step(actions)
+            trials += 1
+            done = _done(infos)
+            assert cur.scene is not None
+            after = _View(cur.scene, tol).potential() if not done else (10**9, 0)
+            moved = bool(np.any(np.linalg.norm(
+                cur.scene.object_positions - view.obj, axis=1) > 1e-6)) or bool(np.any(
+                np.linalg.norm(cur.scene.robot_poses[:, :2] - view.robots, axis=1) > 0.05))
+            if done or after > view.potential():
+                if after > best:
+                    best, stale = after, 0
+                else:
+                    stale += 1
+                steps.append(moves)
+                accepted = True
+                neutral = 0
+                if done:
+                    return _SearchResult(steps, True, trials, restored,
+                                         float(cur._distance.sum()), float(cur._time))
+                break
+            if moved and fallback is None and neutral < MAX_NEUTRAL_STEPS and trial >= 1:
+                fallback = (cur, moves, done)
+            else:
+                restored = True
+            cur = snap
+        if accepted:
+            continue
+        if fallback is None:
+            break
+        cur, moves, _ = fallback
+        steps.append(moves)
+        neutral += 1
+        stale += 1
+        if not cur.agents:
+            break
+    return _SearchResult(steps, False, trials, restored, float(cur._distance.sum()),
+                         float(cur._time))
+
+
+def replay_witness(env: RearrangeParallelEnv, scene: Scene, witness: Witness
+                   ) -> dict[str, Any]:
+    """Step ``witness`` in a fresh copy of ``env`` started from ``scene``.
+
+    Returns
+    -------
+    dict
+        The copy's episode metrics after the last step (``placed``, ``n_targets``,
+        ``success``, ``distance_m``, ``completion_time_s``, ...).
+    """
+    cur = _copy_env(env, scene)
+    for k in range(len(witness)):
+        if not cur.agents:
+            break
+        cur.step(witness.actions(k, cur.possible_agents))
+    return cur.episode_metrics()
+
+
+def certify_scene(env: RearrangeParallelEnv, draw: Any, rng: np.random.Generator
+                  ) -> Scene:
+    """Draw scenes with ``draw()`` until one is certified; return it with its witness.
+
+    Parameters
+    ----------
+    env : RearrangeParallelEnv
+        The env being reset (its config and random streams; not modified).
+    draw : callable
+        ``draw() -> Scene``: the next candidate (the env's generator on its scene stream).
+    rng : np.random.Generator
+        The search's generator (drawn from the env's scene stream, so the certified scene is
+        a deterministic function of the reset seed).
+
+    Returns
+    -------
+    Scene
+        The first candidate whose witness replays to ``placed == n_targets``, with
+        :attr:`Scene.witness` set.
+
+    Raises
+    ------
+    CertificationError
+        No candidate certified in :data:`MAX_CERTIFY_ATTEMPTS` draws.
+    """
+    total_trials = 0
+    for attempt in range(1, MAX_CERTIFY_ATTEMPTS + 1):
+        scene = draw()
+        res = search_witness(env, scene, rng)
+        total_trials += res.trials
+        if not res.solved:
+            continue
+        witness = Witness(tuple(res.steps), int(env.config.image_size), scene.n_robots,
+                          res.distance_m, res.completion_time_s, attempt, total_trials)
+        if res.restored:
+            metrics = replay_witness(env, scene, witness)
+            if not metrics["success"]:
+                continue
+            witness = replace(witness, distance_m=float(metrics["distance_m"]),
+                              completion_time_s=float(metrics["completion_time_s"]))
+        out = scene.copy()
+        out.witness = witness
+        return out
+    cfg = env.config
+    raise CertificationError(
+        f"certified=True: no scene certified in {MAX_CERTIFY_ATTEMPTS} draws for "
+        f"n_agents={cfg.n_agents}, n_objects={cfg.n_objects}, n_obstacles={cfg.n_obstacles}, "
+        f"arena_size={cfg.arena_size}; use certified=False or fewer objects/obstacles"
+    )
