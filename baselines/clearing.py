@@ -123,9 +123,11 @@ def relocation_spots(state: WorldState, source_dm: np.ndarray, keep_out: Sequenc
 
 
 def task_route(state: WorldState, task: Task) -> np.ndarray | None:
-    """Static-map route of a task (start -> object -> place), avoiding placed objects first."""
+    """Static-map route of a task (start -> object -> place), avoiding placed objects first.
+
+    Routed at the planning radius, else at the bare robot radius (σ's margin fallback).
+    """
     ctx = state.ctx
-    rad = ctx.plan_radius
     placed = np.flatnonzero(state.object_target >= 0)
     placed = placed[placed != task.obj]
     grids = []
@@ -133,12 +135,13 @@ def task_route(state: WorldState, task: Task) -> np.ndarray | None:
         grids.append(planning_grid(ctx.static_blocked, ctx.cell_size, ctx.spec,
                                    state.objects[placed])[0])
     grids.append(ctx.static_grid)
-    for g in grids:
-        regions = [g.reach_region(state.objects[task.obj], ctx.spec.reach, rad),
-                   g.reach_region(task.place, ctx.spec.reach, rad)]
-        route = static_route(g, state.robots[task.robot], regions, rad)
-        if route is not None:
-            return route
+    for rad in (ctx.plan_radius, ctx.spec.radius):
+        for g in grids:
+            regions = [g.reach_region(state.objects[task.obj], ctx.spec.reach, rad),
+                       g.reach_region(task.place, ctx.spec.reach, rad)]
+            route = static_route(g, state.robots[task.robot], regions, rad)
+            if route is not None:
+                return route
     return None
 
 

@@ -34,6 +34,13 @@ class BaselineConfig:
     detour_penalty : float
         Metres added to a shortest-path distance measured on the static map when the
         cluttered map has no path (the pair needs clearing first; greedy matching cost).
+    max_layout_entries : int
+        Livelock guard (:class:`baselines.history.LayoutHistory`): the policy never makes a
+        move that would take the objects back into a layout the episode already entered this
+        many times, and on a revisited layout it does not repeat a move made there before.
+    layout_tol : float
+        Two object layouts are the same when every object is within this distance (m) of a
+        same-coloured object of the other.
     """
 
     plan_budget: int | None = 40_000
@@ -43,6 +50,8 @@ class BaselineConfig:
     satisfied_tol_frac: float = 0.8
     max_repeats: int = 3
     detour_penalty: float = 5.0
+    max_layout_entries: int = 2
+    layout_tol: float = 0.05
 
     def __post_init__(self) -> None:
         if self.plan_budget is not None and (
@@ -50,7 +59,8 @@ class BaselineConfig:
             or self.plan_budget < 1
         ):
             raise ValueError(f"plan_budget must be None or an int >= 1, got {self.plan_budget!r}")
-        for name, lo in (("max_plan_calls", 1), ("max_candidates", 1), ("max_repeats", 1)):
+        for name, lo in (("max_plan_calls", 1), ("max_candidates", 1), ("max_repeats", 1),
+                        ("max_layout_entries", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or int(v) != v or v < lo:
                 raise ValueError(f"{name} must be an int >= {lo}, got {v!r}")
@@ -64,4 +74,6 @@ class BaselineConfig:
         if not (math.isfinite(self.detour_penalty) and self.detour_penalty >= 0):
             raise ValueError(
                 f"detour_penalty must be a float >= 0 (m), got {self.detour_penalty!r}")
+        if not (math.isfinite(self.layout_tol) and self.layout_tol > 0):
+            raise ValueError(f"layout_tol must be a float > 0 (m), got {self.layout_tol!r}")
 

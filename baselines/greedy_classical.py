@@ -51,12 +51,16 @@ class GreedyClassical(ClassicalPolicy):
 
     # ------------------------------------------------------------------ distances
     def _static_dm(self, state: WorldState, obj: int) -> np.ndarray:
+        """Distance map from ``obj`` on the static map at the bare robot radius (where σ falls
+        back to when the planning margin walls a goal off): finite wherever clearing objects
+        can open a way."""
         cache = state.cache.setdefault("static_dmaps", {})
         dm = cache.get(obj)
         if dm is None:
             g = state.ctx.static_grid
-            region = state.pick_region(obj, g)
-            dm = (g.distance_map(region, state.ctx.plan_radius) if region.any()
+            rad = state.ctx.spec.radius
+            region = g.reach_region(state.objects[obj], state.ctx.spec.reach, rad)
+            dm = (g.distance_map(region, rad) if region.any()
                   else np.full(g.shape, np.inf))
             cache[obj] = dm
         return dm
@@ -109,7 +113,8 @@ class GreedyClassical(ClassicalPolicy):
         taken = list(taken)
         ready = [(o, t) for o, t, _ in pairs
                  if state.occupant[t] < 0 and state.place_ok(state.targets[t], o, taken)
-                 and not walls_off(state, o, state.targets[t])]
+                 and not walls_off(state, o, state.targets[t])
+                 and self.move_allowed(state, o, state.targets[t])]
         pair_of = {o: t for o, t, _ in pairs}
         cells = state.robot_cells()
         tasks: dict[int, Task] = {}

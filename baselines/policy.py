@@ -38,7 +38,8 @@ import numpy as np
 
 from baselines.clearing import find_obstructors, relocation_spots, task_route, walls_off
 from baselines.config import BaselineConfig
-from baselines.feasibility import check_tasks
+from baselines.feasibility import PlanCheck, check_tasks
+from baselines.history import LayoutHistory
 from baselines.world import EpisodeContext, Task, WorldState
 from maner_agents.perception import perceive
 from maner_agents.policy import BasePolicy
@@ -81,6 +82,9 @@ class ClassicalPolicy(BasePolicy):
         self._last_picks: list[np.ndarray] = []
         self.last_tasks: dict[int, Task] = {}
         self.last_expansions = 0
+        self.history = LayoutHistory(self.config.layout_tol)
+        self._layout = -1
+        self._stalled = 0
 
     # ------------------------------------------------------------------ life cycle
     def reset(self, infos: dict[str, dict[str, Any]], seed: int | None = None) -> None:
@@ -92,6 +96,22 @@ class ClassicalPolicy(BasePolicy):
         self._last_picks = []
         self.last_tasks = {}
         self.last_expansions = 0
+        self.history = LayoutHistory(self.config.layout_tol)
+        self._layout = -1
+        self._stalled = 0
+
+    @property
+    def failure_reason(self) -> str | None:
+        """Why the episode is not progressing, for the benchmark record (``None``: it is).
+
+        ``"stalled: ..."`` when the last decisions sent ``wait`` to every robot although the
+        perceived scene is not solved (no task σ could plan, nothing left to clear, or every
+        move would re-enter a layout already entered ``max_layout_entries`` times).
+        """
+        if self._stalled == 0:
+            return None
+        return (f"stalled: every robot waited for the last {self._stalled} step(s) on an "
+                f"unsolved scene (no plannable task)")
 
     def _budget(self) -> int:
         assert self.ctx is not None
@@ -126,6 +146,32 @@ class ClassicalPolicy(BasePolicy):
         """Whether every robot's picks of ``obj`` (at its current position) failed too often."""
         return all(self.pair_stuck(state, r, obj) for r in range(state.robots.shape[0]))
 
+    def places_allowed(self, state: WorldState, obj: int, points: np.ndarray) -> np.ndarray:
+        """Per place point, whether moving ``obj`` there keeps clear of a livelock.
+
+        False where the move would re-enter a layout entered ``max_layout_entries`` times or
+        repeats a move made from this (revisited) layout before
+        (:meth:`baselines.history.LayoutHistory.forbidden_places`). All True outside
+        :meth:`act` (no layout recorded for ``state``).
+        """
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        if self._layout < 0 or len(pts) == 0:
+            return np.ones(len(pts), dtype=bool)
+        cache = state.cache.setdefault("forbidden_places", {})
+        bad = cache.get(obj)
+        if bad is None:
+            bad = self.history.forbidden_places(self._layout, state.objects, state.colors,
+                                                int(obj), self.config.max_layout_entries)
+            cache[obj] = bad
+        if len(bad) == 0:
+            return np.ones(len(pts), dtype=bool)
+        d = np.linalg.norm(pts[:, None, :] - bad[None, :, :], axis=-1).min(axis=1)
+        return d >= self.history.tol
+
+    def move_allowed(self, state: WorldState, obj: int, place: np.ndarray) -> bool:
+        """:meth:`places_allowed` for one place point."""
+        return bool(self.places_allowed(state, obj, np.asarray(place)[None])[0])
+
     def target_task(self, state: WorldState, robot: int, obj: int, target: int) -> Task:
         """A task moving ``obj`` onto ``target`` (place point = the target's pixel centroid)."""
         return Task(robot, int(obj), state.targets[target].copy(),
@@ -140,8 +186,11 @@ class ClassicalPolicy(BasePolicy):
     def park(self, state: WorldState, robot: int, obj: int, routes: Sequence[np.ndarray],
              taken: Sequence[np.ndarray], kind: str,
              avoid: tuple[np.ndarray, float] | None = None) -> Task | None:
-        """A task parking ``obj`` at a :func:`relocation_spots` spot (:meth:`choose_spot`)."""
-        dm = state.object_distance_map(obj)
+        """A task parking ``obj`` at a :func:`relocation_spots` spot (:meth:`choose_spot`).
+
+        Spots are costed from where ``robot`` can stand to pick ``obj`` up, so a spot that only
+        the far side of the object reaches (an obstructor in a doorway) is never offered."""
+        dm = state.object_distance_map(obj, robot)
         # The spot must leave the object's own reach region free (the robot stands there).
         region = state.pick_region(obj)
         stand = state.grid.cell_to_point(np.argwhere(region))
@@ -149,6 +198,9 @@ class ClassicalPolicy(BasePolicy):
         spots, costs = relocation_spots(state, dm, routes, taken, obj,
                                         self.config.spot_clearance, self.config.max_candidates,
                                         avoid)
+        allowed = self.places_allowed(state, obj, spots)
+        if not allowed.all():
+            spots, costs = spots[allowed], costs[allowed]
         if len(spots) == 0:
             return None
         k = self.choose_spot(spots, costs)
@@ -173,7 +225,14 @@ class ClassicalPolicy(BasePolicy):
                           if a in observations else np.full(3, np.nan) for a in ctx.agents])
         state = WorldState(ctx, current, poses, self.config.satisfied_tol_frac)
         self._update_repeats(state)
-        tasks = self.decide(state, [i for i, a in enumerate(ctx.agents) if a in observations])
+        self._layout = self.history.enter(state.objects, state.colors)
+        try:
+            tasks = self.decide(state, [i for i, a in enumerate(ctx.agents) if a in observations])
+        finally:
+            layout, self._layout = self._layout, -1
+        self.history.record(layout, [(state.objects[t.obj], t.place) for t in tasks.values()])
+        unsolved = state.objects.shape[0] > 0 and not state.solved()
+        self._stalled = self._stalled + 1 if unsolved and not tasks else 0
         self.last_tasks = tasks
         for t in tasks.values():
             key = (t.robot, *self.blocked_key(state, t.obj))
@@ -216,12 +275,12 @@ class ClassicalPolicy(BasePolicy):
             check = check_tasks(state, tasks, budget, int(self.rng.integers(2**31 - 1)))
             self.last_expansions += check.expansions
             if not check.failed:
-                return tasks
+                return self._settle(state, tasks, budget, check)
             if budget < state.ctx.planner_budget and all(
                     "budget" in check.reasons.get(r, "") for r in check.failed):
                 # Our smaller budget ran out: undecided, not infeasible; the env plans with its
                 # own (larger) budget and a pick that keeps failing becomes "stuck".
-                return tasks
+                return self._settle(state, tasks, budget, check)
             routes = {r: task_route(state, t) for r, t in tasks.items()}
             ok = {r: t for r, t in tasks.items() if r not in check.failed}
             busy = {t.obj for t in tasks.values()}
@@ -234,12 +293,14 @@ class ClassicalPolicy(BasePolicy):
                 obs = find_obstructors(route, state.objects, sorted(busy), state.ctx.plan_radius,
                                        state.ctx.spec.object_radius, state.ctx.cell_size)
                 obs = [j for j in obs if j not in tried_clear and not self.is_stuck(state, j)]
-                if not obs:
-                    continue
-                j = obs[0]
                 taken = [x.place for x in ok.values()]
                 keep = [rt for rt in routes.values() if rt is not None]
-                new = self.relocate(state, r, j, keep, taken)
+                # The first obstructor along the route that can be moved somewhere allowed.
+                new = None
+                for j in obs:
+                    new = self.relocate(state, r, j, keep, taken)
+                    if new is not None:
+                        break
                 if new is None:
                     continue
                 tried_clear.add(j)
@@ -262,13 +323,47 @@ class ClassicalPolicy(BasePolicy):
             tasks = ok
             if not changed:
                 break
-        if not tasks:
-            return {}
-        check = check_tasks(state, tasks, budget, int(self.rng.integers(2**31 - 1)))
-        self.last_expansions += check.expansions
+        return self._settle(state, tasks, budget)
+
+    def _settle(self, state: WorldState, tasks: dict[int, Task], budget: int,
+                check: PlanCheck | None = None) -> dict[int, Task]:
+        """The step's final tasks: σ-checked again after every drop, never a livelock move.
+
+        Tasks σ fails are dropped and the rest re-checked (a dropped robot waits, and σ treats
+        a waiting robot as an obstacle, which can fail the others). Jointly, the moves must
+        not re-enter a layout already entered ``max_layout_entries`` times (the last robot's
+        task is dropped until they do not). ``check`` is a check of ``tasks`` already made.
+        """
         undecided = budget < state.ctx.planner_budget
-        return {r: t for r, t in tasks.items() if r not in check.failed
-                or (undecided and "budget" in check.reasons.get(r, ""))}
+        for _ in range(state.robots.shape[0] + 1):
+            kept = self._off_capped_layouts(state, tasks)
+            if not kept:
+                return {}
+            if check is None or len(kept) != len(tasks):
+                check = check_tasks(state, kept, budget, int(self.rng.integers(2**31 - 1)))
+                self.last_expansions += check.expansions
+            tasks = kept
+            keep = {r: t for r, t in tasks.items() if r not in check.failed
+                    or (undecided and "budget" in check.reasons.get(r, ""))}
+            if len(keep) == len(tasks):
+                return keep
+            tasks, check = keep, None
+        return {}
+
+    def _off_capped_layouts(self, state: WorldState, tasks: dict[int, Task]
+                            ) -> dict[int, Task]:
+        """``tasks`` less the last robots' tasks while their joint moves would re-enter a
+        layout entered ``max_layout_entries`` times (:class:`LayoutHistory`)."""
+        if self._layout < 0 or not tasks:
+            return tasks
+        out = dict(tasks)
+        while out:
+            nxt = self.history.predicted(state.objects, state.colors,
+                                         {t.obj: t.place for t in out.values()})
+            if nxt < 0 or self.history.entries(nxt) < self.config.max_layout_entries:
+                break
+            del out[max(out)]
+        return out
 
     def move_off_targets(self, state: WorldState, idle: Sequence[int],
                          tasks: dict[int, Task]) -> None:
@@ -307,9 +402,10 @@ class ClassicalPolicy(BasePolicy):
             free = [int(t) for t in state.free_targets()
                     if state.target_colors[t] == state.colors[obj]
                     and state.place_ok(state.targets[t], obj, taken)
-                    and not walls_off(state, obj, state.targets[t])]
+                    and not walls_off(state, obj, state.targets[t])
+                    and self.move_allowed(state, obj, state.targets[t])]
             if free:
-                dm = state.reach_cost(state.object_distance_map(obj))
+                dm = state.reach_cost(state.object_distance_map(obj, robot))
                 cells = state.grid.point_to_cell(state.targets[free])
                 cost = dm[cells[:, 0], cells[:, 1]]
                 if np.isfinite(cost).any():

@@ -50,7 +50,8 @@ class RandomClassical(ClassicalPolicy):
             return {}
         pool = [pool[k] for k in rng.permutation(len(pool))]
         order = [int(robots[k]) for k in rng.permutation(len(robots))]
-        comps = state.ctx.static_grid.components(state.ctx.plan_radius)
+        # Reachability at the bare robot radius (σ's fallback when the margin walls off).
+        comps = state.ctx.static_grid.components(state.ctx.spec.radius)
         cells = state.robot_cells()
         tasks: dict[int, Task] = {}
         taken = list(taken)
@@ -71,7 +72,8 @@ class RandomClassical(ClassicalPolicy):
     def _reachable(self, state: WorldState, comps: np.ndarray, label: int, obj: int) -> bool:
         if label == 0:
             return False
-        region = state.pick_region(obj, state.ctx.static_grid)
+        g = state.ctx.static_grid
+        region = g.reach_region(state.objects[obj], state.ctx.spec.reach, state.ctx.spec.radius)
         return bool(np.any(comps[region] == label))
 
     def _task_for(self, state: WorldState, robot: int, obj: int,
@@ -79,7 +81,8 @@ class RandomClassical(ClassicalPolicy):
         free = [int(t) for t in state.free_targets()
                 if state.target_colors[t] == state.colors[obj]
                 and state.place_ok(state.targets[t], obj, taken)
-                and not walls_off(state, obj, state.targets[t])]
+                and not walls_off(state, obj, state.targets[t])
+                and self.move_allowed(state, obj, state.targets[t])]
         if free:
             cost = state.reach_cost(state.object_distance_map(obj))
             cells = state.grid.point_to_cell(state.targets[free])

@@ -188,7 +188,8 @@ class WorldState:
             has = near.any(axis=1) & open_t
             self.occupant[has] = np.argmin(d[has], axis=1)
         self.grid, _ = planning_grid(ctx.static_blocked, ctx.cell_size, spec, self.objects)
-        self._dmaps: dict[int, np.ndarray] = {}
+        self._dmaps: dict[tuple[int, int | None], np.ndarray] = {}
+        self._robot_cells: np.ndarray | None = None
         self.cache: dict[str, Any] = {}
         """Scratch space for policy-specific per-step caches."""
 
@@ -216,25 +217,44 @@ class WorldState:
         g = self.grid if grid is None else grid
         return g.reach_region(self.objects[obj], self.ctx.spec.reach, self.ctx.plan_radius)
 
-    def object_distance_map(self, obj: int) -> np.ndarray:
-        """Driving distance (m) from ``obj``'s reach region on the cluttered grid (cached)."""
-        dm = self._dmaps.get(obj)
+    def object_distance_map(self, obj: int, robot: int | None = None) -> np.ndarray:
+        """Driving distance (m) from ``obj``'s reach region on the cluttered grid (cached).
+
+        With ``robot``, only the part of the reach region in that robot's free component
+        counts (where the robot will stand to pick the object up, so what it can carry the
+        object to); the whole region when that part is empty.
+        """
+        key = (int(obj), None if robot is None else int(robot))
+        dm = self._dmaps.get(key)
         if dm is None:
             region = self.pick_region(obj)
+            if robot is not None:
+                label = self.robot_component(robot)
+                comps = self.grid.components(self.ctx.plan_radius)
+                mine = region & (comps == label) if label > 0 else region
+                region = mine if mine.any() else region
             dm = (self.grid.distance_map(region, self.ctx.plan_radius) if region.any()
                   else np.full(self.grid.shape, np.inf))
-            self._dmaps[obj] = dm
+            self._dmaps[key] = dm
         return dm
+
+    def robot_component(self, robot: int) -> int:
+        """Label of ``robot``'s free component on :attr:`grid` (0: the robot is on no free cell)."""
+        r, c = self.robot_cells()[robot]
+        return int(self.grid.components(self.ctx.plan_radius)[r, c])
 
     def robot_cells(self) -> np.ndarray:
         """``(M, 2)`` (row, col) cells of the robots, snapped onto free cells where possible."""
+        if self._robot_cells is not None:
+            return self._robot_cells.copy()
         out = np.zeros((self.robots.shape[0], 2), dtype=np.int64)
         for i, p in enumerate(self.robots):
             s = snap_to_free(self.grid, p, self.ctx.plan_radius) if np.isfinite(p).all() else None
             q = p if s is None else s
             q = np.clip(np.nan_to_num(q), 0.0, self.ctx.extent - 1e-9)
             out[i] = self.grid.point_to_cell(q[None])[0]
-        return out
+        self._robot_cells = out
+        return out.copy()
 
     def reach_cost(self, dm: np.ndarray) -> np.ndarray:
         """Per cell, the smallest value of ``dm`` within reach of the cell centre.
