@@ -38,6 +38,14 @@ colour pipeline, accurate and fast enough that perception is never why a policy 
    are **not** counted as blocked (the paper counts static obstacles and objects; use
    :attr:`SceneEstimate.robot_mask` to add them).
 
+Cost is bounded on any uint8 image: at most :attr:`PerceptionConfig.max_components` components
+(the largest) are considered, a blob heavier than :attr:`PerceptionConfig.max_blob_objects`
+objects is not split (reported blocked), and an image whose blobs hold more than
+:attr:`PerceptionConfig.max_objects` objects is not a scene (no objects, blobs blocked). A robot
+whose heading tick cannot be measured is not found, so found robots never have a NaN pose.
+Images smaller than :data:`MIN_IMAGE_SIZE` pixels raise ``ValueError``. The blob grouping and
+splitting live in :mod:`maner_agents.perception_blobs`.
+
 Accuracy and speed are measured by ``benchmarks/perception.py`` (1,000 randomized scenes and
 every image-side noise knob).
 
@@ -51,6 +59,13 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from maner_agents.perception_blobs import (
+    blob_weights,
+    blobs,
+    group_scale,
+    members_of,
+    split_blob,
+)
 from maner_env.camera import Camera
 from maner_env.palette import OBJECT_CLASS_RGB, OBSTACLE_RGB, ROBOT_ID_RGB
 from maner_env.render import (
@@ -63,6 +78,9 @@ from maner_env.robot import DEFAULT_ROBOT, RobotSpec
 __all__ = ["PerceptionConfig", "SceneEstimate", "perceive", "perceive_target", "opponent"]
 
 _SQ3_2 = float(np.sqrt(3.0) / 2.0)
+
+#: Smallest image side perception accepts (the renderer's minimum).
+MIN_IMAGE_SIZE = 8
 _N_CLASSES = len(OBJECT_CLASS_RGB)
 
 
@@ -108,6 +126,18 @@ class PerceptionConfig:
         fraction of one object's area.
     kmeans_iters : int
         Maximum Lloyd iterations when splitting touching same-colour objects.
+    max_components : int
+        At most this many saturated connected components are considered, the largest first
+        (a rendered scene has one per object group and robot ring; a random or saturated
+        image has thousands, whose smallest are dropped), which bounds the cost of any image.
+    max_blob_objects : int
+        A blob holding the mass of more objects than this is not split into objects (the
+        env has at most 32; the k-means split costs pixels x objects): it is reported as
+        blocked space and no object (an all-red image gives no objects, not 2,418).
+    max_objects : int
+        When the blobs together hold more objects than this (8x the env's maximum), the image
+        is not a rendered scene: no objects are reported and every object-coloured blob is
+        blocked (robots are still looked for).
     """
 
     chroma_threshold: float = 24.0
@@ -118,6 +148,9 @@ class PerceptionConfig:
     min_ring_mass: float = 0.45
     split_class_mass: float = 0.3
     kmeans_iters: int = 30
+    max_components: int = 512
+    max_blob_objects: int = 64
+    max_objects: int = 256
 
     def __post_init__(self) -> None:
         for name in ("chroma_threshold", "noise_factor", "denoise_above", "min_object_mass",
@@ -129,10 +162,10 @@ class PerceptionConfig:
             raise ValueError(
                 f"PerceptionConfig.denoise_sigma must be None or > 0, got {self.denoise_sigma!r}"
             )
-        if int(self.kmeans_iters) != self.kmeans_iters or self.kmeans_iters < 1:
-            raise ValueError(
-                f"PerceptionConfig.kmeans_iters must be an int >= 1, got {self.kmeans_iters!r}"
-            )
+        for name in ("kmeans_iters", "max_components", "max_blob_objects", "max_objects"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or int(v) != v or v < 1:
+                raise ValueError(f"PerceptionConfig.{name} must be an int >= 1, got {v!r}")
 
 
 DEFAULT_PERCEPTION = PerceptionConfig()
@@ -235,6 +268,9 @@ def _check_image(image: object, camera: Camera, name: str) -> np.ndarray:
         raise ValueError(
             f"{name} must have shape ({s}, {s}, 3) (camera.image_size = {s}), got {image.shape}"
         )
+    if s < MIN_IMAGE_SIZE:
+        raise ValueError(f"{name} must be at least {MIN_IMAGE_SIZE} x {MIN_IMAGE_SIZE} pixels "
+                         f"(as the renderer draws them), got {image.shape}")
     return np.ascontiguousarray(image)
 
 
@@ -293,205 +329,6 @@ def _floor_level(v: np.ndarray, chroma: np.ndarray) -> tuple[np.ndarray | float,
         # The spread came from edges (e.g. blurred obstacle borders), not from the lighting.
         return float(np.median(z)), float(np.median(z))
     return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR), float(np.median(z))
-
-
-def _farthest_points(x: np.ndarray, w: np.ndarray, k: int, seeds: np.ndarray) -> np.ndarray:
-    """k-means initialisation: the given seed points, completed by farthest-point sampling."""
-    heavy = w > 0.5
-    chosen = [np.asarray(p, dtype=np.float64) for p in seeds[:k]]
-    if not chosen:
-        c0 = (x * w[:, None]).sum(0) / w.sum()
-        chosen.append(x[int(np.argmax(((x - c0) ** 2).sum(1) * heavy))])
-    dmin = np.min([((x - c) ** 2).sum(1) for c in chosen], axis=0)
-    while len(chosen) < k:
-        j = int(np.argmax(dmin * heavy))
-        chosen.append(x[j])
-        dmin = np.minimum(dmin, ((x - x[j]) ** 2).sum(1))
-    return np.array(chosen, dtype=np.float64)
-
-
-def _weighted_kmeans(
-    x: np.ndarray, w: np.ndarray, k: int, iters: int, seeds: np.ndarray | None = None
-) -> np.ndarray:
-    """Weighted Lloyd iterations on pixel coordinates; returns each pixel's cluster index."""
-    centres = _farthest_points(x, w, k, np.zeros((0, 2)) if seeds is None else seeds)
-    assign = np.full(x.shape[0], -1, dtype=np.int64)
-    for _ in range(iters):
-        d = ((x[:, None, :] - centres[None, :, :]) ** 2).sum(2)
-        new = np.argmin(d, axis=1)
-        if np.array_equal(new, assign):
-            break
-        assign = new
-        mass = np.bincount(assign, weights=w, minlength=k)
-        for dim in range(2):
-            s = np.bincount(assign, weights=w * x[:, dim], minlength=k)
-            centres[:, dim] = np.where(mass > 0, s / np.maximum(mass, 1e-12), centres[:, dim])
-    return assign
-
-
-def _dt_peaks(x: np.ndarray, w: np.ndarray, r_obj: float) -> np.ndarray:
-    """Disc-centre candidates of a blob: maxima of the distance transform of its core mask.
-
-    ``x`` are pixel centres ``(P, 2)``; the core is the pixels of coverage >= 1/2. Maxima at
-    least ``r_obj / 2`` deep, non-maximum-suppressed within ``1.3 r_obj``, deepest first.
-    """
-    core = x[w >= 0.5]
-    if core.shape[0] == 0:
-        return np.zeros((0, 2))
-    ij = np.floor(core).astype(np.int64)
-    lo = ij.min(0) - 2
-    size = ij.max(0) - lo + 3
-    mask = np.zeros((int(size[1]), int(size[0])), np.uint8)
-    mask[ij[:, 1] - lo[1], ij[:, 0] - lo[0]] = 1
-    dt = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    ksz = max(3, int(r_obj) | 1)
-    dil = cv2.dilate(dt, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (ksz, ksz)))
-    py, px = np.nonzero((dt >= dil - 1e-4) & (dt >= 0.5 * r_obj))
-    order = np.argsort(-dt[py, px], kind="stable")
-    pts = np.stack([px[order] + lo[0] + 0.5, py[order] + lo[1] + 0.5], axis=1)
-    kept: list[np.ndarray] = []
-    for p in pts:
-        if all(((p - q) ** 2).sum() > (1.3 * r_obj) ** 2 for q in kept):
-            kept.append(p)
-    return np.array(kept).reshape(-1, 2)
-
-
-def _disc_model(
-    centres: np.ndarray, r_obj: float, blur_var: float, origin: np.ndarray, shape: tuple[int, int]
-) -> np.ndarray:
-    """Coverage image of equal discs (as the renderer draws them), blurred by ``blur_var``."""
-    canvas = np.zeros(shape, np.uint8)
-    r = max(int(round((r_obj - 0.5) * 16)), 1)
-    for c in centres:
-        u, v = np.rint((c - origin - 0.5) * 16).astype(int)
-        cv2.circle(canvas, (int(u), int(v)), r, 255, -1, cv2.LINE_AA, 4)
-    model = canvas.astype(np.float32) / 255.0
-    if blur_var > 0.04:
-        sig = float(np.sqrt(blur_var))
-        model = cv2.GaussianBlur(model, (0, 0), sigmaX=sig, sigmaY=sig)
-    return model
-
-
-def _split_blob(
-    x: np.ndarray, w: np.ndarray, pm: np.ndarray, k_mass: int, r_obj: float, blur_var: float,
-    iters: int,
-) -> np.ndarray:
-    """Split a same-colour blob of touching discs; returns each pixel's cluster index.
-
-    Candidate counts are the mass estimate +-1 (widened downwards under blur) and the number
-    of distance-transform peaks;
-    each is fitted with a weighted k-means seeded at the peaks, and the count whose rendering
-    (k discs of the object radius at the cluster centroids, blurred like the image, with a
-    least-squares intensity) best explains the blob's chroma ``pm`` wins.
-    """
-    peaks = _dt_peaks(x, w, r_obj)
-    # Blur spreads a disc's chroma, so the interior value that normalises the mass is low and
-    # the mass overestimates the count: widen the candidate range downwards with the blur.
-    k_lo = k_mass - 1
-    if blur_var > 0.5:
-        k_lo = min(k_lo, int(np.floor(k_mass / (1.0 + 2.0 * blur_var / r_obj**2))))
-    cands = sorted({k for k in (*range(k_lo, k_mass + 2), peaks.shape[0]) if k >= 1})
-    pad = int(np.ceil(3 * np.sqrt(blur_var) + 2))
-    ij = np.floor(x).astype(np.int64)
-    lo = ij.min(0) - pad
-    shape = (int(ij[:, 1].max() - lo[1] + pad + 1), int(ij[:, 0].max() - lo[0] + pad + 1))
-    obs = np.zeros(shape, np.float32)
-    obs[ij[:, 1] - lo[1], ij[:, 0] - lo[0]] = np.maximum(pm, 0.0)
-    best, best_score = np.zeros(x.shape[0], np.int64), np.inf
-    for k in cands:
-        assign = np.zeros(x.shape[0], np.int64) if k == 1 else _weighted_kmeans(
-            x, w, k, iters, peaks)
-        m = np.maximum(np.bincount(assign, weights=w, minlength=k), 1e-12)
-        centres = np.stack([np.bincount(assign, weights=w * x[:, 0], minlength=k) / m,
-                            np.bincount(assign, weights=w * x[:, 1], minlength=k) / m], axis=1)
-        model = _disc_model(centres, r_obj, blur_var, lo.astype(np.float64), shape)
-        mm = float((model * model).sum())
-        if mm <= 0:
-            continue
-        gain = float((obs * model).sum()) / mm
-        score = float(((obs - gain * model) ** 2).sum())
-        if score < best_score:
-            best, best_score = assign, score
-    return best
-
-
-def _group_scale(values: np.ndarray, groups: np.ndarray, n_groups: int) -> np.ndarray:
-    """Per-group interior value: the mean of the values at or above the group's mean.
-
-    For an anti-aliased disc (or ring) the fully covered pixels outnumber the fringe, so this
-    is the full-coverage chroma; two ``bincount`` passes, no sorting. 0 for empty groups.
-    """
-    if values.size == 0:
-        return np.zeros(n_groups, dtype=np.float64)
-    cnt = np.bincount(groups, minlength=n_groups)
-    mean = np.bincount(groups, weights=values, minlength=n_groups) / np.maximum(cnt, 1)
-    up = values >= mean[groups]
-    cnt_up = np.bincount(groups[up], minlength=n_groups)
-    return np.bincount(groups[up], weights=values[up], minlength=n_groups) / np.maximum(cnt_up, 1)
-
-
-def _blobs(
-    lab: np.ndarray, pix_cls: np.ndarray, proj: np.ndarray, xs: np.ndarray, ys: np.ndarray,
-    n_lab: int, min_split: float, min_ring: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Single-class blobs from the components: per-pixel blob id and per-blob palette class.
-
-    A component whose pixels hold several significant colour classes (objects of different
-    colours touching) is split: every pixel goes to the best of the significant classes, then
-    each class is split by connectivity. Class ids: 0..2 objects, ``3 + i`` ring of robot i.
-    """
-    n_cls = proj.shape[1]
-    ar = np.arange(lab.size)
-
-    def class_mass(cls: np.ndarray) -> np.ndarray:
-        pm = proj[ar, cls]
-        scale = np.maximum(_group_scale(pm, lab, n_lab), 1e-6)
-        per = np.bincount(lab * n_cls + cls, weights=pm, minlength=n_lab * n_cls)
-        return per.reshape(n_lab, n_cls) / scale[:, None]
-
-    per = class_mass(pix_cls)
-    # A ring colour counts in a component only with a ring's mass. Other ring-coloured pixels
-    # are object pixels whose hue drifted (colour noise) or mixtures of two touching object
-    # colours (red+green ~ amber, green+blue ~ cyan, blue+red ~ magenta): they take their
-    # nearest object class.
-    ring_sig = per[:, _N_CLASSES:] >= max(min_split, min_ring)
-    drift = pix_cls >= _N_CLASSES
-    if drift.any():
-        drift[drift] = ~ring_sig[lab[drift], pix_cls[drift] - _N_CLASSES]
-        if drift.any():
-            pix_cls = pix_cls.copy()
-            pix_cls[drift] = np.argmax(proj[drift, :_N_CLASSES], axis=1)
-            per = class_mass(pix_cls)
-    need = np.where(np.arange(n_cls) < _N_CLASSES, min_split, max(min_split, min_ring))
-    sig = per >= need[None, :]
-    bid = lab.astype(np.int64)
-    bcls = list(np.argmax(per, axis=1))
-    for comp in np.flatnonzero(sig.sum(1) > 1):
-        idx = np.flatnonzero(lab == comp)
-        significant = np.flatnonzero(sig[comp])
-        sub_cls = significant[np.argmax(proj[idx][:, significant], axis=1)]
-        x0, y0 = int(xs[idx].min()), int(ys[idx].min())
-        bw, bh = int(xs[idx].max()) - x0 + 1, int(ys[idx].max()) - y0 + 1
-        for c in significant:
-            sel = idx[sub_cls == c]
-            crop = np.zeros((bh, bw), np.uint8)
-            crop[ys[sel] - y0, xs[sel] - x0] = 1
-            nl, sl = cv2.connectedComponents(crop, connectivity=8)
-            sub_lab = sl[ys[sel] - y0, xs[sel] - x0]  # 1..nl-1 on every selected pixel
-            bid[sel] = len(bcls) + sub_lab - 1
-            bcls.extend([int(c)] * (nl - 1))
-    return bid, np.asarray(bcls, dtype=np.int64)
-
-
-def _blob_weights(
-    proj: np.ndarray, bid: np.ndarray, bcls: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-pixel chroma along its blob's class, coverage weight, and per-blob mass."""
-    n = bcls.size
-    pm = proj[np.arange(bid.size), bcls[bid]]
-    scale = np.maximum(_group_scale(pm, bid, n), 1e-6)
-    wgt = np.clip(pm / scale[bid], 0.0, 1.5)
-    return pm, wgt, np.bincount(bid, weights=wgt, minlength=n)
 
 
 def _robot_pose(
@@ -642,13 +479,24 @@ def perceive(
     else:
         pts = pts.reshape(-1, 2)
         xs, ys = pts[:, 0].astype(np.int64), pts[:, 1].astype(np.int64)
-        n_lab, labels = cv2.connectedComponents(sat, connectivity=8, ltype=cv2.CV_32S)
+        n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(
+            sat, connectivity=8, ltype=cv2.CV_32S)
+        if n_lab - 1 > config.max_components:
+            # Keep the largest components (stable: ties by label), relabelled 1..max.
+            area = stats[1:, cv2.CC_STAT_AREA]
+            kept = np.sort(np.argsort(-area, kind="stable")[:config.max_components]) + 1
+            remap = np.zeros(n_lab, np.int32)
+            remap[kept] = np.arange(1, kept.size + 1, dtype=np.int32)
+            keep_px = remap[labels[ys, xs]] > 0
+            xs, ys = xs[keep_px], ys[keep_px]
+            labels = remap[labels]
+            n_lab = kept.size + 1
         lab = labels[ys, xs]
         proj = opponent(work[ys, xs]) @ dirs.T  # (P, C) chroma along each class direction
-        bid, bcls = _blobs(lab, np.argmax(proj, axis=1), proj, xs, ys, n_lab,
+        bid, bcls = blobs(lab, np.argmax(proj, axis=1), proj, xs, ys, n_lab,
                            config.split_class_mass * m_obj, config.min_ring_mass * m_ring)
     n_blob = bcls.size
-    pm, wgt, mass = _blob_weights(proj, bid, bcls)
+    pm, wgt, mass = blob_weights(proj, bid, bcls)
     is_ring = bcls >= _N_CLASSES
     ring_ok = is_ring & (mass >= config.min_ring_mass * m_ring)
     small = is_ring & ~ring_ok
@@ -658,7 +506,7 @@ def perceive(
                             for c in range(_N_CLASSES)], axis=1)
         bcls = bcls.copy()
         bcls[small] = np.argmax(obj_sum[small], axis=1)
-        pm, wgt, mass = _blob_weights(proj, bid, bcls)
+        pm, wgt, mass = blob_weights(proj, bid, bcls)
 
     # 4. robots: heaviest blob of each ring colour ---------------------------------------------
     n_out = n_ring
@@ -677,7 +525,10 @@ def perceive(
     for rid, b in ring_blob.items():
         idx = np.flatnonzero(bid == b)
         x = np.stack([xs[idx] + 0.5, ys[idx] + 0.5], axis=1).astype(np.float64)
-        r_uv[rid], r_head[rid], d_unit = _robot_pose(x, wgt[idx], r_in, r_tick, rot)
+        centre, heading, d_unit = _robot_pose(x, wgt[idx], r_in, r_tick, rot)
+        if not (np.all(np.isfinite(centre)) and np.isfinite(heading)):
+            continue  # no measurable heading tick (not a rendered robot): not found
+        r_uv[rid], r_head[rid] = centre, heading
         found[rid] = True
         rings.append((x, wgt[idx], r_uv[rid], d_unit))
     centres = r_uv[found]
@@ -694,7 +545,7 @@ def perceive(
     sel_pix = np.flatnonzero(keep)
     oid = bid[sel_pix]
     pm_o = pm[sel_pix]
-    scale_o = np.maximum(_group_scale(pm_o, oid, n_blob), 1e-6)
+    scale_o = np.maximum(group_scale(pm_o, oid, n_blob), 1e-6)
     w_o = np.clip(pm_o / scale_o[oid], 0.0, 1.5)
     x_o, y_o = px[sel_pix], py[sel_pix]
     m = np.bincount(oid, weights=w_o, minlength=n_blob)
@@ -706,7 +557,7 @@ def perceive(
     syy = np.bincount(oid, weights=w_o * dy * dy, minlength=n_blob) / msafe
     sxy = np.bincount(oid, weights=w_o * dx * dy, minlength=n_blob) / msafe
     lam = 0.5 * (sxx + syy) + np.sqrt(0.25 * (sxx - syy) ** 2 + sxy**2)
-    valid = (bcls < _N_CLASSES) & (m >= config.min_object_mass * m_obj)
+    valid = (bcls < _N_CLASSES) & (m > 0) & (m >= config.min_object_mass * m_obj)
     # Image blur (px^2), measured on the ID rings (radial spread of a known annulus) and on the
     # single discs (spatial trace = r^2/2 + 1/6 when sharp).
     ring_bv = np.array([_ring_blur_var(x, wr, c, d, r_in, r_out, ROBOT_TICK_HALF_WIDTH_FRAC * r_rob)
@@ -719,6 +570,12 @@ def perceive(
     unit = float(np.median(m[singles])) if singles.sum() >= 3 else m_obj
     unit = float(np.clip(unit, 0.8 * m_obj, 2.5 * m_obj))
     k_blob = np.where(valid, np.maximum(np.rint(m / unit), 1), 0).astype(np.int64)
+    # Blobs heavier than any scene's objects are not split (bounded cost); they are blocked.
+    # So is everything when the blobs hold more objects than any scene: not a scene image.
+    huge = k_blob > config.max_blob_objects
+    if int(k_blob[~huge].sum()) > config.max_objects:
+        huge = valid.copy()
+    k_blob[huge] = 0
 
     one = np.flatnonzero(k_blob == 1)
     obj_uv = [np.stack([cx[one], cy[one]], axis=1)]
@@ -732,16 +589,17 @@ def perceive(
     single_bv = ((sxx + syy)[singles] - r_obj**2 / 2 - 1.0 / 6.0) / 2
     blur_var = _robust_blur(np.concatenate([single_bv, ring_bv]), r_obj)
     lam1 = r_obj**2 / 4 + blur_var
+    blob_pixels = members_of(oid, n_blob)
     for b in np.flatnonzero((k_blob > 1) | ((k_blob == 1) & (lam > 2.0 * lam1))):
-        loc = np.flatnonzero(oid == b)
+        loc = blob_pixels(b)
         x = np.stack([x_o[loc], y_o[loc]], axis=1)
         wl = w_o[loc]
-        assign = _split_blob(x, wl, pm_o[loc], int(k_blob[b]), r_obj, blur_var, iters)
+        assign = split_blob(x, wl, pm_o[loc], int(k_blob[b]), r_obj, blur_var, iters)
         k = int(assign.max()) + 1
         mj = np.bincount(assign, weights=wl, minlength=k)
         sx = np.bincount(assign, weights=wl * x[:, 0], minlength=k)
         sy = np.bincount(assign, weights=wl * x[:, 1], minlength=k)
-        ok = mj >= config.min_object_mass * unit
+        ok = (mj > 0) & (mj >= config.min_object_mass * unit)
         new_ids = np.full(k, -1, np.int64)
         new_ids[ok] = n_obj + np.arange(int(ok.sum()))
         n_obj += int(ok.sum())
@@ -773,7 +631,7 @@ def perceive(
     blocked = obstacle.copy()
     on = pobj >= 0
     labels_out[ys[sel_pix[on]], xs[sel_pix[on]]] = (pobj[on] + 1).astype(np.int32)
-    full = sel_pix[on & (w_o >= 0.5)]
+    full = sel_pix[(on | huge[oid]) & (w_o >= 0.5)]
     blocked[ys[full], xs[full]] = True
 
     return SceneEstimate(

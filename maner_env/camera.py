@@ -20,6 +20,10 @@ import numpy as np
 class Camera:
     """Top-down camera: similarity transform between world metres and image pixels.
 
+    Every field is validated on construction (``ValueError`` naming it): a positive int
+    ``image_size``, a finite ``pixels_per_meter > 0``, a finite 2-number ``offset`` and a
+    finite ``theta``.
+
     Attributes
     ----------
     image_size : int
@@ -36,6 +40,31 @@ class Camera:
     pixels_per_meter: float
     offset: tuple[float, float] = (0.0, 0.0)
     theta: float = 0.0
+
+    def __post_init__(self) -> None:
+        size = self.image_size
+        if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
+            raise ValueError(f"Camera.image_size must be a positive int, got {size!r}")
+        ppm = self.pixels_per_meter
+        if isinstance(ppm, bool) or not isinstance(ppm, (int, float, np.number)) or not (
+            np.isfinite(ppm) and ppm > 0
+        ):
+            raise ValueError(f"Camera.pixels_per_meter must be a finite number > 0, got {ppm!r}")
+        try:
+            offset = tuple(float(v) for v in self.offset)
+        except (TypeError, ValueError):
+            offset = ()
+        if len(offset) != 2 or not all(np.isfinite(offset)):
+            raise ValueError(f"Camera.offset must be 2 finite numbers, got {self.offset!r}")
+        theta = self.theta
+        if isinstance(theta, bool) or not isinstance(theta, (int, float, np.number)) or not (
+            np.isfinite(theta)
+        ):
+            raise ValueError(f"Camera.theta must be finite, got {self.theta!r}")
+        object.__setattr__(self, "image_size", int(size))
+        object.__setattr__(self, "pixels_per_meter", float(ppm))
+        object.__setattr__(self, "offset", offset)
+        object.__setattr__(self, "theta", float(self.theta))
 
     @classmethod
     def for_arena(cls, arena_size: float, image_size: int) -> Camera:

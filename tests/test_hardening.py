@@ -256,3 +256,90 @@ def test_results_dir_names_malformed_json_files(tmp_path):
     rd.summary_path.write_text("[1, 2]")
     with pytest.raises(ResultsFileError, match=r"summary\.json: expected a JSON object"):
         rd.load_summary()
+
+
+# ---------------------------------------------------------------- 3. perception on saturated images
+def _blocks(size: int, block: int, seed: int) -> np.ndarray:
+    """Random blocks of palette colours (objects, ID rings, greys): thousands of blobs."""
+    from maner_env.palette import OBJECT_CLASS_RGB, ROBOT_ID_RGB
+
+    pal = np.array(list(OBJECT_CLASS_RGB) + list(ROBOT_ID_RGB) + [(128, 128, 128)] * 3, np.uint8)
+    rng = np.random.default_rng(seed)
+    small = pal[rng.integers(0, len(pal), (size // block + 1, size // block + 1))]
+    return np.ascontiguousarray(np.repeat(np.repeat(small, block, 0), block, 1)[:size, :size])
+
+
+def _check_estimate(est) -> None:
+    assert np.all(np.isfinite(est.object_positions)) and np.all(np.isfinite(est.object_pixels))
+    found = est.robot_found
+    assert np.all(np.isfinite(est.robot_positions[found]))
+    assert np.all(np.isfinite(est.robot_headings[found]))  # never NaN for a found robot
+    assert est.n_objects <= 256
+
+
+@pytest.mark.parametrize("size", [96, 480])
+def test_perceive_on_an_all_red_image_is_fast_and_finds_no_objects(size):
+    import time
+
+    from maner_agents.perception import perceive
+    from maner_env.camera import Camera
+
+    image = np.zeros((size, size, 3), np.uint8)
+    image[..., 0] = 255
+    t0 = time.process_time()
+    est = perceive(image, Camera.for_arena(5.0, size))
+    # Was 32 s (2,418 objects) at 96 px and a 10.9 GiB allocation at 480 px; linear now
+    # (about 0.1 s at 480 px on an idle core), so 30 s of CPU is a loose guard, not a timing.
+    assert time.process_time() - t0 < 30.0
+    assert est.n_objects == 0 and est.blocked.all()
+    _check_estimate(est)
+
+
+@pytest.mark.parametrize(("size", "block", "seed"), [(96, 2, 0), (96, 4, 1), (480, 8, 2),
+                                                     (480, 16, 3)])
+def test_perceive_on_random_saturated_images_is_bounded_and_finite(size, block, seed):
+    from maner_agents.perception import perceive
+    from maner_env.camera import Camera
+
+    est = perceive(_blocks(size, block, seed), Camera.for_arena(5.0, size))
+    _check_estimate(est)
+
+
+def test_perceive_caps_the_components_it_considers():
+    from maner_agents.perception import PerceptionConfig, perceive
+    from maner_env.camera import Camera
+
+    image = np.full((96, 96, 3), 200, np.uint8)
+    image[1::3, 1::3] = (230, 30, 30)  # 1,024 isolated red pixels: 1,024 components
+    cam = Camera.for_arena(5.0, 96)
+    est = perceive(image, cam, config=PerceptionConfig(max_components=10, min_object_mass=0.0))
+    assert est.n_objects <= 10
+    with pytest.raises(ValueError, match="max_components"):
+        PerceptionConfig(max_components=0)
+
+
+# ---------------------------------------------------------------- 8. degenerate perception input
+@pytest.mark.parametrize("size", [0, 1, 7])
+def test_perceive_rejects_tiny_images_with_value_error(size):
+    from maner_agents.perception import perceive
+    from maner_env.camera import Camera
+
+    image = np.zeros((size, size, 3), np.uint8)
+    if size == 0:
+        with pytest.raises(ValueError, match="image_size"):
+            Camera(size, 1.0)
+        return
+    with pytest.raises(ValueError, match="at least 8"):
+        perceive(image, Camera(size, size / 5.0))
+
+
+@pytest.mark.parametrize("kwargs", [dict(pixels_per_meter=0), dict(pixels_per_meter=-2.0),
+                                    dict(pixels_per_meter=math.inf),
+                                    dict(pixels_per_meter=19.2, offset=(math.nan, 0.0)),
+                                    dict(pixels_per_meter=19.2, theta=math.inf)])
+def test_camera_rejects_degenerate_calibrations(kwargs):
+    from maner_env.camera import Camera
+
+    with pytest.raises(ValueError, match=next(iter(kwargs)) if len(kwargs) == 1
+                       else list(kwargs)[1]):
+        Camera(96, **kwargs)
