@@ -59,6 +59,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -552,12 +553,22 @@ def _check_margin(margin: float) -> float:
     return m
 
 
+def _finite_rows(pts: np.ndarray) -> np.ndarray:
+    return pts[np.all(np.isfinite(pts), axis=1)] if pts.size else pts.reshape(-1, 2)
+
+
 def _min_dist(points: np.ndarray, others: np.ndarray) -> np.ndarray:
-    """``(K,)`` distance from each point to the nearest finite row of ``others`` (inf if none)."""
-    others = others[np.all(np.isfinite(others), axis=1)] if others.size else others
+    """``(K,)`` distance from each point to the nearest finite row of ``others`` (inf if none).
+
+    One formula for every batch size (``sqrt(dx^2 + dy^2)`` per pair), so a point's verdict
+    does not depend on the points it is tested with."""
+    others = _finite_rows(others)
     if not len(points) or not len(others):
         return np.full(len(points), np.inf)
-    return np.linalg.norm(points[:, None, :] - others[None, :, :], axis=-1).min(axis=1)
+    d2 = np.full(len(points), np.inf)
+    for o in others:  # few discs (objects, claims, robots), many points: no (K, N, 2) array
+        np.minimum(d2, (points[:, 0] - o[0]) ** 2 + (points[:, 1] - o[1]) ** 2, out=d2)
+    return np.sqrt(d2)
 
 
 @dataclass(frozen=True)
@@ -595,6 +606,33 @@ class PlaceRule:
         if len(pts):
             ok &= ~discs_hit_blocked(pts, ro, self.scene.occupancy, self.scene.cell_size)
         return ok
+
+    @cached_property
+    def static_cells(self) -> np.ndarray:
+        """:meth:`static` at every cell centre of the grid, ``(H, W)`` bool (computed once).
+
+        Equal to ``static`` of the centres (tested), by one dilation of the occupancy with the
+        disc's cell-overlap kernel instead of a window per point."""
+        import scipy.ndimage as ndi
+
+        occ = np.asarray(self.scene.occupancy, dtype=bool)
+        h, w = occ.shape
+        cs = float(self.scene.cell_size)
+        ro = float(self.scene.robot.object_radius) + self.margin
+        # discs_hit_blocked's test for a disc centred on a cell centre: the cell square at
+        # offset k lies max(|k| - 1/2, 0) cells away along each axis.
+        span = int(math.ceil(ro / cs)) + 1
+        off = np.arange(-span, span + 1)
+        dx = np.maximum(np.abs(off) * cs - 0.5 * cs, 0.0)
+        kernel = dx[:, None] ** 2 + dx[None, :] ** 2 < ro * ro - 1e-12
+        blocked = ndi.binary_dilation(occ, structure=kernel) if occ.any() else occ
+        xs = (np.arange(w) + 0.5) * cs
+        ys = (np.arange(h) + 0.5) * cs
+        inside = (((ys >= ro) & (ys <= h * cs - ro))[:, None]
+                  & ((xs >= ro) & (xs <= w * cs - ro))[None, :])
+        out = inside & ~blocked
+        out.setflags(write=False)
+        return out
 
     def objects(self, points: Any, obj: int | None = None) -> np.ndarray:
         """At least ``2 object_radius + margin`` from every floor object but ``obj`` (the

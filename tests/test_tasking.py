@@ -259,3 +259,14 @@ def test_tasking_is_a_re_export_of_rules():
 
     assert tasking.__all__ == rules.__all__
     assert all(getattr(tasking, n) is getattr(rules, n) for n in rules.__all__)
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.02, 0.033])
+def test_static_cells_equal_the_static_rule_at_cell_centres(random_scene, margin):
+    scene = random_scene(7, n_obstacles=12)
+    rule = PlaceRule(scene, margin)
+    rows, cols = np.indices(scene.occupancy.shape)
+    centres = np.column_stack([(cols.ravel() + 0.5), (rows.ravel() + 0.5)]) * scene.cell_size
+    expect = rule.static(centres).reshape(scene.occupancy.shape)
+    np.testing.assert_array_equal(rule.static_cells, expect)
+    assert expect.any() and (~expect).any()

@@ -102,12 +102,9 @@ class Workspace:
                     self.pick_cost[r, o] = float(self.dmaps[r][region].min())
         self._from_object: dict[tuple[int, float], np.ndarray] = {}
         # Candidate place points: every cell centre the place rule's static part accepts.
-        rows, cols = np.indices(occ.shape)
-        centres = np.column_stack([(cols.ravel() + 0.5) * self.cell,
-                                   (rows.ravel() + 0.5) * self.cell])
-        ok = self.rule.static(centres)
-        self.cand_rc = (rows.ravel()[ok], cols.ravel()[ok])
-        self.cand = centres[ok]
+        rows, cols = np.nonzero(self.rule.static_cells)
+        self.cand_rc = (rows, cols)
+        self.cand = np.column_stack([(cols + 0.5) * self.cell, (rows + 0.5) * self.cell])
         self.cand_clear = self.rule.robots(self.cand)
         self._cand_reach: dict[int, np.ndarray] = {}
         self._access: tuple[np.ndarray, Any, np.ndarray, np.ndarray] | None = None
