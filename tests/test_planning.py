@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 import time
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from maner_env.planning import GridMap, plan, prepare, validate_paths
@@ -96,7 +99,78 @@ def test_stand_window() -> None:
 # ---------------------------------------------------------------------------- validity
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def _lanes_task(seed: int, k: int, lane: int, length: int, density: float, radius: float,
+                cs: float):
+    """``k`` robots, each in its own walled lane (solvable by construction).
+
+    Lanes are ``lane`` cells high and ``length`` long, with random blocks inside, separated by
+    one-cell walls, so two robot centres in different lanes are always more than ``2 r + cs``
+    apart: the robots never meet, and a complete single-robot search (SIPP on a static map)
+    must find every robot's path. Starts and goals (1-2 per robot, points or regions) lie in
+    the largest component of their lane. Returns ``None`` for a degenerate draw (a lane whose
+    blocks leave too little room), which the tests discard with ``hypothesis.assume``.
+    """
+    rng = np.random.default_rng(seed)
+    h = k * (lane + 1) + 1
+    blocked = np.ones((h, length), dtype=bool)
+    for i in range(k):
+        r0 = 1 + i * (lane + 1)
+        blocked[r0:r0 + lane, :] = rng.random((lane, length)) < density
+    g = GridMap(blocked, cs)
+    comps = g.components(radius)
+    starts, goals = [], []
+    for i in range(k):
+        r0 = 1 + i * (lane + 1)
+        lab = comps[r0:r0 + lane]
+        if lab.max() == 0:
+            return None
+        big = np.bincount(lab.ravel())[1:].argmax() + 1
+        cells = np.argwhere(comps == big)
+        if len(cells) < 3:
+            return None
+        pick = cells[rng.choice(len(cells), 3, replace=False)]
+        pts = g.cell_to_point(pick)
+        starts.append(tuple(pts[0]))
+        first = tuple(pts[1]) if rng.random() < 0.5 else (g.reach_region(pts[1], 2 * cs, radius)
+                                                          & (comps == big))
+        goals.append([first, tuple(pts[2])] if rng.random() < 0.5 else [tuple(pts[2])])
+    return g, starts, goals
+
+
+def _check_plan(g, res, radius, speed, starts, goals, dwell) -> None:
+    assert validate_paths(g, res.paths, radius, speed, starts, goals, dwell=dwell) == []
+    assert len(res.goal_times) == len(starts) and all(
+        len(t) == len(gl) for t, gl in zip(res.goal_times, goals, strict=True))
+    assert res.cost == pytest.approx(sum(t[-1] for t in res.goal_times))
+    assert res.makespan == pytest.approx(max(t[-1] for t in res.goal_times))
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.integers(0, 2**31 - 1),
+    st.integers(2, 4),
+    st.integers(3, 5),
+    st.sampled_from([0.0, 0.1, 0.2]),
+    st.booleans(),
+    st.sampled_from([1.0, 2.0, 8.0]),
+)
+def test_solvable_plans_succeed_and_pass_validator(
+    seed: int, k: int, lane: int, density: float, any_angle: bool, weight: float
+) -> None:
+    # Every instance is solvable by construction (separate lanes): success is required, and
+    # the plan must pass the independent validator.
+    radius, cs = 0.2, 0.25
+    task = _lanes_task(seed, k, lane, 14, density, radius, cs)
+    assume(task is not None)
+    g, starts, goals = task
+    speed = [0.5 + 0.25 * i for i in range(k)]
+    res = plan(g, starts, goals, radius, speed, time_limit=None, max_expansions=100_000,
+               dwell=0.5, any_angle=any_angle, heuristic_weight=weight, seed=seed)
+    assert res.success, res.reason
+    _check_plan(g, res, radius, speed, starts, goals, 0.5)
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.integers(0, 2**31 - 1),
     st.integers(2, 4),
@@ -107,9 +181,10 @@ def test_stand_window() -> None:
 def test_random_plans_pass_validator(
     seed: int, k: int, density: float, any_angle: bool, weight: float
 ) -> None:
+    # Robots share one map here (they interact); prioritized planning is incomplete, so a
+    # failure is allowed only with a reason, and every success must pass the validator.
     task = _random_task(seed, 16, k, density, radius=0.2, cs=0.25)
-    if task is None:
-        return
+    assume(task is not None)
     g, starts, goals = task
     speed = [0.5 + 0.25 * i for i in range(k)]
     res = plan(g, starts, goals, 0.2, speed, time_limit=None, max_expansions=20000,
@@ -117,11 +192,75 @@ def test_random_plans_pass_validator(
     if not res.success:
         assert res.reason and res.paths == []
         return
-    assert validate_paths(g, res.paths, 0.2, speed, starts, goals, dwell=0.5) == []
-    assert len(res.goal_times) == k and all(len(t) == len(gl) for t, gl in
-                                             zip(res.goal_times, goals, strict=True))
-    assert res.cost == pytest.approx(sum(t[-1] for t in res.goal_times))
-    assert res.makespan == pytest.approx(max(t[-1] for t in res.goal_times))
+    _check_plan(g, res, 0.2, speed, starts, goals, 0.5)
+
+
+def test_random_interacting_tasks_mostly_succeed() -> None:
+    # The interacting tasks above are solved nearly always: a planner that fails them (or
+    # returns failures with a reason) would pass that test alone, not this one.
+    solved = tried = 0
+    for seed in range(40):
+        task = _random_task(seed, 16, 3, 0.05, radius=0.2, cs=0.25)
+        if task is None:
+            continue
+        g, starts, goals = task
+        tried += 1
+        res = plan(g, starts, goals, 0.2, 0.5, time_limit=None, max_expansions=20000,
+                   dwell=0.5, seed=seed)
+        if res.success:
+            solved += 1
+            _check_plan(g, res, 0.2, 0.5, starts, goals, 0.5)
+    assert tried >= 20 and solved >= 0.9 * tried, (solved, tried)
+
+
+def _same_plan(a, b) -> bool:
+    return (a.success == b.success and a.reason == b.reason and a.goal_times == b.goal_times
+            and a.cost == b.cost and a.expansions == b.expansions and a.order == b.order
+            and len(a.paths) == len(b.paths)
+            and all(np.array_equal(p, q) for p, q in zip(a.paths, b.paths, strict=True)))
+
+
+@pytest.mark.parametrize("budget", [20000, 150])
+def test_compiled_and_python_paths_give_the_same_plans(
+    monkeypatch: pytest.MonkeyPatch, budget: int
+) -> None:
+    # The numba kernels (default) and the pure-Python path (MANER_NUMBA=0) must return the
+    # same plans bit for bit: paths, goal times, costs, expansions (budget 150: the same
+    # exhausted-budget failures), on interacting tasks with off-centre starts.
+    compared = 0
+    for seed in range(16):
+        task = _random_task(seed, 16, 3, 0.08, radius=0.2, cs=0.25)
+        if task is None:
+            continue
+        g, starts, goals = task
+        rng = np.random.default_rng(seed)
+        starts = [(x + dx, y + dy) if g.segment_clear((x + dx, y + dy), (x + dx, y + dy), 0.2)
+                  else (x, y) for (x, y), (dx, dy) in zip(starts, rng.uniform(-0.09, 0.09, (3, 2)),
+                                                          strict=True)]
+        kw = dict(time_limit=None, max_expansions=budget, dwell=0.5, any_angle=seed % 3 != 0,
+                  heuristic_weight=(1.0, 2.0, 8.0)[seed % 3], seed=seed, partial=seed % 2 == 0)
+        out = []
+        for flag in ("0", "1"):
+            monkeypatch.setenv("MANER_NUMBA", flag)
+            out.append(plan(GridMap(g.blocked, g.cell_size), starts, goals, 0.2, 0.6, **kw))
+        assert _same_plan(out[0], out[1]), (seed, out[0].reason, out[1].reason)
+        compared += 1
+    assert compared >= 10
+
+
+def test_numba_switch_and_lazy_import() -> None:
+    # MANER_NUMBA=0 / NUMBA_DISABLE_JIT=1 select the Python path; importing the package does
+    # not import numba (it is loaded on the first planning call).
+    code = ("import sys, os; import maner_env, maner_env.planning as p; "
+            "from maner_env.planning._jit import jit_enabled; "
+            "assert 'numba' not in sys.modules, 'numba imported eagerly'; "
+            "print(jit_enabled()); os.environ['MANER_NUMBA'] = '0'; print(jit_enabled()); "
+            "os.environ['MANER_NUMBA'] = '1'; os.environ['NUMBA_DISABLE_JIT'] = '1'; "
+            "print(jit_enabled())")
+    env = {k: v for k, v in os.environ.items() if k not in ("MANER_NUMBA", "NUMBA_DISABLE_JIT")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True).stdout.split()
+    assert out == ["True", "False", "False"]
 
 
 def test_validator_catches_violations() -> None:

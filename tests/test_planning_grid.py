@@ -134,3 +134,31 @@ def test_segment_clear() -> None:
     assert g.segment_clear((0.15, 0.45), (0.95, 0.45), 0.05)  # touching is allowed
     assert not g.segment_clear((0.02, 0.3), (0.5, 0.3), 0.04)  # leaves the map
     assert not g.segment_clear((0.45, 0.65), (0.65, 0.45), 0.01)  # clips the corner
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 40), st.integers(1, 40),
+       st.sampled_from([0.0, 0.1, 0.3, 0.6]), st.sampled_from([1.0, 0.05, 0.037]),
+       st.floats(0.3, 2.5))
+def test_compiled_grid_kernels_match_scipy(seed: int, h: int, w: int, density: float, cs: float,
+                                           rad: float) -> None:
+    # The numba kernels (clearance EDT, grid graph, multi-source Dijkstra) return exactly the
+    # scipy path's arrays (MANER_NUMBA=0), bit for bit.
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((h, w)) < density
+    radius = rad * cs
+    out = []
+    for flag in ("0", "1"):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setenv("MANER_NUMBA", flag)
+            g = GridMap(blocked, cs)
+            free = np.flatnonzero(g.free_mask(radius))
+            src = np.zeros(g.shape, dtype=bool)
+            src.flat[free[rng.permutation(free.size)[:3]] if flag == "0" else out[0][3]] = True
+            out.append((g.clearance().copy(), g.graph(radius), g.distance_map(src, radius),
+                        np.flatnonzero(src)))
+    (c0, g0, d0, _), (c1, g1, d1, _) = out
+    np.testing.assert_array_equal(c0, c1)
+    for a in ("indptr", "indices", "data"):
+        np.testing.assert_array_equal(getattr(g0, a), getattr(g1, a))
+    np.testing.assert_array_equal(d0, d1)

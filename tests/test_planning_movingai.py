@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -91,3 +92,29 @@ def test_malformed_scen_is_rejected(tmp_path: Path, text: str, match: str) -> No
     with pytest.raises(ValueError, match=match) as info:
         read_movingai_scen(f)
     assert "bad.scen" in str(info.value)
+
+
+def test_benchmark_runs_a_movingai_scenario(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    # benchmarks/planner.py --map/--scen/--agents on a map and scenario written here.
+    import importlib.util
+    import sys
+
+    bench = Path(__file__).resolve().parents[1] / "benchmarks" / "planner.py"
+    spec = importlib.util.spec_from_file_location("planner_bench", bench)
+    mod = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "planner_bench", mod)  # dataclasses look it up
+    spec.loader.exec_module(mod)
+    (tmp_path / "tiny.map").write_text(MAP)
+    (tmp_path / "tiny.scen").write_text(SCEN)
+    mod.main(["--map", str(tmp_path / "tiny.map"), "--scen", str(tmp_path / "tiny.scen"),
+              "--agents", "2", "--radius", "0.45"])
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert "success True" in line and line.endswith("valid"), line
+    flow = float(line.split("flowtime ")[1].split()[0])
+    # Each agent needs at least its straight-line distance: 5.83 + 5.83 (any-angle lower bound)
+    assert flow >= 2 * math.hypot(5, 3) - 1e-6
+    assert "runtime cpu" in line
+    with pytest.raises(ValueError, match="--agents"):
+        mod.main(["--map", str(tmp_path / "tiny.map"), "--scen", str(tmp_path / "tiny.scen"),
+                  "--agents", "3"])
