@@ -559,6 +559,8 @@ def plan(
     rng = np.random.default_rng(seed)
     for rob in robots:
         _reachability(grid, rob)
+        if budget.deadline < INF and budget.time_up():  # checked per robot (many robots)
+            break
     if budget.deadline < INF and budget.time_up():
         return PlanResult(success=False, paths=[], reason=f"{budget.exceeded} while preparing",
                           failed_robots=tuple(range(m)))
