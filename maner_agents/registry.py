@@ -20,6 +20,9 @@ Built-in names
     PRIVILEGED scripted oracle reading the ground-truth scene (:mod:`maner_agents.oracle`).
 ``wait``
     Always waits (a null policy; useful to check the harness).
+``witness``
+    PRIVILEGED: replays the witness of a certified scene (``certified=True``,
+    :mod:`maner_agents.witness`): 100 % solved, an upper reference for DT.
 
 Command-line tokens (:func:`resolve`)
 -------------------------------------
@@ -344,6 +347,8 @@ def _builtin_registry() -> PolicyRegistry:
                  description="PRIVILEGED scripted oracle: reads the ground-truth scene")
     reg.register("wait", "maner_agents.oracle:WaitPolicy",
                  description="null policy: every robot always waits")
+    reg.register("witness", "maner_agents.witness:WitnessPolicy",
+                 description="PRIVILEGED: replays a certified scene's witness (certified=True)")
     return reg
 
 

@@ -65,8 +65,8 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from maner_env.matching import match_targets
+from maner_env.rules import PLAN_MARGIN, discs_hit_blocked, planning_grid
 from maner_env.scene import Scene
-from maner_env.tasking import planning_grid
 
 if TYPE_CHECKING:
     from maner_env.parallel import RearrangeParallelEnv
@@ -274,8 +274,6 @@ class _View:
 
     def free_spot(self, pts: np.ndarray, obj: int) -> np.ndarray:
         """The env's place rule (without other claims) for carrying ``obj`` to ``pts``."""
-        from maner_env.tasking import discs_hit_blocked
-
         spec = self.scene.robot
         ro = spec.object_radius
         pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
@@ -286,8 +284,6 @@ class _View:
         others = np.delete(self.obj, obj, axis=0)
         if len(others):
             ok &= np.linalg.norm(pts[:, None] - others[None], axis=-1).min(axis=1) >= 2 * ro
-        from maner_env.tasking import PLAN_MARGIN
-
         under = spec.radius + ro + PLAN_MARGIN
         ok &= np.linalg.norm(pts[:, None] - self.robots[None], axis=-1).min(axis=1) >= under
         return ok
