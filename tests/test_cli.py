@@ -206,7 +206,15 @@ def test_label_panels_marks_each_panel() -> None:
     frame = np.full((96, 2 * 96 + 4, 3), 128, dtype=np.uint8)
     out = label_panels(frame, ["current", "target"])
     changed = np.any(out != frame, axis=2)
-    assert changed[:20, :60].any() and changed[:20, 100:160].any()
-    assert not changed[40:, :].any()  # only the corner labels are drawn
+    assert changed[80:, :60].any() and changed[80:, 100:160].any()
+    assert not changed[:60, :].any()  # only the bottom-left corner labels are drawn
     with pytest.raises(ValueError, match="does not hold 3 panels"):
         label_panels(frame, ["a", "b", "c"])
+
+
+def test_report_keeps_the_suite_order_of_policies() -> None:
+    from maner_agents.bench.api import _stored_order
+
+    stored = {"policies": {"greedy": {}, "maner": {}, "mine": {}, "random": {}},
+              "suite": {"policies": ["maner", "mine=maner[weights=x]", "greedy", "random"]}}
+    assert _stored_order(stored) == ["maner", "mine", "greedy", "random"]

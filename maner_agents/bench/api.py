@@ -145,7 +145,7 @@ def report(results: ResultsDir | str | os.PathLike[str], spec: RunSpec | None = 
         reference = spec.reference
         which = list(spec.suite.tables) or ["I", "II", "III"]
     else:
-        policies = list(stored.get("policies", {})) or None
+        policies = _stored_order(stored) or None
         reference = suite_d.get("reference")
         which = suite_d.get("tables") or ["I", "II", "III"]
     summary = summarize(records, reference=reference, policies=policies)
@@ -165,6 +165,22 @@ def report(results: ResultsDir | str | os.PathLike[str], spec: RunSpec | None = 
                                        which, spec.to_dict() if spec is not None else stored,
                                        gifs=gifs))
     return summary, tuple(files)
+
+
+def _stored_order(stored: dict[str, Any]) -> list[str]:
+    """Policy labels of ``run.json`` in the suite's order (its ``policies`` map may be sorted):
+    a label comes where its token (``label`` or ``label=...``) stands in ``suite.policies``."""
+    labels = list(stored.get("policies", {}))
+    tokens = [str(t) for t in stored.get("suite", {}).get("policies", [])]
+
+    def position(label: str) -> int:
+        for i, token in enumerate(tokens):
+            if token == label or token.split("=", 1)[0] == label or token.startswith(
+                    f"{label}["):
+                return i
+        return len(tokens)
+
+    return sorted(labels, key=position)
 
 
 def missing_episodes(results: ResultsDir, spec: RunSpec) -> list[tuple[str, str, int]]:

@@ -14,7 +14,9 @@ Built-in suites (paper section V):
     the policies at 95 % confidence (``tables.md`` and the console say which pairs they do not).
 ``standard``
     The quick configurations with 20 episodes each: enough to separate the policies on SR or DT
-    (paired 95 % intervals, :mod:`maner_agents.bench.separation`).
+    (paired 95 % intervals, :mod:`maner_agents.bench.separation`). Its 120 s cap is on the CPU
+    time of ``policy.act`` (``time_limit_clock="cpu"``), so that a loaded machine does not turn
+    slow episodes into ``time_limit`` failures.
 ``table1-2``
     Tables I and II: 2 and 3 robots x 8, 12, 16 objects, 50 episodes each, mixed tasks.
 ``table3``
@@ -211,9 +213,9 @@ SUITES: Mapping[str, Suite] = {
         Suite(
             "standard",
             "MANER vs Classical (Greedy/Random): 2 and 3 robots x 8 objects, 20 episodes each "
-            "(separates the policies at 95 % confidence on SR or DT)",
+            "(separates the policies at 95 % confidence on SR or DT; CPU-clock time limit)",
             policies=("maner", "greedy", "random"), agents=(2, 3), objects=(8,), episodes=20,
-            tables=("I", "II"),
+            time_limit_clock="cpu", tables=("I", "II"),
         ),
         Suite(
             "table1-2",

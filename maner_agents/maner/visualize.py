@@ -238,7 +238,8 @@ def label_panels(frame: np.ndarray, names: list[str] | tuple[str, ...],
     The frame is ``len(names)`` square panels of side ``H`` (the frame's height) in a row,
     separated by columns of ``separator`` pixels (default: whatever width is left over, split
     evenly), e.g. ``Z_t | Z_T`` from :meth:`maner_env.render.SceneRenderer.side_by_side` with
-    ``("current", "target")``. White text with a dark outline, scaled to the panel size.
+    ``("current", "target")``. White text on a dark box in the bottom-left corner of each
+    panel (clear of the heatmap tiles' own top-left names), scaled to the panel size.
 
     Returns
     -------
@@ -260,12 +261,15 @@ def label_panels(frame: np.ndarray, names: list[str] | tuple[str, ...],
         raise ValueError(f"a {w} px wide frame does not hold {n} panels of {h} px"
                          + ("" if separator is None else f" with {separator} px separators"))
     gap = spare // (n - 1) if n > 1 else 0
-    scale = max(0.3, h / 480.0)
-    thick = max(1, int(round(scale)))
+    font_scale = max(0.3, 0.7 * h / 480.0)
+    thick = max(1, int(round(1.5 * h / 480.0)))
+    pad = max(2, h // 120)
     for k, name in enumerate(names):
-        org = (k * (h + gap) + max(3, int(6 * scale)), max(10, int(22 * scale)))
-        cv2.putText(img, str(name), org, cv2.FONT_HERSHEY_SIMPLEX, 0.6 * scale, (0, 0, 0),
-                    thick + 2, cv2.LINE_AA)
-        cv2.putText(img, str(name), org, cv2.FONT_HERSHEY_SIMPLEX, 0.6 * scale,
-                    (255, 255, 255), thick, cv2.LINE_AA)
+        (tw, th), base = cv2.getTextSize(str(name), cv2.FONT_HERSHEY_SIMPLEX, font_scale, thick)
+        x0 = k * (h + gap)
+        y1 = h - 1
+        y0 = max(0, y1 - th - base - 2 * pad)
+        cv2.rectangle(img, (x0, y0), (min(w - 1, x0 + tw + 2 * pad), y1), (30, 30, 30), -1)
+        cv2.putText(img, str(name), (x0 + pad, y1 - base - pad), cv2.FONT_HERSHEY_SIMPLEX,
+                    font_scale, (255, 255, 255), thick, cv2.LINE_AA)
     return img
