@@ -32,6 +32,44 @@ Two caveats keep it honest:
   (picking at the far edge of one region and placing at the far edge of the next), so a
   policy could in principle beat the bound by that much per relocation. In practice
   relocations cost far more than they gain.
+
+The tour bound (:func:`dt_tour_bound`): carrying legs plus the drives to the picks
+---------------------------------------------------------------------------------
+The carry-only bound counts no metre a robot drives *without* an object. Yet every pick of an
+object ``o`` that must move (``o`` is not within ``tolerance`` of any same-coloured target: call
+these objects ``F``; every one of them must be carried, since there are exactly as many objects
+as targets of each colour) starts with the robot standing in ``P_o``, and the robot got there
+from where it was before: its start ``s_r`` if this is its first pick, else the pose at which it
+put down its previous object, inside the place region ``R_t`` of that object's final target.
+
+Model (the same as the carry bound's): each object is carried at most once, straight to its
+final target; robots move only by driving. Then each robot's distance splits, without overlap,
+into carrying legs and empty legs, and its empty legs include one leg ``prev -> P_o`` per object
+``o`` it picks, where ``prev`` is its start or its previous place. Across all robots these
+predecessors are distinct events: each robot start precedes at most one pick (its first), and
+each put-down precedes at most one pick (the same robot's next). Each carried object is put
+down once, on its own final target, and distinct objects end on distinct targets, so there is
+at most one put-down per target. Hence the map ``o -> prev(o)`` on ``F`` is injective into the
+*slots*
+
+* ``s_r`` for every robot ``r`` (cost ``d(s_r, P_o)``), and
+* "the put-down at target ``t``" for every target ``t`` (cost ``d(R_t, P_o)``; a slot that no
+  put-down fills, or that the object's own put-down fills and so cannot precede it, only adds
+  options: the relaxation stays a lower bound),
+
+and the empty metres are at least the cost of a minimum-cost assignment of ``F`` into the slots
+(``scipy.optimize.linear_sum_assignment`` on the rectangular ``|F| x (M + N)`` matrix, exact).
+Carrying and empty legs are disjoint in time for each robot, and the carry bound minimises over
+the final assignment while the slot costs hold for every final assignment, so
+
+    DT >= carry bound + empty-leg assignment bound  =  tour bound.
+
+Distances are the carry bound's (grid distance divided by :data:`OCTILE_FACTOR`, minus one cell
+diagonal, never below the straight-line bounds ``|s_r - o| - reach`` and
+``|t - o| - 2 reach - tolerance``). The relocation caveat of the carry bound applies to both
+parts (an extra put-down/pick pair can shorten a leg by up to ``2 reach + tolerance``); the
+benchmark's records let one check that no episode beats the bound (``tests/test_certified.py``
+and the harness's ``dt_lower_bound_tour`` field).
 """
 
 from __future__ import annotations
@@ -43,7 +81,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-__all__ = ["OCTILE_FACTOR", "LowerBound", "dt_lower_bound"]
+__all__ = ["OCTILE_FACTOR", "LowerBound", "TourBound", "dt_lower_bound", "dt_tour_bound"]
 
 #: Largest ratio of an 8-connected (octile) path length to the straight line it follows.
 OCTILE_FACTOR = 1.0 / math.cos(math.pi / 8.0)
@@ -134,3 +172,96 @@ def dt_lower_bound(scene: Any, tolerance: float, grid: Any = None) -> LowerBound
         unreachable += int(np.count_nonzero(~np.isfinite(geo[rows, cols])
                                             & (straight[rows, cols] > tolerance)))
     return LowerBound(value=total, n_misplaced=misplaced, n_unreachable=unreachable)
+
+
+@dataclass(frozen=True)
+class TourBound:
+    """Result of :func:`dt_tour_bound`.
+
+    Attributes
+    ----------
+    value : float
+        ``carry + empty``: lower bound on the total distance travelled, metres.
+    carry : float
+        The carry-only bound (:func:`dt_lower_bound`).
+    empty : float
+        The empty-leg assignment bound (drives to the picks).
+    n_picks : int
+        Objects that must be carried (``|F|``).
+    """
+
+    value: float
+    carry: float
+    empty: float
+    n_picks: int
+
+
+def dt_tour_bound(scene: Any, tolerance: float, grid: Any = None) -> TourBound:
+    """Tour lower bound on DT: carrying legs plus the drives to the picks (module docstring).
+
+    Parameters
+    ----------
+    scene : maner_env.scene.Scene
+        Privileged ground truth at the start of the episode.
+    tolerance : float
+        The env's success tolerance in metres (``EnvConfig.success_tol``), >= 0.
+    grid : maner_env.planning.GridMap, optional
+        Grid of ``scene.occupancy`` (default: ``scene.static_grid()``).
+
+    Returns
+    -------
+    TourBound
+        Never below :func:`dt_lower_bound`'s value.
+    """
+    carry = dt_lower_bound(scene, tolerance, grid)
+    from maner_env.planning import GridMap
+
+    if grid is None:
+        if hasattr(scene, "static_grid"):
+            grid = scene.static_grid()
+        else:
+            grid = GridMap(np.asarray(scene.occupancy, dtype=bool), float(scene.cell_size))
+    radius = float(scene.robot.radius)
+    reach = float(scene.robot.reach)
+    obj_p = np.asarray(scene.object_positions, dtype=np.float64).reshape(-1, 2)
+    tgt_p = np.asarray(scene.target_positions, dtype=np.float64).reshape(-1, 2)
+    obj_c = np.asarray(scene.object_colors).reshape(-1)
+    tgt_c = np.asarray(scene.target_colors).reshape(-1)
+    starts = np.asarray(scene.robot_poses, dtype=np.float64).reshape(-1, 3)[:, :2]
+    slack = math.sqrt(2.0) * float(grid.cell_size)
+    d_ot = np.linalg.norm(obj_p[:, None, :] - tgt_p[None, :, :], axis=-1)
+    same = obj_c[:, None] == tgt_c[None, :]
+    must = np.flatnonzero(~np.any(same & (d_ot <= tolerance), axis=1))
+    if must.size == 0:
+        return TourBound(carry.value, carry.value, 0.0, 0)
+    place_regions = [grid.reach_region(t, reach + tolerance, radius) for t in tgt_p]
+    start_cells = grid.point_to_cell(np.clip(starts, 0.0, np.array(grid.extent) - 1e-9))
+    m = len(starts)
+    cost = np.zeros((must.size, m + len(tgt_p)))
+    for a, o in enumerate(must):
+        euclid_s = np.maximum(0.0, np.linalg.norm(starts - obj_p[o], axis=1) - reach)
+        euclid_t = np.maximum(0.0, d_ot[o] - 2.0 * reach - tolerance)  # per target
+        pick = grid.reach_region(obj_p[o], reach, radius)
+        geo_s = np.full(m, np.inf)
+        geo_t = np.full(len(tgt_p), np.inf)
+        if pick.any():
+            dmap = grid.distance_map(pick, radius)
+            geo_s = dmap[start_cells[:, 0], start_cells[:, 1]].astype(np.float64)
+            for t, region in enumerate(place_regions):
+                if region.any():
+                    geo_t[t] = float(dmap[region].min())
+        lb_s = np.where(np.isfinite(geo_s),
+                        np.maximum(np.maximum(0.0, geo_s / OCTILE_FACTOR - slack), euclid_s),
+                        euclid_s)
+        lb_t = np.where(np.isfinite(geo_t),
+                        np.maximum(np.maximum(0.0, geo_t / OCTILE_FACTOR - slack), euclid_t),
+                        euclid_t)
+        cost[a, :m] = lb_s
+        cost[a, m:] = lb_t
+    big = 1e9
+    finite = np.where(np.isfinite(cost), cost, big)
+    rows, cols = linear_sum_assignment(finite)
+    empty = float(finite[rows, cols].sum())
+    if empty >= big:  # cannot happen: every slot cost is finite
+        raise RuntimeError("dt_tour_bound: no finite slot assignment")
+    return TourBound(carry.value + empty, carry.value, empty, int(must.size))
