@@ -17,7 +17,7 @@ Default run (paired, one process, the same instances):
   p95 of both, the median per-instance speed-up and how many plans differ (paths, goal times,
   costs).
 * **empty 32 x 32 grid, 32 agents** of radius 0.5 cell, point goals (MAPF-style), paired too.
-* **heuristic weights** 1, 2, 8 on both instance sets (new path): flowtime (sum of arrival
+* **heuristic weights** 1, 1.5, 2, 8 on both instance sets (new path): flowtime (sum of arrival
   times) relative to weight 1 and median runtime.
 
 Other modes::
@@ -303,7 +303,7 @@ def main(argv: list[str] | None = None) -> None:
     empty = [empty_problem(rng, 32, 32) for _ in range(n_empty)]
     paired("empty 32x32, 32 agents r=0.5", empty, pkw, "target: new median <= 25 ms")
     print("heuristic weight (new path; flowtime = sum of arrival times):")
-    ws = (1.0, 2.0, 8.0)
+    ws = (1.0, 1.5, 2.0, 8.0)
     weights("arena 100x100, 3-4 robots", arena[3][: n_arena // 2] + arena[4][: n_arena // 2],
             pkw, ws)
     weights("empty 32x32, 32 agents", empty, pkw, ws)

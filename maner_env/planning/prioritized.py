@@ -476,7 +476,7 @@ def plan(
     *,
     dwell: float | Sequence[Any] = 0.0,
     any_angle: bool = True,
-    heuristic_weight: float = 8.0,
+    heuristic_weight: float = 1.5,
     ordering: str = "longest-first",
     max_expansions: int | None = None,
     partial: bool = False,
@@ -507,8 +507,10 @@ def plan(
         robot a float or one float per goal.
     any_angle : bool, default True
         Theta*-style parent shortcuts (line of sight widened by the radius).
-    heuristic_weight : float, default 8.0
+    heuristic_weight : float, default 1.5
         Weight ``w >= 1`` of the heuristic (``1``: optimal per robot for fixed priorities).
+        1.5 keeps the flowtime within about 1 % of ``w = 1`` on the arena and 32 x 32 MAPF
+        benchmarks (``benchmarks/planner.py``; ``w = 8``, the default before, cost about 4 %).
     ordering : {"longest-first", "shortest-first", "fifo", "random"}
         Initial priorities by the robots' solo lower-bound cost, input order or random.
     max_expansions : int or None
