@@ -9,6 +9,7 @@ epochs on ``--samples`` samples (80 % used for training).
 Usage::
 
     python benchmarks/maner_train_speed.py [--threads 2] [--repeats 3] [--iters 3] [--quick]
+                                           [--cpu-only]
     python benchmarks/maner_train_speed.py --e2e-only --e2e 1000 --threads 1
 """
 
@@ -125,6 +126,8 @@ def main() -> None:
     parser.add_argument("--iters", type=int, default=3)
     parser.add_argument("--samples", type=int, default=3000)
     parser.add_argument("--quick", action="store_true", help="batch 32 only, skip paper config")
+    parser.add_argument("--cpu-only", action="store_true",
+                        help="only the cpu preset's networks (no other candidate configs)")
     parser.add_argument("--e2e", type=int, default=0, metavar="N",
                         help="also time one real training epoch per net on N random samples")
     parser.add_argument("--e2e-only", action="store_true", help="skip the micro-benchmarks")
@@ -140,7 +143,8 @@ def main() -> None:
           f"{'infer/s':>9s} {'train/cpu-s':>11s} {'infer/cpu-s':>11s}")
     sec_train = sec_infer = 0.0  # seconds per sample summed over the cpu preset's three nets
     cpu_train = cpu_infer = 0.0  # same by process CPU time
-    for name, cfg in CANDIDATES.items():
+    candidates = {k: v for k, v in CANDIDATES.items() if "[cpu]" in k or not args.cpu_only}
+    for name, cfg in candidates.items():
         for net in ("pick", "feas", "qual") if "[cpu]" in name else ("pick",):
             for batch in batches:
                 tr, inf, ctr, cinf = measure(cfg, net, batch, args.iters, args.repeats)

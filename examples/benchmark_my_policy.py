@@ -1,6 +1,6 @@
 """Benchmark your own policy against the classical greedy baseline on a tiny seeded suite.
 
-    python examples/benchmark_my_policy.py [--out results/my_policy]
+    python examples/benchmark_my_policy.py [--out results/my_policy] [--episodes 3] [--objects 4]
 
 The policy below ("nearest object first") sees only what any policy sees — the current and
 target images and the camera from the reset infos — and uses the package's perception to find
@@ -57,11 +57,13 @@ class NearestFirst(BasePolicy):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="results/my_policy")
+    parser.add_argument("--episodes", type=int, default=3, help="seeded episodes per policy")
+    parser.add_argument("--objects", type=int, default=4)
     args = parser.parse_args()
     register("nearest", f"{__name__}:NearestFirst", overwrite=True,
              description="nearest object first (examples/benchmark_my_policy.py)")
-    suite = Suite("my-policy", policies=("nearest", "greedy"), agents=(2,), objects=(4,),
-                  episodes=3, reference="greedy")
+    suite = Suite("my-policy", policies=("nearest", "greedy"), agents=(2,),
+                  objects=(args.objects,), episodes=args.episodes, reference="greedy")
     report = run_benchmark(suite, args.out)
     with open(f"{args.out}/tables.md", encoding="utf-8") as fh:
         print(fh.read().split("### Table I")[0])
