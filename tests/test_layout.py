@@ -142,3 +142,27 @@ def test_no_module_of_the_agents_or_baselines_is_over_the_limit():
             if n > MAX_LINES:
                 over[path.relative_to(ROOT).as_posix()] = n
     assert not over, over
+
+
+def test_the_paper_map_names_only_what_exists():
+    """Every ``path:name`` / ``path:Class.method`` in docs/paper_map.md is defined there."""
+    import re
+
+    text = (ROOT / "docs" / "paper_map.md").read_text(encoding="utf-8")
+    refs = re.findall(r"`([\w/]+\.py):([\w.]+)", text)
+    assert len(refs) > 40
+    for path, name in refs:
+        file = ROOT / path
+        assert file.is_file(), path
+        tree = ast.parse(file.read_text(encoding="utf-8"))
+        scope: list[ast.AST] = [tree]
+        for part in name.split("."):
+            found = [n for s in scope for n in ast.iter_child_nodes(s)
+                     if isinstance(n, (ast.FunctionDef, ast.ClassDef, ast.AsyncFunctionDef))
+                     and n.name == part]
+            found += [n for s in scope for n in ast.iter_child_nodes(s)
+                      if isinstance(n, (ast.Assign, ast.AnnAssign)) and part in {
+                          getattr(t, "id", None) for t in
+                          (n.targets if isinstance(n, ast.Assign) else [n.target])}]
+            assert found, f"{path}:{name} ({part!r} not found)"
+            scope = found
