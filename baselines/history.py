@@ -134,7 +134,7 @@ class LayoutHistory:
         keep = np.arange(len(pos)) != obj
         rest, rest_c = pos[keep], col[keep]
         for j in range(len(self._pos)):
-            if self._entries[j] < max_entries or len(self._pos[j]) != len(pos):
+            if j == k or self._entries[j] < max_entries or len(self._pos[j]) != len(pos):
                 continue
             near = self._match(rest, rest_c, j)
             if near is None or not near.any(axis=1).all():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gc
+import itertools
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from baselines.clearing import find_obstructors, relocation_spots
 from baselines.config import BaselineConfig
 from baselines.greedy_classical import GreedyClassical
 from baselines.grids import planning_grid, static_occupancy
+from baselines.history import LayoutHistory
 from baselines.random_classical import RandomClassical
 from baselines.world import EpisodeContext, WorldState
 from maner_agents.perception import perceive
@@ -236,3 +238,134 @@ def test_deterministic_and_holds_no_scene(name):
         stack.extend(gc.get_referents(obj))
         if len(seen) > 20000:
             break
+
+
+# ---------------------------------------------------------------------------- Greedy matching
+def _world_state(scene, n_agents, image_size=200):
+    env = maner_env.parallel_env(image_size=image_size, n_agents=n_agents,
+                                 n_objects=len(scene.object_positions), n_obstacles=0,
+                                 arena_size=scene.arena_size)
+    obs, infos = env.reset(seed=0, options={"scene": scene})
+    ctx = EpisodeContext.build(infos, obs["robot_0"]["target"])
+    cur = perceive(obs["robot_0"]["current"], ctx.camera, n_robots=n_agents, robot=ctx.spec)
+    return WorldState(ctx, cur)
+
+
+def _spread_points(rng, n, lo, hi, sep):
+    pts = []
+    while len(pts) < n:
+        p = rng.uniform(lo, hi, size=2)
+        if all(np.hypot(*(p - q)) >= sep for q in pts):
+            pts.append(p)
+    return np.array(pts)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_greedy_match_is_a_minimum_cost_matching_per_colour(seed):
+    # Issue 18 item 7: match() against brute force over every one-to-one assignment.
+    rng = np.random.default_rng(seed)
+    colors = [0, 0, 0, 1, 1]
+    pts = _spread_points(rng, 2 * len(colors), 0.5, 3.5, 0.45)
+    scene = hand_scene(4.0, [[0.3, 0.3, 0.0], [3.7, 0.3, 0.0]], pts[:5], colors,
+                       pts[5:], list(rng.permutation(colors)))
+    st = _world_state(scene, 2)
+    g = GreedyClassical()
+    pairs = g.match(st)
+    assert len({o for o, _, _ in pairs}) == len(pairs) == len({t for _, t, _ in pairs})
+    total = 0.0
+    best_total = 0.0
+    for color in (0, 1):
+        objs = [int(j) for j in st.misplaced if st.colors[j] == color]
+        tgts = [int(t) for t in st.open_targets if st.target_colors[t] == color]
+        assert len(objs) == len(tgts) >= 2
+        cost = np.stack([g._cost_at(st, j, st.targets[tgts], True) for j in objs])
+        assert np.all(cost < 1e6)  # an open scene: every pair is drivable
+        got = [(o, t, c) for o, t, c in pairs if st.colors[o] == color]
+        assert len(got) == len(objs)
+        for o, t, c in got:
+            assert st.target_colors[t] == color
+            assert c == pytest.approx(cost[objs.index(o), tgts.index(t)])
+        total += sum(c for _, _, c in got)
+        best_total += min(sum(cost[a, b] for a, b in enumerate(perm))
+                          for perm in itertools.permutations(range(len(tgts))))
+    assert total == pytest.approx(best_total, abs=1e-9)
+
+
+# ---------------------------------------------------------------------------- livelock, stalls
+def test_layout_history_counts_entries_and_forbids_cycles():
+    h = LayoutHistory(0.05)
+    a = np.array([[1.0, 1.0], [2.0, 2.0]])
+    col = np.array([0, 1])
+    b = a.copy()
+    b[0] = [1.5, 1.0]  # object 0 moved
+    assert h.enter(a, col) == 0 and h.entries(0) == 1
+    assert h.enter(a + 0.01, col) == 0 and h.entries(0) == 1  # a stay, within tol
+    h.record(0, [(a[0], b[0])])
+    assert h.enter(b, col) == 1
+    assert h.find(a[::-1], col[::-1]) == 0  # order-free
+    assert h.find(a, col[::-1]) == -1  # colours matter
+    assert h.predicted(b, col, {0: a[0]}) == 0
+    # b -> a would re-enter a (entered once): allowed with a cap of 2, forbidden with 1.
+    assert len(h.forbidden_places(1, b, col, 0, max_entries=2)) == 0
+    np.testing.assert_allclose(h.forbidden_places(1, b, col, 0, max_entries=1), [a[0]])
+    h.record(1, [(b[0], a[0])])
+    assert h.enter(a, col) == 0 and h.entries(0) == 2
+    # Back at a (revisited): the move made from a before (0 -> b[0]) is forbidden.
+    np.testing.assert_allclose(h.forbidden_places(0, a, col, 0, max_entries=3), [b[0]])
+    assert len(h.forbidden_places(0, a, col, 1, max_entries=3)) == 0
+    with pytest.raises(ValueError, match="tol"):
+        LayoutHistory(0.0)
+    with pytest.raises(ValueError, match="max_layout_entries"):
+        BaselineConfig(max_layout_entries=0)
+
+
+def test_greedy_escapes_the_clear_and_return_livelock():
+    # 3 robots x 8 objects, shuffle, seed 0: the old Greedy cleared an object off its target
+    # and put it back, step after step, until max_cycles (2 of 8 placed in 32 steps).
+    kw = {"n_agents": 3, "n_objects": 8, "task": "shuffle", "image_size": 480,
+          "max_cycles": 8}
+    info, _, policy = run_episode("greedy", kw, 0, guard=False)
+    h = policy.history
+    assert max(h.entries(k) for k in range(len(h))) <= policy.config.max_layout_entries
+    assert info["placed"] >= 3, info
+
+
+def test_greedy_acts_on_the_quick_suite_seed_it_stalled_on():
+    # Issue 18 item 1: quick suite, 3 robots x 8 objects, seed 1709752929 (a shuffle scene).
+    # Every first task is walled off; the old Greedy sent wait to every robot for 32 steps.
+    env = maner_env.parallel_env(n_agents=3, n_objects=8, task="mixed")
+    obs, infos = env.reset(seed=1709752929)
+    assert env.unwrapped.scene.task == "shuffle"
+    policy = make("greedy")
+    policy.reset(infos, seed=1709752929)
+    placed = 0
+    for _ in range(2):
+        actions = policy.act(obs)
+        obs, _, _, _, info = env.step(actions)
+        placed += sum(v["action_status"] == "placed" for v in info.values())
+    assert placed >= 1
+    assert policy.failure_reason is None
+
+
+class StalledGreedy(GreedyClassical):
+    """Greedy whose every proposal is dropped (what σ's pre-check did on the stalled seed)."""
+
+    def propose(self, state, robots, busy=frozenset(), taken=()):
+        return {}
+
+
+def test_a_stall_is_recorded_as_the_failure_reason():
+    from maner_agents.bench.runner import EpisodeTask
+    from maner_agents.bench.runner import run_episode as bench_episode
+    from maner_agents.registry import PolicySpec
+
+    task = EpisodeTask(PolicySpec("stalled-greedy", f"{__name__}:StalledGreedy"),
+                       {"n_agents": 2, "n_objects": 3, "n_obstacles": 0, "image_size": 128,
+                        "max_cycles": 2, "task": "random"}, 0, lower_bound=False)
+    rec = bench_episode(task)
+    assert not rec["success"] and rec["steps"] == 2
+    assert rec["failure_reason"].startswith("stalled"), rec["failure_reason"]
+    # A policy that progresses reports nothing of the kind.
+    ok = bench_episode(EpisodeTask(PolicySpec("greedy", "baselines.greedy_classical:make_policy"),
+                                   {**task.config, "max_cycles": 1}, 0, lower_bound=False))
+    assert ok["failure_reason"] in (None, "max_cycles")

@@ -42,7 +42,8 @@ class BackendError(RuntimeError):
 
 
 #: failure_reason classes of an episode that ran to its end without solving the task.
-UNSOLVED_REASONS = frozenset({"max_cycles", "time_limit", "terminated", "incomplete"})
+UNSOLVED_REASONS = frozenset({"max_cycles", "time_limit", "terminated", "incomplete",
+                              "stalled"})
 
 
 def outcome_label(record: dict[str, Any]) -> str:

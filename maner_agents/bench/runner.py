@@ -19,13 +19,28 @@ process CPU time of ``policy.act`` instead (``SIGPROF``), which is what the pape
 budget means and is robust to a shared, loaded machine; a wall-clock safety net of
 :data:`CPU_CLOCK_WALL_FACTOR` times the limit still stops a policy that blocks.
 
+Certified episodes (``certified=True`` env configs)
+---------------------------------------------------
+The record carries ``certified`` (the scene came with a witness), ``witness_dt_m`` (the
+witness's distance, an upper reference for DT), ``dt_lower_bound_tour`` (the tour bound of
+:mod:`maner_agents.bench.lower_bound`, beside the carry-only ``dt_lower_bound``) and
+``repeated_states`` (macro-steps that ended in an object/robot arrangement seen before, to
+1 cm / 10 cm). An unsolved certified episode is solvable by construction, so it gets a
+``failure_cause``: ``"dead_end"`` (some misplaced object can no longer be carried to a target
+of its colour by any robot: :func:`maner_env.certify.dead_end_objects` on the final scene),
+else ``"livelock"`` (repeated states), else ``"plan_failures"`` (σ failed some robot-steps),
+else ``"other"``. The summary counts them per policy (``failure_causes``).
+
 Failure reasons
 ---------------
 ``None`` (success), ``"time_limit"``, ``"max_cycles"`` (the env truncated the episode),
 ``"terminated"`` (the env ended it without success), ``"policy_error: <exception>"``,
 ``"invalid_action: <why>"`` (the joint action fails :func:`maner_env.actions.parse_action`;
 checked before ``env.step``), ``"env_error: ..."`` (``env.step`` raised on a valid action),
-``"policy_init_error: ..."``, ``"reset_error: ..."``.
+``"policy_init_error: ..."``, ``"reset_error: ..."``. A policy may explain an unsolved end
+itself through a ``failure_reason`` attribute (string or ``None``), which then replaces
+``max_cycles`` / ``terminated``: the classical baselines report ``"stalled: ..."`` when every
+robot waited on an unsolved scene.
 """
 
 from __future__ import annotations
@@ -329,6 +344,9 @@ def run_episode(task: EpisodeTask) -> dict[str, Any]:
         "steps": 0,
         "act_calls": 0,
         "dt_lower_bound": None,
+        "dt_lower_bound_tour": None,
+        "certified": False,
+        "repeated_states": 0,
         "failure_reason": None,
         "version": package_version(),
     }
@@ -380,14 +398,20 @@ def _reset(task: EpisodeTask, cfg: dict[str, Any],
     if task.lower_bound:
         t0 = time.perf_counter()
         try:
-            from maner_agents.bench.lower_bound import dt_lower_bound
+            from maner_agents.bench.lower_bound import dt_tour_bound
 
-            lb = dt_lower_bound(scene, _env_tolerance(env, cfg))
-            record["dt_lower_bound"] = lb.value
+            tour = dt_tour_bound(scene, _env_tolerance(env, cfg))
+            record["dt_lower_bound"] = tour.carry
+            record["dt_lower_bound_tour"] = tour.value
         except Exception as exc:  # the bound is informative only; never fail the episode
             record["dt_lower_bound_error"] = _describe(exc)
         record["lower_bound_s"] = time.perf_counter() - t0
     record["placed_initial"] = _placed_now(env, cfg)
+    witness = getattr(scene, "witness", None)
+    if witness is not None:
+        record["certified"] = True
+        record["witness_dt_m"] = float(witness.distance_m)
+        record["witness_steps"] = len(witness)
     return env, obs, infos
 
 
@@ -448,6 +472,7 @@ def _loop(task: EpisodeTask, env: Any, policy: Any, obs: Any, infos: Any,
     from maner_agents.policy import is_privileged
 
     privileged = is_privileged(policy)
+    seen: set[bytes] = set()
     cpu = 0.0
     wall = 0.0
     step_wall = 0.0
@@ -506,6 +531,7 @@ def _loop(task: EpisodeTask, env: Any, policy: Any, obs: Any, infos: Any,
             finally:
                 step_wall += time.perf_counter() - t0w
             steps += 1
+            _note_state(env, seen, record)
             terminated = bool(terms) and all(bool(v) for v in terms.values())
             truncated = bool(truncs) and all(bool(v) for v in truncs.values())
             if terminated or truncated:
@@ -521,6 +547,59 @@ def _loop(task: EpisodeTask, env: Any, policy: Any, obs: Any, infos: Any,
         record["env_step_wall_s"] = step_wall
         record["steps"] = steps
         _read_metrics(env, task, last_infos, record, terminated, truncated)
+        _failure_cause(env, task, record)
+        _policy_reason(policy, record)
+
+
+def _policy_reason(policy: Any, record: dict[str, Any]) -> None:
+    """Let the policy name why an unsolved episode ran out (``policy.failure_reason``, e.g.
+    ``"stalled: ..."``): it replaces the env's ``max_cycles`` / ``terminated`` / ``incomplete``."""
+    if record.get("success") or record.get("failure_reason") not in (
+            "max_cycles", "terminated", "incomplete"):
+        return
+    try:
+        why = getattr(policy, "failure_reason", None)
+    except Exception:
+        return
+    if isinstance(why, str) and why:
+        record["failure_reason"] = why
+
+
+def _note_state(env: Any, seen: set[bytes], record: dict[str, Any]) -> None:
+    """Count a macro-step that ends in an arrangement seen before (objects to 1 cm, robots to
+    10 cm): the livelock signal of a certified episode."""
+    import numpy as np
+
+    scene = getattr(env.unwrapped, "scene", None)
+    if scene is None:
+        return
+    key = (np.round(np.asarray(scene.object_positions) / 0.01).astype(np.int64).tobytes()
+           + np.round(np.asarray(scene.robot_poses)[:, :2] / 0.1).astype(np.int64).tobytes())
+    if key in seen:
+        record["repeated_states"] = int(record.get("repeated_states") or 0) + 1
+    seen.add(key)
+
+
+def _failure_cause(env: Any, task: EpisodeTask, record: dict[str, Any]) -> None:
+    """``failure_cause`` of an unsolved certified episode (see the module docstring)."""
+    if record.get("success") or not record.get("certified"):
+        return
+    cause = "other"
+    try:
+        from maner_env.certify import dead_end_objects
+
+        dead = dead_end_objects(env.unwrapped.scene, _env_tolerance(env, task.config))
+    except Exception as exc:  # informative only; never fail the episode
+        record["failure_cause_error"] = _describe(exc)
+        dead = []
+    if dead:
+        cause = "dead_end"
+        record["dead_end_objects"] = dead
+    elif int(record.get("repeated_states") or 0) > 0:
+        cause = "livelock"
+    elif int(record.get("plan_failures") or 0) > 0:
+        cause = "plan_failures"
+    record["failure_cause"] = cause
 
 
 #: Episode-end info keys copied into the record when the env provides them.
