@@ -476,7 +476,7 @@ def plan(
     *,
     dwell: float | Sequence[Any] = 0.0,
     any_angle: bool = True,
-    heuristic_weight: float = 1.5,
+    heuristic_weight: float = 2.0,
     ordering: str = "longest-first",
     max_expansions: int | None = None,
     partial: bool = False,
@@ -507,10 +507,11 @@ def plan(
         robot a float or one float per goal.
     any_angle : bool, default True
         Theta*-style parent shortcuts (line of sight widened by the radius).
-    heuristic_weight : float, default 1.5
+    heuristic_weight : float, default 2.0
         Weight ``w >= 1`` of the heuristic (``1``: optimal per robot for fixed priorities).
-        1.5 keeps the flowtime within about 1 % of ``w = 1`` on the arena and 32 x 32 MAPF
-        benchmarks (``benchmarks/planner.py``; ``w = 8``, the default before, cost about 4 %).
+        2 is the largest tested weight that keeps the flowtime within 2 % of ``w = 1`` on the
+        arena and 32 x 32 MAPF benchmarks (``benchmarks/planner.py``: +1.8 % / +1.3 %; ``w = 8``,
+        the default before, +3.8 % / +4.2 %), at about half the runtime of ``w = 1``.
     ordering : {"longest-first", "shortest-first", "fifo", "random"}
         Initial priorities by the robots' solo lower-bound cost, input order or random.
     max_expansions : int or None
