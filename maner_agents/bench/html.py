@@ -272,7 +272,8 @@ def render_html(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
     parts.append(_simple_table(*outcome_breakdown(records, policies)))
     parts.append('<p class="note">unsolved (max_cycles): the env\'s step limit ended the '
                  "episode before every object was placed; unsolved (time_limit): the policy's "
-                 "inference-time cap; error (...): the policy or env raised.</p>")
+                 "inference-time cap; unsolved (stalled): the policy reported that it could "
+                 "make no more progress; error (...): the policy or env raised.</p>")
     header, rows = move_breakdown(records, policies, n_boot)
     if len(header) > 2:
         parts.append("<h2>Moves per episode (all episodes, mean with 95 % CI)</h2>")
