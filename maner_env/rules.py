@@ -34,8 +34,8 @@ Place-point validity (:class:`PlaceRule`, :func:`place_points_ok`)
     centre, the placing robot included). One named safety margin, ``margin`` (metres, >= 0),
     is added to every one of these clearances; the env uses ``margin=0``, a policy that plans
     on a perceived scene may ask for slack (MANER's ``place_margin``).
-Under-robot distance (:func:`under_robot_distance`)
-    ``radius + object_radius + PLAN_MARGIN (+ margin)``.
+Under-robot distance (:func:`under_robot_distance`), object clearance (:func:`object_clearance`)
+    ``radius + object_radius + PLAN_MARGIN (+ margin)``; ``2 * object_radius (+ margin)``.
 Pick-object selection (:func:`select_pick_object`, :func:`pick_tolerance_px`)
     A pick point (image pixels) selects the floor object whose centre is nearest, if within
     ``object_radius`` (in pixels) ``+ PICK_TOLERANCE_PX``; otherwise none (-1).
@@ -78,6 +78,7 @@ __all__ = [
     "disc_centre_cells",
     "discs_hit_blocked",
     "goal_min_distance",
+    "object_clearance",
     "pick_place_dwell",
     "pick_place_goals",
     "pick_tolerance_px",
@@ -540,6 +541,12 @@ def scene_planning_grid(scene: Any, place_points: np.ndarray | None = None, drop
 
 
 # ---------------------------------------------------------------------------- place rule
+def object_clearance(robot_spec: Any, margin: float = 0.0) -> float:
+    """Smallest distance between a place point and another object's centre (or another
+    accepted place point): ``2 * object_radius + margin`` metres (the discs must not overlap)."""
+    return float(2.0 * robot_spec.object_radius + margin)
+
+
 def under_robot_distance(robot_spec: Any, margin: float = 0.0) -> float:
     """A place point closer than this to a robot's centre lies under that robot (invalid):
     ``radius + object_radius + PLAN_MARGIN + margin`` metres."""
@@ -641,14 +648,14 @@ class PlaceRule:
         pos = np.asarray(self.scene.object_positions, dtype=np.float64).reshape(-1, 2)
         if obj is not None and 0 <= int(obj) < len(pos):
             pos = np.delete(pos, int(obj), axis=0)
-        sep = 2.0 * float(self.scene.robot.object_radius) + self.margin
+        sep = object_clearance(self.scene.robot, self.margin)
         return _min_dist(pts, pos) >= sep
 
     def claims(self, points: Any, claimed: Any = None) -> np.ndarray:
         """At least ``2 object_radius + margin`` from every accepted place point ``claimed``."""
         pts = _points(points, "points")
         taken = _points(claimed, "claimed")
-        sep = 2.0 * float(self.scene.robot.object_radius) + self.margin
+        sep = object_clearance(self.scene.robot, self.margin)
         return _min_dist(pts, taken) >= sep
 
     def robots(self, points: Any) -> np.ndarray:

@@ -124,7 +124,9 @@ class ObjectSelection:
         out = np.zeros(n, dtype=bool)
         if not len(needed):
             return out
-        sep = 2.0 * ws.spec.object_radius + ws.margin
+        from maner_env.rules import object_clearance
+
+        sep = object_clearance(ws.spec, ws.margin)  # closer: the target is not a valid place
         d = np.linalg.norm(est.object_positions[:, None] - tgt.object_positions[needed][None],
                            axis=-1)
         near = d < sep

@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from maner_env.rules import object_clearance
+
 from .decision import Context, RobotDecision
 from .workspace import Workspace
 
@@ -53,8 +55,7 @@ class RegionProposal:
             return
         # A place point within one object diameter of the object itself is a no-op move.
         here = ctx.estimate.object_positions[obj]
-        cand = cand[np.linalg.norm(cand - here, axis=1) >= 2.0 * ws.spec.object_radius
-                    + ws.margin]
+        cand = cand[np.linalg.norm(cand - here, axis=1) >= object_clearance(ws.spec, ws.margin)]
         targets = self._suitable_targets(ctx, obj)
         all_t = np.asarray(ctx.target_estimate.object_positions, dtype=np.float64).reshape(-1, 2)
         tpos = all_t[targets] if targets.size else np.zeros((0, 2))
@@ -63,13 +64,13 @@ class RegionProposal:
             others = np.delete(all_t, targets, axis=0)
             if len(others):
                 d = np.linalg.norm(cand[:, None] - others[None], axis=-1).min(axis=1)
-                cand = cand[d >= 2.0 * ws.spec.object_radius + ws.margin]
+                cand = cand[d >= object_clearance(ws.spec, ws.margin)]
             if not len(cand):
                 rd.status = "wait: no valid place point"
                 return
         tvalid = ws.valid_points(tpos, rd.robot, obj) if len(tpos) else np.zeros(0, bool)
         if len(tpos):  # a target under the object itself would be a no-op move
-            tvalid &= np.linalg.norm(tpos - here, axis=1) >= 2.0 * ws.spec.object_radius
+            tvalid &= np.linalg.norm(tpos - here, axis=1) >= object_clearance(ws.spec)
         targets, tpos = targets[tvalid], tpos[tvalid]
         blocking = self._blocking_mask is not None and bool(self._blocking_mask[obj])
         if q_place is not None and len(tpos) and not blocking and not self._recovery:
@@ -208,7 +209,7 @@ class RegionProposal:
                 return tpos[t].copy(), int(targets[t])
         order = np.argsort(np.linalg.norm(cand - center, axis=1), kind="stable")
         failed: list[np.ndarray] = []
-        sep = 2.0 * ws.spec.object_radius + ws.margin
+        sep = object_clearance(ws.spec, ws.margin)
         for idx in order:
             p = cand[idx]
             if any(np.linalg.norm(p - f) < sep for f in failed):
