@@ -165,11 +165,13 @@ def _grow(segs: np.ndarray, rel: float) -> np.ndarray:
 def _views(segs: np.ndarray, bucket: float, pad: float, xs: np.ndarray, ys: np.ndarray):
     """Spatial-hash buckets as time views, each location's bucket view, the two global views.
 
-    Returns ``(view_ptr, view_seg, view_t0, view_t1max, loc_view, g_lo, g_hi)``: view ``k``
-    holds segment rows ``view_seg[view_ptr[k]:view_ptr[k+1]]`` sorted by start time, their
+    Returns ``(view_ptr, view_seg, view_t0, view_t1max, loc_view, g_lo, g_hi, btab)``: view
+    ``k`` holds segment rows ``view_seg[view_ptr[k]:view_ptr[k+1]]`` sorted by start time, their
     start times and the running maximum of their end times; ``loc_view[loc]`` is the view of
     the location's bucket (``-1``: empty bucket); views ``g_lo .. g_hi - 1`` are the non-empty
-    ones of ``SegmentIndex.by_time`` (short segments, then long ones).
+    ones of ``SegmentIndex.by_time`` (short segments, then long ones); ``btab`` is
+    ``[imin, jmin, ni, nj]`` followed by the bucket table (view per bucket ``(i, j)`` at
+    ``(i - imin) * nj + (j - jmin)``, ``-1`` when empty).
     """
     n = segs.shape[0]
     inv = 1.0 / bucket
@@ -178,7 +180,8 @@ def _views(segs: np.ndarray, bucket: float, pad: float, xs: np.ndarray, ys: np.n
     loc_view = np.full(n_loc, -1, np.int64)
     if n == 0:
         z = np.zeros(1, np.int64)
-        return z, np.zeros(0, np.int64), np.zeros(0), np.zeros(0), loc_view, 0, 0
+        return (z, np.zeros(0, np.int64), np.zeros(0), np.zeros(0), loc_view, 0, 0,
+                np.zeros(4, np.int64))
     i0 = np.empty(n, np.int64)
     i1 = np.empty(n, np.int64)
     j0 = np.empty(n, np.int64)
@@ -269,7 +272,13 @@ def _views(segs: np.ndarray, bucket: float, pad: float, xs: np.ndarray, ys: np.n
         j = math.floor(ys[loc] * inv) - jmin
         if 0 <= i < ni and 0 <= j < nj:
             loc_view[loc] = table[i * nj + j]
-    return view_ptr, view_seg[:pos], view_t0, view_t1max, loc_view, g_lo, n_views
+    btab = np.empty(4 + ni * nj, np.int64)
+    btab[0] = imin
+    btab[1] = jmin
+    btab[2] = ni
+    btab[3] = nj
+    btab[4:] = table
+    return view_ptr, view_seg[:pos], view_t0, view_t1max, loc_view, g_lo, n_views, btab
 
 
 # ---------------------------------------------------------------------------- windows
@@ -500,11 +509,12 @@ def _intervals(loc, xs, ys, g, loc_view, view_ptr, view_seg, iv_off, iv_cnt, iv_
 
 
 @njit(cache=True)
-def _earliest(ux, uy, vx, vy, tau, d, dhi, w_lo, w_hi, g, view_ptr, view_seg, view_t0,
+def _earliest(ux, uy, vx, vy, tau, d, dhi, wids, nw, g, view_ptr, view_seg, view_t0,
               view_t1max) -> float:
-    """sipp's ``earliest``: earliest collision-free departure in ``[d, dhi]`` (views
-    ``w_lo .. w_hi - 1``)."""
-    if w_hi <= w_lo:
+    """sipp's ``earliest``: earliest collision-free departure in ``[d, dhi]`` over the views
+    ``wids[:nw]`` (a segment met in two views counts once more, which cannot change a
+    maximum)."""
+    if nw == 0:
         return d if d <= dhi else INF
     ex = ux + vx * tau
     ey = uy + vy * tau
@@ -523,7 +533,8 @@ def _earliest(ux, uy, vx, vy, tau, d, dhi, w_lo, w_hi, g, view_ptr, view_seg, vi
     while d <= dhi:
         tend = d + tau
         nd = d
-        for w in range(w_lo, w_hi):
+        for wi in range(nw):
+            w = wids[wi]
             a0 = view_ptr[w]
             a1 = view_ptr[w + 1]
             lo = a0 + np.searchsorted(view_t1max[a0:a1], d, side="right")
@@ -612,10 +623,16 @@ def _grow_keys(best, closed, need):
 
 @njit(cache=True)
 def _arrivals(src, t_src, e_src, v, dist, out_j, out_t, xs, ys, inv_speed, step_max, g,
-              loc_view, view_ptr, view_seg, view_t0, view_t1max, g_lo, g_hi, iv_off, iv_cnt,
-              iv_s, iv_e):
+              loc_view, view_ptr, view_seg, view_t0, view_t1max, g_lo, g_hi, btab, inv, wids,
+              iv_off, iv_cnt, iv_s, iv_e):
     """sipp's ``arrivals``: earliest arrival in each safe interval of ``v`` moving straight
-    from ``src`` (appended to ``out_j``, ``out_t``)."""
+    from ``src`` (appended to ``out_j``, ``out_t``).
+
+    The segments a move is checked against: a grid move, its start's bucket (as in sipp); a
+    long (any-angle) move, the buckets that cover its bounding box when they are at most 16
+    (every segment whose grown box meets the move's box is registered in one of them, so the
+    earliest departure is the same as over every segment), else every segment by time (as in
+    sipp)."""
     tau = dist * inv_speed
     ux = xs[src]
     uy = ys[src]
@@ -624,12 +641,31 @@ def _arrivals(src, t_src, e_src, v, dist, out_j, out_t, xs, ys, inv_speed, step_
     t_first = t_src + tau
     e_tau = e_src + tau
     _intervals(v, xs, ys, g, loc_view, view_ptr, view_seg, iv_off, iv_cnt, iv_s, iv_e)
+    nw = 0
     if dist > step_max:
-        w_lo = g_lo
-        w_hi = g_hi
+        ni = btab[2]
+        nj = btab[3]
+        i0 = max(math.floor(min(ux, xs[v]) * inv) - btab[0], 0)
+        i1 = min(math.floor(max(ux, xs[v]) * inv) - btab[0], ni - 1)
+        j0 = max(math.floor(min(uy, ys[v]) * inv) - btab[1], 0)
+        j1 = min(math.floor(max(uy, ys[v]) * inv) - btab[1], nj - 1)
+        if i1 >= i0 and j1 >= j0:
+            if (i1 - i0 + 1) * (j1 - j0 + 1) <= 16:
+                for i in range(i0, i1 + 1):
+                    for j in range(j0, j1 + 1):
+                        w = btab[4 + i * nj + j]
+                        if w >= 0:
+                            wids[nw] = w
+                            nw += 1
+            else:
+                for w in range(g_lo, g_hi):
+                    wids[nw] = w
+                    nw += 1
     else:
-        w_lo = loc_view[src]
-        w_hi = w_lo + 1 if w_lo >= 0 else w_lo
+        w = loc_view[src]
+        if w >= 0:
+            wids[0] = w
+            nw = 1
     o = iv_off[v]
     for j in range(iv_cnt[v]):
         js = iv_s[o + j]
@@ -642,7 +678,7 @@ def _arrivals(src, t_src, e_src, v, dist, out_j, out_t, xs, ys, inv_speed, step_
         dhi = e_src if e_src < je - tau else je - tau
         if dhi < dlo:
             continue
-        d = _earliest(ux, uy, vx, vy, tau, dlo, dhi, w_lo, w_hi, g, view_ptr, view_seg,
+        d = _earliest(ux, uy, vx, vy, tau, dlo, dhi, wids, nw, g, view_ptr, view_seg,
                       view_t0, view_t1max)
         if d <= dhi:
             out_j.append(j)
@@ -661,8 +697,10 @@ def search(xs, ys, ncell, indptr, indices, gdata, ext_ptr, ext_v, ext_d, h_all, 
     n_loc = xs.shape[0]
     n_legs = h_all.shape[0]
     g = _grow(segs, rel)
-    view_ptr, view_seg, view_t0, view_t1max, loc_view, g_lo, g_hi = _views(
+    view_ptr, view_seg, view_t0, view_t1max, loc_view, g_lo, g_hi, btab = _views(
         segs, bucket, pad, xs, ys)
+    inv = 1.0 / bucket
+    wids = np.empty(max(16, g_hi - g_lo), np.int64)
     iv_off = np.full(n_loc, -1, np.int64)
     iv_cnt = np.zeros(n_loc, np.int64)
     iv_s = [0.0]
@@ -772,6 +810,7 @@ def search(xs, ys, ncell, indptr, indices, gdata, ext_ptr, ext_v, ext_d, h_all, 
                                       py_hypot(xs[v] - xs[ploc], ys[v] - ys[ploc]),
                                       par_j, par_t, xs, ys, inv_speed, step_max, g, loc_view,
                                       view_ptr, view_seg, view_t0, view_t1max, g_lo, g_hi,
+                                      btab, inv, wids,
                                       iv_off, iv_cnt, iv_s, iv_e)
                     via_off[vk] = len(via_j)
                     via_cnt[vk] = len(par_j)
@@ -804,6 +843,7 @@ def search(xs, ys, ncell, indptr, indices, gdata, ext_ptr, ext_v, ext_d, h_all, 
                 out_t.clear()
                 _arrivals(loc, gg, e, v, dist, out_j, out_t, xs, ys, inv_speed, step_max, g,
                           loc_view, view_ptr, view_seg, view_t0, view_t1max, g_lo, g_hi,
+                          btab, inv, wids,
                           iv_off, iv_cnt, iv_s, iv_e)
                 for q in range(len(out_j)):
                     c_j.append(out_j[q])
