@@ -74,11 +74,12 @@ torch.set_num_threads(1)
 import maner_env
 from maner_agents.maner.policy import make_policy
 
-env = maner_env.parallel_env(n_agents=2, n_objects=6, image_size=240, task="mixed",
+# A shuffle scene: blocking objects are parked, so k-means (seeded from the policy's RNG) runs.
+env = maner_env.parallel_env(n_agents=2, n_objects=6, image_size=240, task="shuffle",
                              n_obstacles=3, arena_size=4.5)
-obs, infos = env.reset(seed=11)
+obs, infos = env.reset(seed=0)
 pol = make_policy("maner")
-pol.reset(infos, seed=11)
+pol.reset(infos, seed=0)
 trace = []
 for _ in range(2):
     if not env.agents:
@@ -89,6 +90,9 @@ for _ in range(2):
                   if isinstance(v, dict) else [float(x) for x in v] for a, v in act.items()})
     obs, _, _, _, infos = env.step(act)
     trace.append({a: i["action_status"] for a, i in infos.items()})
+    trace.append(sum(int(rd.region_labels is not None and rd.region_labels.max() >= 0
+                         and int(rd.filtered.sum()) > pol.config.effective_k)
+                     for rd in pol.last_decision.robots))
 print("TRACE" + json.dumps(trace, sort_keys=True))
 """
 
@@ -109,8 +113,9 @@ def test_maner_is_deterministic_across_processes():
         line = next(x for x in out.splitlines() if x.startswith("TRACE"))
         traces.append(json.loads(line[len("TRACE"):]))
     assert traces[0] == traces[1]
-    actions = [t for t in traces[0][::2]]
+    actions = traces[0][::3]
     assert any(v is not None for step in actions for v in step.values()), traces[0]
+    assert sum(traces[0][2::3]) >= 1, traces[0]  # k-means ran in these decisions
 
 
 @pytest.mark.parametrize("seed", [3])
