@@ -16,8 +16,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from baselines.grids import planning_grid, snap_to_free, static_route
+from baselines.grids import snap_to_free, static_route
 from baselines.world import Task, WorldState
+from maner_env.rules import planning_grid, reach_region
 
 __all__ = ["find_obstructors", "relocation_spots", "task_route", "walls_off"]
 
@@ -137,8 +138,8 @@ def task_route(state: WorldState, task: Task) -> np.ndarray | None:
     grids.append(ctx.static_grid)
     for rad in (ctx.plan_radius, ctx.spec.radius):
         for g in grids:
-            regions = [g.reach_region(state.objects[task.obj], ctx.spec.reach, rad),
-                       g.reach_region(task.place, ctx.spec.reach, rad)]
+            regions = [reach_region(g, ctx.spec, state.objects[task.obj], rad),
+                       reach_region(g, ctx.spec, task.place, rad)]
             route = static_route(g, state.robots[task.robot], regions, rad)
             if route is not None:
                 return route
@@ -165,15 +166,16 @@ def walls_off(state: WorldState, obj: int, place: np.ndarray) -> bool:
     if key not in state.cache:
         state.cache[key] = _reachable_goals(state, placed, pois)
     before = state.cache[key]
-    after = _reachable_goals(state, np.concatenate([placed, place[None]]), pois)
+    after = _reachable_goals(state, placed, pois, np.asarray(place, dtype=np.float64)[None])
     return bool(np.any(before & ~after))
 
-def _reachable_goals(state: WorldState, discs: np.ndarray, pois: list[np.ndarray]
-                     ) -> np.ndarray:
+
+def _reachable_goals(state: WorldState, discs: np.ndarray, pois: list[np.ndarray],
+                     places: np.ndarray | None = None) -> np.ndarray:
     """Per point of interest, whether its reach region meets a robot's free component."""
     ctx = state.ctx
     rad = ctx.plan_radius
-    grid, _ = planning_grid(ctx.static_blocked, ctx.cell_size, ctx.spec, discs)
+    grid, _ = planning_grid(ctx.static_blocked, ctx.cell_size, ctx.spec, discs, places)
     comps = grid.components(rad)
     labels = []
     for p in state.robots:
@@ -186,6 +188,6 @@ def _reachable_goals(state: WorldState, discs: np.ndarray, pois: list[np.ndarray
     labels = [v for v in labels if v > 0]
     out = np.zeros(len(pois), dtype=bool)
     for k, p in enumerate(pois):
-        region = grid.reach_region(p, ctx.spec.reach, rad)
+        region = reach_region(grid, ctx.spec, p, rad)
         out[k] = bool(np.isin(comps[region], labels).any())
     return out

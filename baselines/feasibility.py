@@ -3,7 +3,8 @@
 :func:`check_tasks` plans the tasks with σ (:func:`maner_env.planning.plan`) under the env's
 goal semantics (reach regions around the object and the place point, dwell = pick / place
 durations, the grid = static obstacles ∪ floor objects ∪ chosen place points inflated by the
-robot radius plus :data:`maner_env.tasking.PLAN_MARGIN`) and a deterministic expansion budget.
+robot radius plus :data:`maner_env.rules.PLAN_MARGIN`) and a deterministic expansion budget;
+the grid, goals, dwell and pinned-start test are the env's own (:mod:`maner_env.rules`).
 """
 
 from __future__ import annotations
@@ -13,10 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from baselines.grids import planning_grid
 from baselines.world import Task, WorldState
 from maner_env.planning import plan
-from maner_env.tasking import START_SHRINK_MAX, pick_place_goals
+from maner_env.rules import pick_place_goals, scene_planning_grid, start_pinned
 
 __all__ = ["PlanCheck", "check_tasks"]
 
@@ -59,8 +59,7 @@ def check_tasks(state: WorldState, tasks: Mapping[int, Task], budget: int,
     starts = np.nan_to_num(state.robots.copy())
     starts = np.clip(starts, 1e-6, ctx.extent - 1e-6)
     places = np.array([t.place for t in tasks.values()]).reshape(-1, 2)
-    grid, radii = planning_grid(ctx.static_blocked, ctx.cell_size, spec,
-                                np.concatenate([state.objects, places], axis=0), starts)
+    grid, radii = scene_planning_grid(state.scene, places, starts=starts)
     failed: set[int] = set()
     reasons: dict[int, str] = {}
     goals: list[list[np.ndarray]] = [[] for _ in range(m)]
@@ -68,12 +67,11 @@ def check_tasks(state: WorldState, tasks: Mapping[int, Task], budget: int,
     for i in range(m):
         dwell[i] = []
     for r, t in tasks.items():
-        if radii[r] < spec.radius - START_SHRINK_MAX:
+        if start_pinned(spec, radii[r]):
             failed.add(r)
             reasons[r] = "start pinned against an obstacle"
             continue
-        task = pick_place_goals(grid, spec, starts[r], state.objects[t.obj], t.place, radii[r],
-                                min_distance=0.0)
+        task = pick_place_goals(grid, spec, starts[r], state.objects[t.obj], t.place, radii[r])
         radii[r] = task.radius
         pick, place = task.regions
         if not task.feasible:

@@ -29,6 +29,7 @@ from baselines.clearing import walls_off
 from baselines.config import BaselineConfig
 from baselines.policy import ClassicalPolicy
 from baselines.world import Task, WorldState
+from maner_env.rules import reach_region
 
 __all__ = ["GreedyClassical", "make_policy"]
 
@@ -59,7 +60,7 @@ class GreedyClassical(ClassicalPolicy):
         if dm is None:
             g = state.ctx.static_grid
             rad = state.ctx.spec.radius
-            region = g.reach_region(state.objects[obj], state.ctx.spec.reach, rad)
+            region = reach_region(g, state.ctx.spec, state.objects[obj], rad)
             dm = (g.distance_map(region, rad) if region.any()
                   else np.full(g.shape, np.inf))
             cache[obj] = dm

@@ -1,93 +1,21 @@
-"""Grid adapters of the classical baselines: perceived occupancy, the env's planning grid, routes.
+"""Grid helpers of the classical baselines: snapping a point onto a free cell, static routes.
 
-:func:`static_occupancy` turns the perceived obstacle mask into the static occupancy grid,
-:func:`planning_grid` wraps the env's macro-step planning grid, :func:`snap_to_free` moves a
-point onto a free cell and :func:`static_route` computes a shortest route through goal regions
-(used to find the objects obstructing a task).
+The grids themselves come from the env's rule book (:func:`maner_env.rules.planning_grid`) and
+the perceived world model (:func:`maner_agents.world.static_occupancy`); this module only
+adds :func:`snap_to_free` and :func:`static_route` (a shortest route through goal regions,
+used to find the objects obstructing a task).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from maner_env.camera import Camera
 from maner_env.planning import GridMap
-from maner_env.robot import RobotSpec
-from maner_env.tasking import planning_grid as _env_planning_grid
 
-__all__ = ["planning_grid", "snap_to_free", "static_occupancy", "static_route"]
-
-
-def static_occupancy(obstacle_mask: np.ndarray, camera: Camera, cell_size: float) -> np.ndarray:
-    """Static occupancy grid (True = blocked) from a perceived obstacle mask.
-
-    Mirrors the env's rasterisation rule: cell ``(r, c)`` is blocked iff an obstacle covers its
-    centre; the grid has ``floor(arena / cell_size)`` cells per side, the arena side being the
-    image side seen through ``camera``.
-
-    Parameters
-    ----------
-    obstacle_mask : np.ndarray
-        ``(S, S)`` bool obstacle pixels (:attr:`SceneEstimate.obstacle_mask`).
-    camera : Camera
-        Pixel <-> world calibration.
-    cell_size : float
-        Cell side in metres (the env config's ``cell_size``).
-
-    Returns
-    -------
-    np.ndarray
-        ``(H, W)`` bool.
-    """
-    if not (cell_size > 0):
-        raise ValueError(f"cell_size must be > 0 metres, got {cell_size!r}")
-    mask = np.asarray(obstacle_mask, dtype=bool)
-    arena = camera.image_size / camera.pixels_per_meter
-    n = int(math.floor(arena / cell_size + 1e-9))
-    centres = (np.arange(n) + 0.5) * cell_size
-    xy = np.stack(np.meshgrid(centres, centres, indexing="xy"), axis=-1)  # (n, n, 2) (x, y)
-    uv = np.floor(camera.world_to_pixel(xy)).astype(np.int64)
-    s = mask.shape[0]
-    inside = (uv[..., 0] >= 0) & (uv[..., 0] < s) & (uv[..., 1] >= 0) & (uv[..., 1] < s)
-    u = np.clip(uv[..., 0], 0, s - 1)
-    v = np.clip(uv[..., 1], 0, s - 1)
-    return np.where(inside, mask[v, u], True)
-
-
-def planning_grid(static_blocked: np.ndarray, cell_size: float, spec: RobotSpec,
-                  discs: np.ndarray, starts: np.ndarray | None = None
-                  ) -> tuple[GridMap, np.ndarray]:
-    """The env's macro-step planning grid and per-robot planning radii, from perceived inputs.
-
-    :func:`maner_env.tasking.planning_grid` (the function the env plans with) with every disc
-    passed as a floor object: static occupancy ∪ footprints of ``discs``, except footprints a
-    robot's nominal planning disc already overlaps; radius ``radius + PLAN_MARGIN`` per robot,
-    shrunk to the start's clearance and to half the gap to the nearest other robot.
-
-    Parameters
-    ----------
-    static_blocked : np.ndarray
-        ``(H, W)`` static occupancy.
-    cell_size : float
-        Cell side in metres.
-    spec : RobotSpec
-        Robot and object radii.
-    discs : np.ndarray
-        ``(K, 2)`` object centres and place points in metres.
-    starts : np.ndarray, optional
-        ``(M, 2)`` robot positions (``None``: no robots, radii empty).
-
-    Returns
-    -------
-    grid : GridMap
-    radii : np.ndarray
-        ``(M,)`` planning radius per robot.
-    """
-    return _env_planning_grid(static_blocked, cell_size, spec, discs, None, starts)
+__all__ = ["snap_to_free", "static_route"]
 
 
 def snap_to_free(grid: GridMap, point: np.ndarray, radius: float, window: int = 3

@@ -22,6 +22,7 @@ from baselines.clearing import walls_off
 from baselines.config import BaselineConfig
 from baselines.policy import ClassicalPolicy
 from baselines.world import Task, WorldState
+from maner_env.rules import reach_region
 
 __all__ = ["RandomClassical", "make_policy"]
 
@@ -73,7 +74,7 @@ class RandomClassical(ClassicalPolicy):
         if label == 0:
             return False
         g = state.ctx.static_grid
-        region = g.reach_region(state.objects[obj], state.ctx.spec.reach, state.ctx.spec.radius)
+        region = reach_region(g, state.ctx.spec, state.objects[obj], state.ctx.spec.radius)
         return bool(np.any(comps[region] == label))
 
     def _task_for(self, state: WorldState, robot: int, obj: int,

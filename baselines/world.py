@@ -16,13 +16,20 @@ from typing import Any
 import numpy as np
 import scipy.ndimage as ndi
 
-from baselines.grids import planning_grid, snap_to_free, static_occupancy
+from baselines.grids import snap_to_free
 from maner_agents.perception import SceneEstimate, perceive_target
+from maner_agents.world import perceived_scene, static_occupancy
 from maner_env.camera import Camera
 from maner_env.matching import match_targets
 from maner_env.planning import GridMap
 from maner_env.robot import DEFAULT_ROBOT, RobotSpec
-from maner_env.tasking import PLAN_MARGIN, discs_hit_blocked
+from maner_env.rules import (
+    PLAN_MARGIN,
+    PlaceRule,
+    planning_grid,
+    reach_region,
+    under_robot_distance,
+)
 
 __all__ = ["EpisodeContext", "Task", "WorldState"]
 
@@ -187,6 +194,11 @@ class WorldState:
             open_t = self.target_object < 0
             has = near.any(axis=1) & open_t
             self.occupant[has] = np.argmin(d[has], axis=1)
+        self.scene = perceived_scene(current, ctx.targets, ctx.camera, spec, ctx.cell_size,
+                                     robot_positions=robots, occupancy=ctx.static_blocked)
+        """The perceived scene (:func:`maner_agents.world.perceived_scene`)."""
+        self.rule = PlaceRule(self.scene)
+        """The env's place-point rule on :attr:`scene` (margin 0: exactly the env's)."""
         self.grid, _ = planning_grid(ctx.static_blocked, ctx.cell_size, spec, self.objects)
         self._dmaps: dict[tuple[int, int | None], np.ndarray] = {}
         self._robot_cells: np.ndarray | None = None
@@ -215,7 +227,7 @@ class WorldState:
     def pick_region(self, obj: int, grid: GridMap | None = None) -> np.ndarray:
         """Reach region (free cells within reach) of object ``obj`` on ``grid``."""
         g = self.grid if grid is None else grid
-        return g.reach_region(self.objects[obj], self.ctx.spec.reach, self.ctx.plan_radius)
+        return reach_region(g, self.ctx.spec, self.objects[obj], self.ctx.plan_radius)
 
     def object_distance_map(self, obj: int, robot: int | None = None) -> np.ndarray:
         """Driving distance (m) from ``obj``'s reach region on the cluttered grid (cached).
@@ -270,32 +282,21 @@ class WorldState:
         return np.where(out >= _BIG, np.inf, out)
 
     def place_ok(self, xy: np.ndarray, obj: int, taken: Sequence[np.ndarray]) -> bool:
-        """Whether the env would accept ``xy`` as a place point, and no robot stands there.
+        """Whether the env would accept ``xy`` as the place point of ``obj``.
 
-        The env's checks (inside the arena, off static obstacles, off every other object and
-        accepted place point) plus a robot keep-out (an object put down next to a robot's
-        position would put that robot's next start inside the inflated map).
+        The env's rule (:class:`maner_env.rules.PlaceRule`, margin 0) on the perceived scene:
+        inside the arena and off static obstacles, off every other object and every place
+        point in ``taken``, and not under a robot.
         """
-        ro = self.ctx.spec.object_radius
-        xy = np.asarray(xy, dtype=np.float64)
-        ext = self.ctx.extent
-        if np.any(xy < ro) or np.any(xy > ext - ro):
-            return False
-        if discs_hit_blocked(xy[None], ro, self.ctx.static_blocked, self.ctx.cell_size)[0]:
-            return False
-        sep = 2.0 * ro + 0.01
-        others = np.delete(self.objects, obj, axis=0) if obj >= 0 else self.objects
-        if others.size and np.min(np.hypot(*(others - xy).T)) < sep:
-            return False
-        for p in taken:
-            if np.hypot(*(np.asarray(p) - xy)) < sep:
-                return False
-        return self.robot_on(xy) < 0
+        xy = np.asarray(xy, dtype=np.float64).reshape(1, 2)
+        claimed = np.asarray(taken, dtype=np.float64).reshape(-1, 2)
+        return bool(self.rule.ok(xy, None if obj < 0 else int(obj), claimed)[0])
 
     @property
     def keep_out(self) -> float:
-        """Smallest robot-place point distance (m) the baselines accept."""
-        return self.ctx.plan_radius + self.ctx.spec.object_radius + 1.5 * self.ctx.cell_size
+        """Robot-place point distance (m) below which a point lies under the robot (the env's
+        :func:`maner_env.rules.under_robot_distance`)."""
+        return under_robot_distance(self.ctx.spec)
 
     def robot_on(self, xy: np.ndarray) -> int:
         """Index of a robot standing within :attr:`keep_out` of ``xy``, or -1."""

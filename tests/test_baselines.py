@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import itertools
+import types
 
 import numpy as np
 import pytest
@@ -12,15 +14,17 @@ import maner_env
 from baselines.clearing import find_obstructors, relocation_spots
 from baselines.config import BaselineConfig
 from baselines.greedy_classical import GreedyClassical
-from baselines.grids import planning_grid, static_occupancy
 from baselines.history import LayoutHistory
 from baselines.random_classical import RandomClassical
 from baselines.world import EpisodeContext, WorldState
 from maner_agents.perception import perceive
 from maner_agents.registry import make
+from maner_agents.world import static_occupancy
 from maner_env.actions import parse_action
 from maner_env.generator import rasterize
 from maner_env.palette import OBJECT_CLASS_RGB
+from maner_env.planning import GridMap
+from maner_env.rules import place_points_ok, scene_planning_grid
 from maner_env.scene import Obstacle, Scene
 
 POLICIES = ["random", "greedy"]
@@ -96,15 +100,27 @@ def test_static_occupancy_matches_the_true_grid():
         static_occupancy(ctx.targets.obstacle_mask, ctx.camera, 0.0)
 
 
-def test_planning_grid_mirrors_the_env():
+def _exact_state(env, obs, infos):
+    """A WorldState built from the true scene (perception replaced by the truth)."""
+    scene = env.unwrapped.scene
+    ctx = EpisodeContext.build(infos, obs["robot_0"]["target"])
+    ctx = dataclasses.replace(ctx, static_blocked=scene.occupancy,
+                              static_grid=GridMap(scene.occupancy, scene.cell_size))
+    truth = types.SimpleNamespace(
+        object_positions=scene.object_positions, object_colors=scene.object_colors,
+        object_pixels=ctx.camera.world_to_pixel(scene.object_positions),
+        robot_positions=scene.robot_poses[:, :2], robot_headings=scene.robot_poses[:, 2])
+    return WorldState(ctx, truth)
+
+
+def test_sigma_checks_plan_on_the_env_grid():
     env, obs, infos = _generated()
     scene = env.unwrapped.scene
-    u = env.unwrapped
+    st = _exact_state(env, obs, infos)
     starts = scene.robot_poses[:, :2]
     places = scene.target_positions[:2]
-    ref_grid, ref_radii = u._planning_grid(starts.copy(), places)
-    discs = np.concatenate([scene.object_positions, places])
-    grid, radii = planning_grid(scene.occupancy, scene.cell_size, scene.robot, discs, starts)
+    ref_grid, ref_radii = env.unwrapped._planning_grid(starts.copy(), places)
+    grid, radii = scene_planning_grid(st.scene, places, starts=starts)
     np.testing.assert_array_equal(grid.blocked, ref_grid.blocked)
     np.testing.assert_allclose(radii, ref_radii)
 
@@ -369,3 +385,54 @@ def test_a_stall_is_recorded_as_the_failure_reason():
     ok = bench_episode(EpisodeTask(PolicySpec("greedy", "baselines.greedy_classical:make_policy"),
                                    {**task.config, "max_cycles": 1}, 0, lower_bound=False))
     assert ok["failure_reason"] in (None, "max_cycles")
+
+
+# ---------------------------------------------------------------------------- the env's rules
+def _candidate_points(scene, rng, k=120):
+    """Uniform points plus points around objects, robots and static cells (the boundaries)."""
+    side = scene.occupancy.shape[0] * scene.cell_size
+    ro = scene.robot.object_radius
+    parts = [rng.uniform(0.0, side, (k, 2))]
+    for centres, spread in ((scene.object_positions, 3 * ro),
+                            (scene.robot_poses[:, :2], scene.robot.radius + 3 * ro)):
+        parts.append(centres[rng.integers(len(centres), size=k)]
+                     + rng.uniform(-spread, spread, (k, 2)))
+    rows, cols = np.nonzero(scene.occupancy)
+    if len(rows):
+        j = rng.integers(len(rows), size=k)
+        parts.append(np.column_stack([cols[j] + 0.5, rows[j] + 0.5]) * scene.cell_size
+                     + rng.uniform(-3 * ro, 3 * ro, (k, 2)))
+    pts = np.concatenate(parts)
+    return pts[np.all((pts > 0) & (pts < side), axis=1)]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_baselines_accept_exactly_the_env_place_points(seed):
+    # The baselines' place check is the env's rule: on random scenes (with the truth as the
+    # perceived world) it accepts and rejects exactly the points the env's macro-step does.
+    from maner_env.actions import MacroAction
+
+    env = maner_env.parallel_env(n_agents=2, n_objects=8, image_size=240)
+    obs, infos = env.reset(seed=seed)
+    u = env.unwrapped
+    scene, cam = u.scene, u.camera
+    st = _exact_state(env, obs, infos)
+    rng = np.random.default_rng(seed)
+    obj = int(rng.integers(scene.n_objects))
+    uv = cam.world_to_pixel(_candidate_points(scene, rng))
+    pts = cam.pixel_to_world(uv)  # what the env sees after its pixel conversion
+    mine = np.array([st.place_ok(p, obj, []) for p in pts])
+    assert mine.any() and (~mine).any()
+    np.testing.assert_array_equal(mine, place_points_ok(scene, pts, obj))
+    # The env's own verdict (its claim step) on a subset: robot 1 carrying obj.
+    obj_uv = cam.world_to_pixel(scene.object_positions)
+    sub = rng.permutation(len(pts))[:80]
+    for i in sub:
+        status = ["wait"] * scene.n_robots
+        claims = u._claims({1: MacroAction(tuple(obj_uv[obj]), tuple(uv[i]))}, status)
+        assert any(c.robot == 1 for c in claims) == mine[i], (i, pts[i])
+    # With another place point already taken, the claim distance is the env's too.
+    taken = pts[mine][:1]
+    near = taken + rng.uniform(-3, 3, (60, 2)) * scene.robot.object_radius
+    got = np.array([st.place_ok(p, obj, list(taken)) for p in near])
+    np.testing.assert_array_equal(got, place_points_ok(scene, near, obj, claimed=taken))
