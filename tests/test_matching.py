@@ -8,25 +8,12 @@ import numpy as np
 import pytest
 
 from maner_env.matching import all_placed, match_targets, placed_count
-from maner_env.scene import Scene
 
 
-def _scene(obj: list, ocol: list, tgt: list, tcol: list) -> Scene:
-    n = len(obj)
-    return Scene(
-        arena_size=5.0,
-        robot_poses=np.zeros((1, 3)),
-        object_positions=np.asarray(obj, dtype=float).reshape(-1, 2),
-        object_colors=np.asarray(ocol, dtype=np.int64),
-        object_rgb=np.zeros((n, 3), dtype=np.uint8),
-        target_positions=np.asarray(tgt, dtype=float).reshape(-1, 2),
-        target_colors=np.asarray(tcol, dtype=np.int64),
-        obstacles=(),
-        occupancy=np.zeros((100, 100), dtype=bool),
-        cell_size=0.05,
-        floor_gray=200,
-        task="random",
-    )
+@pytest.fixture
+def scene_of(make_scene):
+    """``scene_of(objects, colors, targets, target_colors)``: a 5 m scene (tests/conftest.py)."""
+    return lambda obj, ocol, tgt, tcol: make_scene(5.0, [(0.0, 0.0)], obj, ocol, tgt, tcol)
 
 
 def test_interchangeable_same_colour_objects() -> None:
@@ -72,8 +59,8 @@ def test_minimises_distance_among_maximum_matchings() -> None:
     assert r.target_object.tolist() == [1, 0]
 
 
-def test_scene_input_and_helpers() -> None:
-    s = _scene([[1, 1], [3, 3], [4, 4]], [0, 1, 2], [[1, 1.05], [3, 3], [0.5, 0.5]], [0, 1, 2])
+def test_scene_input_and_helpers(scene_of) -> None:
+    s = scene_of([[1, 1], [3, 3], [4, 4]], [0, 1, 2], [[1, 1.05], [3, 3], [0.5, 0.5]], [0, 1, 2])
     r = match_targets(s, tolerance=0.1)
     assert r.placed == 2 and r.target_object.tolist() == [0, 1, -1]
     assert placed_count(s, 0.1) == 2 and not all_placed(s, 0.1)
@@ -122,7 +109,7 @@ def test_bad_inputs(args: tuple, kw: dict, match: str) -> None:
         match_targets(*args, **kw)
 
 
-def test_scene_plus_arrays_is_an_error() -> None:
-    s = _scene([[1, 1]], [0], [[1, 1]], [0])
+def test_scene_plus_arrays_is_an_error(scene_of) -> None:
+    s = scene_of([[1, 1]], [0], [[1, 1]], [0])
     with pytest.raises(ValueError, match="either a Scene"):
         match_targets(s, [0], tolerance=0.1)

@@ -6,32 +6,19 @@ import numpy as np
 import pytest
 
 from maner_env.physics import PhysicsParams, PhysicsWorld, PickPlace
-from maner_env.scene import Obstacle, Scene
+from maner_env.scene import Scene
 
 L = 5.0
 CS = 0.05
 
 
-def box(x0: float, y0: float, x1: float, y1: float) -> Obstacle:
-    return Obstacle("box", (np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float),))
-
-
-def make_scene(robots, objects=(), obstacles=()) -> Scene:
-    robots = np.asarray(robots, dtype=float).reshape(-1, 3)
-    objects = np.asarray(objects, dtype=float).reshape(-1, 2)
-    n = int(round(L / CS))
-    occ = np.zeros((n, n), dtype=bool)
-    centres = (np.arange(n) + 0.5) * CS
-    for ob in obstacles:
-        (x0, y0), (x1, y1) = ob.parts[0].min(axis=0), ob.parts[0].max(axis=0)
-        occ[np.ix_((centres >= y0) & (centres <= y1), (centres >= x0) & (centres <= x1))] = True
-    k = objects.shape[0]
-    return Scene(
-        arena_size=L, robot_poses=robots, object_positions=objects,
-        object_colors=np.zeros(k, np.int64), object_rgb=np.full((k, 3), 200, np.uint8),
-        target_positions=objects.copy(), target_colors=np.zeros(k, np.int64),
-        obstacles=tuple(obstacles), occupancy=occ, cell_size=CS, floor_gray=200, task="random",
-    )
+@pytest.fixture
+def make_scene(make_scene):
+    """``make_scene(robots, objects=(), obstacles=())``: an L-metre scene (tests/conftest.py)
+    whose targets are the objects' own positions."""
+    return lambda robots, objects=(), obstacles=(): make_scene(
+        L, np.asarray(robots, dtype=float).reshape(-1, 3), objects, obstacles=obstacles,
+        cell_size=CS, floor_gray=200)
 
 
 def straight(p0, p1, speed=0.2, t0=0.0) -> np.ndarray:
@@ -40,7 +27,7 @@ def straight(p0, p1, speed=0.2, t0=0.0) -> np.ndarray:
     return np.array([[t0, *p0], [t1, *p1]])
 
 
-def test_tracks_timed_path_and_integrates_distance():
+def test_tracks_timed_path_and_integrates_distance(make_scene):
     scene = make_scene([[1.0, 1.0, 0.0], [4.0, 4.0, 0.0]])
     path = np.array([[0.0, 1.0, 1.0], [10.0, 3.0, 1.0], [12.0, 3.0, 1.0], [20.0, 3.0, 2.6]])
     world = PhysicsWorld(scene, np.random.default_rng(0))
@@ -61,7 +48,7 @@ def test_tracks_timed_path_and_integrates_distance():
     assert rep.collisions == {"robot_robot": 0, "robot_object": 0, "robot_obstacle": 0}
 
 
-def test_speed_is_clipped_to_hardware_limit():
+def test_speed_is_clipped_to_hardware_limit(make_scene):
     scene = make_scene([[1.0, 1.0, 0.0]])
     params = PhysicsParams()
     world = PhysicsWorld(scene, np.random.default_rng(0), params=params)
@@ -75,7 +62,7 @@ def test_speed_is_clipped_to_hardware_limit():
     assert step.max() >= 0.99 * vmax * params.dt
 
 
-def test_pick_and_place_moves_object():
+def test_pick_and_place_moves_object(make_scene):
     scene = make_scene([[1.0, 1.0, 0.0]], objects=[[1.35, 1.0], [3.0, 3.0]])
     spec = scene.robot
     # Robot is 0.35 m from object 0 (within reach 0.4): pick during a dwell, drive, place.
@@ -94,7 +81,7 @@ def test_pick_and_place_moves_object():
     assert rep.collisions["robot_object"] == 0
 
 
-def test_pick_missed_when_out_of_reach():
+def test_pick_missed_when_out_of_reach(make_scene):
     scene = make_scene([[1.0, 1.0, 0.0]], objects=[[2.0, 1.0]])
     task = PickPlace(0, 0, pick_time=1.0, place_xy=(1.0, 2.0), place_time=2.0)
     world = PhysicsWorld(scene, np.random.default_rng(0))
@@ -103,7 +90,7 @@ def test_pick_missed_when_out_of_reach():
     np.testing.assert_allclose(scene.object_positions[0], [2.0, 1.0])
 
 
-def test_place_on_obstacle_goes_to_nearby_free_spot():
+def test_place_on_obstacle_goes_to_nearby_free_spot(make_scene, box):
     obstacle = box(1.5, 0.5, 2.5, 1.5)
     scene = make_scene([[1.0, 1.0, 0.0]], objects=[[1.0, 1.35]], obstacles=[obstacle])
     task = PickPlace(0, 0, pick_time=1.0, place_xy=(1.55, 1.0), place_time=2.0)
@@ -116,7 +103,7 @@ def test_place_on_obstacle_goes_to_nearby_free_spot():
     assert world.spot_is_free(xy, ignore_object=0)
 
 
-def test_obstacle_stops_robot_and_collision_is_counted():
+def test_obstacle_stops_robot_and_collision_is_counted(make_scene, box):
     obstacle = box(2.0, 0.0, 2.5, 2.0)
     scene = make_scene([[1.0, 1.0, 0.0]], obstacles=[obstacle])
     world = PhysicsWorld(scene, np.random.default_rng(0))
@@ -127,7 +114,7 @@ def test_obstacle_stops_robot_and_collision_is_counted():
     assert scene.robot_poses[0, 0] <= 2.0 - scene.robot.radius + 0.01
 
 
-def test_walls_keep_robot_inside():
+def test_walls_keep_robot_inside(make_scene):
     scene = make_scene([[0.5, 2.5, 0.0]])
     world = PhysicsWorld(scene, np.random.default_rng(0))
     rep = world.execute([straight([0.5, 2.5], [-1.0, 2.5])])
@@ -135,7 +122,7 @@ def test_walls_keep_robot_inside():
     assert rep.collisions["robot_obstacle"] >= 1
 
 
-def test_robot_robot_collision_counted():
+def test_robot_robot_collision_counted(make_scene):
     scene = make_scene([[1.0, 2.5, 0.0], [4.0, 2.5, np.pi]])
     world = PhysicsWorld(scene, np.random.default_rng(0))
     rep = world.execute([straight([1.0, 2.5], [4.0, 2.5]), straight([4.0, 2.5], [1.0, 2.5])])
@@ -145,7 +132,7 @@ def test_robot_robot_collision_counted():
     assert gap >= 2 * scene.robot.radius - 0.02
 
 
-def test_pushed_object_slides_and_stops():
+def test_pushed_object_slides_and_stops(make_scene):
     scene = make_scene([[1.0, 2.5, 0.0]], objects=[[2.0, 2.5]])
     world = PhysicsWorld(scene, np.random.default_rng(0))
     rep = world.execute([straight([1.0, 2.5], [2.5, 2.5])], duration=10.0)
@@ -165,7 +152,7 @@ def _run(scene: Scene, seed: int, noise: float):
     return s, rep
 
 
-def test_deterministic_and_noise_is_seeded():
+def test_deterministic_and_noise_is_seeded(make_scene):
     scene = make_scene([[1.0, 1.0, 0.0], [4.0, 4.0, 0.0]], objects=[[1.3, 1.0], [2.0, 2.0]])
     a, ra = _run(scene, 3, 0.0)
     b, rb = _run(scene, 4, 0.0)
@@ -181,7 +168,7 @@ def test_deterministic_and_noise_is_seeded():
     assert not np.array_equal(c.object_positions, a.object_positions)
 
 
-def test_execution_noise_tracking_error_is_calibrated():
+def test_execution_noise_tracking_error_is_calibrated(make_scene):
     sigma = 0.03
     scene = make_scene([[0.5, 0.5, 0.0]])
     world = PhysicsWorld(scene, np.random.default_rng(0), execution_noise=sigma)
@@ -208,7 +195,7 @@ def test_bad_params_raise(kwargs):
         PhysicsParams(**kwargs)
 
 
-def test_bad_execute_arguments_raise():
+def test_bad_execute_arguments_raise(make_scene):
     scene = make_scene([[1.0, 1.0, 0.0]], objects=[[2.0, 2.0]])
     world = PhysicsWorld(scene, np.random.default_rng(0))
     with pytest.raises(ValueError, match="one entry per robot"):
@@ -226,7 +213,7 @@ def test_bad_execute_arguments_raise():
     assert rep.distance[0] == pytest.approx(0.5, abs=0.01)
 
 
-def test_collision_debounce_merges_quick_recontacts():
+def test_collision_debounce_merges_quick_recontacts(make_scene, box):
     obstacle = box(2.0, 0.0, 2.5, 5.0)
     scene = make_scene([[1.0, 2.5, 0.0]], obstacles=[obstacle])
     x_touch = 2.0 - scene.robot.radius + 0.05  # reference inside the box: keeps pressing

@@ -18,32 +18,20 @@ torch.set_num_threads(1)
 SMALL = {"n_agents": 2, "n_objects": 3, "n_obstacles": 2, "image_size": 96, "max_cycles": 4}
 
 
-def hand_scene():
+@pytest.fixture
+def hand_scene(make_scene):
     """4 m arena split by a wall at x = 2 (gap at y in [1.7, 2.3]); 2 robots, 2 objects.
 
     With 24 patches a patch is 1/6 m; the objects sit at patch centres (pixels (74, 26) and
     (14, 86) of a 96-pixel image).
     """
-    from maner_env.scene import Obstacle, Scene
+    from maner_env.scene import Obstacle
 
-    size, cs = 4.0, 0.05
-    parts = [np.array([[1.9, y0], [2.1, y0], [2.1, y1], [1.9, y1]])
-             for y0, y1 in ((0.0, 1.7), (2.3, 4.0))]
-    n = int(size / cs)
-    c = (np.arange(n) + 0.5) * cs
-    occ = np.zeros((n, n), dtype=bool)
-    for p in parts:
-        occ[np.ix_((c > p[:, 1].min()) & (c < p[:, 1].max()),
-                   (c > p[:, 0].min()) & (c < p[:, 0].max()))] = True
-    return Scene(
-        arena_size=size, robot_poses=np.array([[1.0, 1.0, 0.0], [3.0, 3.0, 0.0]]),
-        object_positions=np.array([[37 / 12, 13 / 12], [7 / 12, 43 / 12]]),
-        object_colors=np.array([0, 2]),
-        object_rgb=np.array([[210, 40, 40], [40, 70, 210]], dtype=np.uint8),
-        target_positions=np.array([[3.0, 2.0], [1.0, 3.0]]), target_colors=np.array([0, 2]),
-        obstacles=(Obstacle("wall", tuple(parts)),), occupancy=occ, cell_size=cs,
-        floor_gray=180, task="random",
-    )
+    parts = tuple(np.array([[1.9, y0], [2.1, y0], [2.1, y1], [1.9, y1]])
+                  for y0, y1 in ((0.0, 1.7), (2.3, 4.0)))
+    return make_scene(4.0, [(1.0, 1.0), (3.0, 3.0)], [(37 / 12, 13 / 12), (7 / 12, 43 / 12)],
+                      [0, 2], [(3.0, 2.0), (1.0, 3.0)], [0, 2], [Obstacle("wall", parts)],
+                      floor_gray=180)
 
 
 def patch_index(xy, size=4.0, patches=24):
@@ -168,11 +156,11 @@ def test_subproc_make_vec_env_steps_two_envs():
         venv.close()
 
 
-def test_masks_on_a_hand_made_scene_and_adapter_masks_agree():
+def test_masks_on_a_hand_made_scene_and_adapter_masks_agree(hand_scene):
     from maner_agents.rl.sb3_policy import SB3Policy
 
     env = RearrangeCentralEnv(n_agents=2, n_objects=2, image_size=96)
-    obs, info = env.reset(seed=0, options={"scene": hand_scene()})
+    obs, info = env.reset(seed=0, options={"scene": hand_scene})
     mask = env.action_masks().reshape(2, 2, 577)
     np.testing.assert_array_equal(mask[0], mask[1])
     pick, place = mask[0]
@@ -288,11 +276,11 @@ def test_maner_policy_needs_weights_or_random_init(tmp_path):
         build_model("maner_ppo", make_central_vec_env(1, patches=12, **SMALL), random_init=True)
 
 
-def test_maner_features_find_the_picked_object():
+def test_maner_features_find_the_picked_object(hand_scene):
     from maner_agents.rl.maner_features import central_frame, feas_qual_for_pick, pick_inputs
 
     env = RearrangeCentralEnv(n_agents=2, n_objects=2, image_size=96)
-    obs, _ = env.reset(seed=0, options={"scene": hand_scene()})
+    obs, _ = env.reset(seed=0, options={"scene": hand_scene})
     frame = central_frame(obs["current"], obs["target"], obs["robot_uv"],
                           float(obs["pixels_per_meter"][0]), 96, 4)
     pi = pick_inputs(frame)
