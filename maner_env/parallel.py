@@ -80,7 +80,11 @@ Termination and truncation
 
 Reset
     ``reset(seed, options)``: ``options={"scene": scene}`` starts from a copy of a given
-    :class:`~maner_env.scene.Scene` instead of a generated one. ``infos[agent]`` holds
+    :class:`~maner_env.scene.Scene` instead of a generated one, after
+    :func:`~maner_env.scene.validate_scene` (finite positions, bodies inside the arena and out
+    of the obstacles, matching colours; ``ValueError`` otherwise). Other ``options`` keys raise
+    ``ValueError`` (except ``"options"``, PettingZoo's API-test probe, which is ignored).
+    ``infos[agent]`` holds
     ``"camera"`` (the :class:`~maner_env.camera.Camera`; with ``camera_error`` a seeded
     perturbed estimate of the true one), ``"agent_index"``, ``"robot"`` (the
     :class:`~maner_env.robot.RobotSpec`) and ``"config"`` (the config dict).
@@ -143,7 +147,7 @@ from maner_env.rules import (  # noqa: F401  (re-exported: public names of this 
     start_pinned,
     under_robot_distance,
 )
-from maner_env.scene import Scene
+from maner_env.scene import Scene, validate_scene
 
 DISTANCE_PENALTY = 0.01
 """Reward per metre driven by a robot (subtracted)."""
@@ -153,6 +157,12 @@ ACTION_STATUSES: tuple[str, ...] = (
     "placed", "placed_nearby",
 )
 """Every value ``infos[agent]["action_status"]`` can take."""
+
+RESET_OPTIONS: tuple[str, ...] = ("scene",)
+"""Keys ``reset(options=...)`` accepts (any other key raises ``ValueError``, except the
+``"options"`` key with which PettingZoo's API tests probe the signature: it is ignored)."""
+
+_API_TEST_PROBE = "options"  # pettingzoo.test.{parallel,api}_test: reset(options={"options": 1})
 
 _STREAMS = ("scene", "physics", "image", "odometry", "camera", "planner")
 
@@ -238,6 +248,10 @@ class RearrangeParallelEnv(ParallelEnv):
         if options is not None:
             if not isinstance(options, dict):
                 raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
+            unknown = sorted(map(str, set(options) - set(RESET_OPTIONS) - {_API_TEST_PROBE}))
+            if unknown:
+                raise ValueError(f"unknown reset option(s) {unknown}; allowed: "
+                                 f"{list(RESET_OPTIONS)}")
             scene_option = options.get("scene")
             if scene_option is not None:
                 self._check_scene(scene_option)
@@ -290,6 +304,7 @@ class RearrangeParallelEnv(ParallelEnv):
                 f"options['scene'] has {scene.n_robots} robots and {scene.n_objects} objects; "
                 f"this env is configured for n_agents={cfg.n_agents}, n_objects={cfg.n_objects}"
             )
+        validate_scene(scene, name="options['scene']")  # finite, inside, out of obstacles
 
     def _perturbed_camera(self, camera: Camera) -> Camera:
         e = self.config.camera_error

@@ -343,3 +343,98 @@ def test_camera_rejects_degenerate_calibrations(kwargs):
     with pytest.raises(ValueError, match=next(iter(kwargs)) if len(kwargs) == 1
                        else list(kwargs)[1]):
         Camera(96, **kwargs)
+
+
+# ---------------------------------------------------------------- 9. checked resets
+@pytest.fixture()
+def reset_env():
+    env = maner_env.parallel_env(n_agents=2, n_objects=4, image_size=96, n_obstacles=(3, 3))
+    env.reset(seed=3)
+    return env
+
+
+def _with(scene, **changes):
+    s = scene.copy()
+    for k, v in changes.items():
+        setattr(s, k, v)
+    return s
+
+
+def test_reset_rejects_nan_positions(reset_env):
+    scene = reset_env.scene
+    poses = scene.robot_poses.copy()
+    poses[0, 0] = np.nan
+    with pytest.raises(ValueError, match=r"options\['scene'\]\.robot_poses holds NaN"):
+        reset_env.reset(options={"scene": _with(scene, robot_poses=poses)})
+    objects = scene.object_positions.copy()
+    objects[1, 1] = np.inf
+    with pytest.raises(ValueError, match="object_positions holds NaN or inf"):
+        reset_env.reset(options={"scene": _with(scene, object_positions=objects)})
+
+
+def test_reset_rejects_objects_outside_the_arena(reset_env):
+    scene = reset_env.scene
+    objects = scene.object_positions.copy()
+    objects[2] = (scene.arena_size + 1.0, 1.0)
+    with pytest.raises(ValueError, match="object 2 .* outside the"):
+        reset_env.reset(options={"scene": _with(scene, object_positions=objects)})
+    targets = scene.target_positions.copy()
+    targets[0] = (-0.5, 1.0)
+    with pytest.raises(ValueError, match="target 0 .* outside the"):
+        reset_env.reset(options={"scene": _with(scene, target_positions=targets)})
+
+
+def test_reset_rejects_robots_and_objects_inside_obstacles(reset_env):
+    scene = reset_env.scene
+    part = scene.obstacles[0].parts[0]
+    inside = part.mean(axis=0)  # centroid of a convex part: inside the obstacle
+    r, c = int(inside[1] // scene.cell_size), int(inside[0] // scene.cell_size)
+    assert scene.occupancy[r, c]
+    poses = scene.robot_poses.copy()
+    poses[1, :2] = inside
+    with pytest.raises(ValueError, match="robot 1 .* overlaps a static obstacle"):
+        reset_env.reset(options={"scene": _with(scene, robot_poses=poses)})
+    objects = scene.object_positions.copy()
+    objects[0] = inside
+    with pytest.raises(ValueError, match="object 0 .* inside a static obstacle"):
+        reset_env.reset(options={"scene": _with(scene, object_positions=objects)})
+
+
+def test_reset_rejects_inconsistent_scenes(reset_env):
+    scene = reset_env.scene
+    colors = scene.object_colors.copy()
+    colors[0] = (colors[0] + 1) % 3
+    with pytest.raises(ValueError, match="could never be matched"):
+        reset_env.reset(options={"scene": _with(scene, object_colors=colors)})
+    poses = scene.robot_poses.copy()
+    poses[1, :2] = poses[0, :2] + 0.05
+    with pytest.raises(ValueError, match="robots 0 and 1 overlap"):
+        reset_env.reset(options={"scene": _with(scene, robot_poses=poses)})
+    with pytest.raises(ValueError, match="task"):
+        reset_env.reset(options={"scene": _with(scene, task="stack")})
+
+
+def test_reset_rejects_unknown_option_keys(reset_env):
+    with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['scnee'\]"):
+        reset_env.reset(seed=0, options={"scnee": reset_env.scene})
+    reset_env.reset(seed=0, options={})  # empty options are fine
+    reset_env.reset(seed=0, options={"scene": reset_env.scene})
+
+
+def test_scenes_the_physics_produces_are_valid_reset_scenes():
+    from maner_env.scene import validate_scene
+
+    env = maner_env.parallel_env(n_agents=3, n_objects=8, image_size=96,
+                                 execution_noise=NOISE_RANGES["execution_noise"][1])
+    for seed in range(2):
+        env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        for _ in range(4):
+            scene = env.scene
+            actions = {a: pick_place_action(
+                np.clip(env.camera.world_to_pixel(scene.object_positions[rng.integers(8)]), 0, 96),
+                rng.uniform(5, 91, 2)) for a in env.agents}
+            env.step(actions)
+            validate_scene(env.scene)
+            if not env.agents:
+                break
