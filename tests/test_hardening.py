@@ -438,3 +438,49 @@ def test_scenes_the_physics_produces_are_valid_reset_scenes():
             validate_scene(env.scene)
             if not env.agents:
                 break
+
+
+# ---------------------------------------------------------------- 10. checksummed weights
+def test_shipped_sidecars_carry_the_sha256_of_their_weights():
+    import json
+
+    from maner_agents.maner.checkpoint import (
+        DEFAULT_WEIGHTS_DIR,
+        file_sha256,
+        verify_checksum,
+    )
+
+    for net in ("pick", "feas", "qual"):
+        side = json.loads((DEFAULT_WEIGHTS_DIR / f"{net}.json").read_text())
+        digest = file_sha256(DEFAULT_WEIGHTS_DIR / f"{net}.safetensors")
+        assert side["sha256"] == digest
+        assert verify_checksum(DEFAULT_WEIGHTS_DIR / f"{net}.safetensors") == digest
+
+
+def test_corrupted_tensor_data_is_refused_naming_the_file(tmp_path):
+    import shutil
+
+    from maner_agents.maner.checkpoint import (
+        DEFAULT_WEIGHTS_DIR,
+        CheckpointError,
+        load_checkpoint,
+    )
+    from maner_agents.maner.policy import ManerPolicy
+
+    folder = tmp_path / "weights"
+    shutil.copytree(DEFAULT_WEIGHTS_DIR, folder)
+    path = folder / "feas.safetensors"
+    data = bytearray(path.read_bytes())
+    data[-8] ^= 0x40  # flip one bit of the last tensor's data: still a valid safetensors file
+    path.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match=r"feas\.safetensors is corrupt: its sha256"):
+        load_checkpoint(path, "feas")
+    with pytest.raises(CheckpointError, match=r"feas\.safetensors .*feas\.json"):
+        ManerPolicy.from_pretrained(folder)
+    # A broken sidecar is named too.
+    (folder / "feas.json").write_text('{"sha256": "abc"}')
+    with pytest.raises(CheckpointError, match=r"feas\.json has an invalid sha256"):
+        load_checkpoint(path, "feas")
+    (folder / "feas.json").write_text("{")
+    with pytest.raises(CheckpointError, match=r"feas\.json is not valid JSON"):
+        load_checkpoint(path, "feas")

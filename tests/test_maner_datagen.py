@@ -162,6 +162,9 @@ def test_train_and_export_weights(tmp_path: Path, tiny: Path) -> None:
     assert side["data_manifest_sha256"] == manifest_hash(tiny / "qual")
     assert side["samples"] == len(ShardDataset(tiny / "qual"))
     assert side["epochs_run"] == 1 and side["quality"] == {"x": 1.0}
+    from maner_agents.maner.checkpoint import file_sha256
+
+    assert side["sha256"] == file_sha256(out["qual"])  # checked on load
     model, info = load_checkpoint(out["qual"], "qual")
     assert info.epoch == 1
     with pytest.raises(ValueError, match="best checkpoint"):

@@ -9,13 +9,17 @@ without loading any tensor) holds, under the key ``"maner"``, a JSON object with
 
 Loading validates the file exists, parses, carries MANER metadata of a supported version, and
 that its net name and config match the network it is loaded into; every failure raises
-:class:`CheckpointError` (a ``ValueError``) naming the file. The optimiser/scheduler state used
+:class:`CheckpointError` (a ``ValueError``) naming the file. An exported checkpoint (e.g. the
+shipped weights) has a JSON sidecar ``{stem}.json`` whose ``"sha256"`` is the digest of the
+whole ``.safetensors`` file: loading recomputes it and refuses a file that does not match
+(corrupted tensor data would otherwise load silently). The optimiser/scheduler state used
 to resume training is stored separately by :mod:`maner_agents.maner.training` with
 ``torch.save`` and read back with ``torch.load(..., weights_only=True)``.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -144,6 +148,61 @@ def read_checkpoint_info(path: str | os.PathLike[str]) -> CheckpointInfo:
         raise CheckpointError(f"checkpoint {path} has invalid metadata: {exc}") from None
 
 
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """Hex sha256 digest of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def sidecar_path(path: str | os.PathLike[str]) -> Path:
+    """The JSON sidecar of a checkpoint: ``{stem}.json`` next to ``{stem}.safetensors``."""
+    return Path(path).with_suffix(".json")
+
+
+def verify_checksum(path: str | os.PathLike[str]) -> str | None:
+    """Check a checkpoint against the ``"sha256"`` of its JSON sidecar, if it has one.
+
+    Returns
+    -------
+    str or None
+        The verified digest, or ``None`` when there is no sidecar or it records no digest
+        (training checkpoints, exports of older versions).
+
+    Raises
+    ------
+    CheckpointError
+        The sidecar is not a JSON object or its ``sha256`` is not a hex digest (naming the
+        sidecar), or the file's digest differs (naming the checkpoint and the sidecar).
+    """
+    path = Path(path)
+    side = sidecar_path(path)
+    if not side.is_file():
+        return None
+    try:
+        meta = json.loads(side.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"checkpoint sidecar {side} is not valid JSON: {exc}") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"checkpoint sidecar {side} must hold a JSON object")
+    want = meta.get("sha256")
+    if want is None:
+        return None
+    if not isinstance(want, str) or len(want) != 64 or any(
+        ch not in "0123456789abcdef" for ch in want
+    ):
+        raise CheckpointError(f"checkpoint sidecar {side} has an invalid sha256 {want!r}")
+    got = file_sha256(path)
+    if got != want:
+        raise CheckpointError(
+            f"checkpoint {path} is corrupt: its sha256 {got} differs from the {want} recorded "
+            f"in {side} (re-download or re-export the weights)"
+        )
+    return got
+
+
 def _read_tensors(path: Path) -> dict[str, torch.Tensor]:
     try:
         with safe_open(str(path), framework="pt") as f:
@@ -158,7 +217,8 @@ def load_weights(model: HeatmapNet, path: str | os.PathLike[str]) -> CheckpointI
     Raises
     ------
     CheckpointError
-        Missing or corrupt file, or a checkpoint of another network or another config.
+        Missing or corrupt file (including a sha256 mismatch with its sidecar, see
+        :func:`verify_checksum`), or a checkpoint of another network or another config.
     """
     info = read_checkpoint_info(path)
     if info.net_name != model.net_name:
@@ -171,6 +231,7 @@ def load_weights(model: HeatmapNet, path: str | os.PathLike[str]) -> CheckpointI
             f"checkpoint {info.path} was saved with a different NetConfig:\n"
             f"  checkpoint: {info.net_config}\n  network:    {model.config}"
         )
+    verify_checksum(info.path)
     tensors = _read_tensors(info.path)
     device = next(model.parameters()).device
     try:
@@ -291,6 +352,7 @@ __all__ = [
     "CheckpointNotFoundError",
     "DEFAULT_WEIGHTS_DIR",
     "checkpoint_names",
+    "file_sha256",
     "find_checkpoint",
     "find_weights",
     "info_to_dict",
@@ -298,4 +360,6 @@ __all__ = [
     "load_weights",
     "read_checkpoint_info",
     "save_checkpoint",
+    "sidecar_path",
+    "verify_checksum",
 ]

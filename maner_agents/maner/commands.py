@@ -144,7 +144,8 @@ def export_weights(
 ) -> dict[str, Path]:
     """Copy ``run_dir/{net}_best.safetensors`` to ``out_dir/{net}.safetensors`` + a JSON sidecar.
 
-    The sidecar ``out_dir/{net}.json`` holds the checkpoint metadata (net config, epoch, step,
+    The sidecar ``out_dir/{net}.json`` holds the ``sha256`` of the copied file (verified when it
+    is loaded), the checkpoint metadata (net config, epoch, step,
     val loss, the sha256 of the data manifest it was trained on), the dataset's sample count and
     generator config, the training log summary (epochs, wall time, final train / val loss) and
     ``extra[net]`` (e.g. quality figures).
@@ -157,7 +158,7 @@ def export_weights(
     import json
     import shutil
 
-    from .checkpoint import info_to_dict, read_checkpoint_info
+    from .checkpoint import file_sha256, info_to_dict, read_checkpoint_info
     from .dataset import manifest_hash, read_manifest
     from .training import read_log
 
@@ -178,6 +179,7 @@ def export_weights(
         meta["path"] = dst.name
         sidecar = {
             **meta,
+            "sha256": file_sha256(dst),  # checked on load (checkpoint.verify_checksum)
             "data_manifest_sha256_current": manifest_hash(data),
             "samples": sum(s["n_samples"] for s in manifest["shards"]),
             "generator_config": manifest["generator_config"],
