@@ -479,11 +479,10 @@ def perceive(
     else:
         pts = pts.reshape(-1, 2)
         xs, ys = pts[:, 0].astype(np.int64), pts[:, 1].astype(np.int64)
-        n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(
-            sat, connectivity=8, ltype=cv2.CV_32S)
+        n_lab, labels = cv2.connectedComponents(sat, connectivity=8, ltype=cv2.CV_32S)
         if n_lab - 1 > config.max_components:
             # Keep the largest components (stable: ties by label), relabelled 1..max.
-            area = stats[1:, cv2.CC_STAT_AREA]
+            area = np.bincount(labels[ys, xs], minlength=n_lab)[1:]
             kept = np.sort(np.argsort(-area, kind="stable")[:config.max_components]) + 1
             remap = np.zeros(n_lab, np.int32)
             remap[kept] = np.arange(1, kept.size + 1, dtype=np.int32)
@@ -589,8 +588,9 @@ def perceive(
     single_bv = ((sxx + syy)[singles] - r_obj**2 / 2 - 1.0 / 6.0) / 2
     blur_var = _robust_blur(np.concatenate([single_bv, ring_bv]), r_obj)
     lam1 = r_obj**2 / 4 + blur_var
-    blob_pixels = members_of(oid, n_blob)
-    for b in np.flatnonzero((k_blob > 1) | ((k_blob == 1) & (lam > 2.0 * lam1))):
+    to_split = np.flatnonzero((k_blob > 1) | ((k_blob == 1) & (lam > 2.0 * lam1)))
+    blob_pixels = members_of(oid, n_blob, to_split.size)
+    for b in to_split:
         loc = blob_pixels(b)
         x = np.stack([x_o[loc], y_o[loc]], axis=1)
         wl = w_o[loc]

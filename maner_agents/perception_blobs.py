@@ -20,6 +20,7 @@ import numpy as np
 from maner_env.palette import OBJECT_CLASS_RGB
 
 _N_CLASSES = len(OBJECT_CLASS_RGB)
+_SCAN_CALLS = 16  # members_of: full scans up to this many groups, one sort beyond
 
 
 def _farthest_points(x: np.ndarray, w: np.ndarray, k: int, seeds: np.ndarray) -> np.ndarray:
@@ -193,8 +194,9 @@ def blobs(
     sig = per >= need[None, :]
     bid = lab.astype(np.int64)
     bcls = list(np.argmax(per, axis=1))
-    members = members_of(lab, n_lab)
-    for comp in np.flatnonzero(sig.sum(1) > 1):
+    multi = np.flatnonzero(sig.sum(1) > 1)
+    members = members_of(lab, n_lab, multi.size)
+    for comp in multi:
         idx = members(comp)
         significant = np.flatnonzero(sig[comp])
         sub_cls = significant[np.argmax(proj[idx][:, significant], axis=1)]
@@ -211,9 +213,15 @@ def blobs(
     return bid, np.asarray(bcls, dtype=np.int64)
 
 
-def members_of(groups: np.ndarray, n_groups: int) -> Callable[[int], np.ndarray]:
-    """``members(g)``: the ascending indices ``i`` with ``groups[i] == g`` (one stable sort
-    for all groups, instead of one full scan per group)."""
+def members_of(groups: np.ndarray, n_groups: int, calls: int) -> Callable[[int], np.ndarray]:
+    """``members(g)``: the ascending indices ``i`` with ``groups[i] == g``.
+
+    For up to :data:`_SCAN_CALLS` expected ``calls`` each call scans ``groups``; beyond, one
+    stable sort serves every call, so a saturated image with thousands of components costs
+    ``P log P`` instead of ``P`` per component.
+    """
+    if calls <= _SCAN_CALLS:
+        return lambda g: np.flatnonzero(groups == g)
     order = np.argsort(groups, kind="stable")
     counts = np.bincount(groups, minlength=n_groups)
     ends = np.cumsum(counts)
