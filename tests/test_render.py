@@ -16,33 +16,22 @@ from maner_env.render import (
     apply_image_noise,
     lighting_field,
 )
-from maner_env.scene import Obstacle, Scene
+from maner_env.scene import Scene
 
 
-def _scene(floor_gray: int = 180) -> Scene:
-    pos = np.array([[1.0, 1.0], [2.5, 2.0], [4.0, 4.2]])
-    cols = np.array([0, 1, 2])
-    rgb = np.array(OBJECT_CLASS_RGB, dtype=np.uint8)[cols]
-    box = Obstacle("box", (np.array([[3.0, 0.5], [4.0, 0.5], [4.0, 1.5], [3.0, 1.5]]),))
-    return Scene(
-        arena_size=5.0,
-        robot_poses=np.array([[1.0, 4.0, 0.0], [4.0, 3.0, np.pi / 2]]),
-        object_positions=pos,
-        object_colors=cols,
-        object_rgb=rgb,
-        target_positions=pos[::-1].copy(),
-        target_colors=cols[::-1].copy(),
-        obstacles=(box,),
-        occupancy=np.zeros((50, 50), bool),
-        cell_size=0.1,
-        floor_gray=floor_gray,
-        task="shuffle",
-    )
+@pytest.fixture
+def scene_with(make_scene):
+    """``scene_with(floor_gray=180)``: 5 m shuffle scene, 3 objects, 2 robots, one box
+    (tests/conftest.py builder, 0.1 m cells)."""
+    pos = [(1.0, 1.0), (2.5, 2.0), (4.0, 4.2)]
+    return lambda floor_gray=180: make_scene(
+        5.0, [(1.0, 4.0, 0.0), (4.0, 3.0, np.pi / 2)], pos, [0, 1, 2], pos[::-1], [2, 1, 0],
+        [(3.0, 0.5, 4.0, 1.5)], cell_size=0.1, floor_gray=floor_gray, task="shuffle")
 
 
 @pytest.fixture()
-def setup() -> tuple[Scene, Camera, SceneRenderer]:
-    scene = _scene()
+def setup(scene_with) -> tuple[Scene, Camera, SceneRenderer]:
+    scene = scene_with()
     cam = Camera.for_arena(5.0, 480)
     return scene, cam, SceneRenderer(scene, cam)
 
@@ -122,8 +111,8 @@ def test_hidden_mask(setup):
 
 
 @pytest.mark.parametrize("gray", [128, 255])
-def test_coverage_centroid_subpixel(gray):
-    scene = _scene(gray)
+def test_coverage_centroid_subpixel(gray, scene_with):
+    scene = scene_with(gray)
     scene.object_positions[1] = (2.5123, 2.0371)
     cam = Camera.for_arena(5.0, 480)
     img = SceneRenderer(scene, cam).current(scene).astype(float)
@@ -140,8 +129,8 @@ def test_coverage_centroid_subpixel(gray):
     assert w.sum() == pytest.approx(np.pi * r_px**2, rel=0.05)
 
 
-def test_constructor_errors():
-    scene = _scene()
+def test_constructor_errors(scene_with):
+    scene = scene_with()
     cam = Camera.for_arena(5.0, 100)
     with pytest.raises(ValueError, match="supersample"):
         SceneRenderer(scene, cam, supersample=0)
