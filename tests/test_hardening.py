@@ -68,10 +68,8 @@ def test_issue_probe_robot_stays_in_the_arena_under_execution_noise(monkeypatch,
     assert _inside(env.scene), (env.scene.robot_poses, env.scene.arena_size)
 
 
-def test_robot_driven_into_the_wall_with_heavy_slip_never_leaves():
-    from test_physics import box, make_scene
-
-    scene = make_scene([[2.5, 2.5, 0.0]], objects=[[2.5, 1.0]], obstacles=[box(3.2, 0.0, 3.6, 5.0)])
+def test_robot_driven_into_the_wall_with_heavy_slip_never_leaves(make_scene, box):
+    scene = make_scene(5.0, [[2.5, 2.5, 0.0]], [[2.5, 1.0]], obstacles=[box(3.2, 0.0, 3.6, 5.0)])
     for seed in range(3):
         s = scene.copy()
         world = PhysicsWorld(s, np.random.default_rng(seed), execution_noise=0.5)
@@ -436,8 +434,28 @@ def test_scenes_the_physics_produces_are_valid_reset_scenes():
                 rng.uniform(5, 91, 2)) for a in env.agents}
             env.step(actions)
             validate_scene(env.scene)
+            # Objects pushed into obstacles sank 1.2 cm at execution_noise 0.1; now a few mm.
+            assert _obstacle_penetration(env.scene) < 0.005
             if not env.agents:
                 break
+
+
+def _obstacle_penetration(scene) -> float:
+    """Deepest overlap in metres of a robot or object disc with a static obstacle polygon."""
+    import pymunk
+
+    space = pymunk.Space()
+    for ob in scene.obstacles:
+        for part in ob.parts:
+            space.add(pymunk.Poly(space.static_body, [tuple(map(float, v)) for v in part]))
+    spec, worst = scene.robot, 0.0
+    bodies = [(p[:2], spec.radius) for p in scene.robot_poses]
+    bodies += [(p, spec.object_radius) for p in scene.object_positions]
+    for xy, rad in bodies:
+        hit = space.point_query_nearest(tuple(map(float, xy)), rad, pymunk.ShapeFilter())
+        if hit is not None:
+            worst = max(worst, rad - hit.distance)
+    return worst
 
 
 # ---------------------------------------------------------------- 10. checksummed weights
