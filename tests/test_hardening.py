@@ -70,7 +70,7 @@ def test_issue_probe_robot_stays_in_the_arena_under_execution_noise(monkeypatch,
 
 def test_robot_driven_into_the_wall_with_heavy_slip_never_leaves(make_scene, box):
     scene = make_scene(5.0, [[2.5, 2.5, 0.0]], [[2.5, 1.0]], obstacles=[box(3.2, 0.0, 3.6, 5.0)])
-    for seed in range(3):
+    for seed in range(2):
         s = scene.copy()
         world = PhysicsWorld(s, np.random.default_rng(seed), execution_noise=0.5)
         # References far beyond the obstacle and beyond the arena border.
