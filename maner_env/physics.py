@@ -16,7 +16,10 @@ error): wheel slip, i.e. seeded noise proportional to the commanded speed,
 ``v <- v + |v| * s * n`` with ``n ~ N(0, I_2)`` per robot and physics step, with ``s`` calibrated
 so that the steady-state per-axis tracking error of a robot cruising at ``max_speed`` has standard
 deviation sigma (``s = sigma * sqrt(1 - (1 - k_p dt)^2) / (max_speed * dt)``); and a placed object
-lands at ``N(place point, sigma^2 I)`` instead of the exact place point.
+lands at ``N(place point, sigma^2 I)`` instead of the exact place point. Slip can command more
+than the hardware speed: such control periods are split into pymunk sub-steps of at most
+``PhysicsParams.max_step_move`` metres, and after every period a body past the arena wall is
+put back (``PhysicsParams.wall_tolerance``), so no noise lets a body through a wall.
 
 A :class:`PhysicsWorld` is built from a :class:`~maner_env.scene.Scene` at the start of every
 macro-step (a fresh ``pymunk.Space`` each time: pymunk keeps hidden contact caches, so a space
