@@ -38,6 +38,8 @@ SCRIPTS: dict[str, tuple[list[str], str]] = {
                                          "1", "--threads", "1"], "cpu preset"),
     "benchmarks/perception.py": (["--n", "2", "--n-noise", "1"], "recall"),
     "benchmarks/planner.py": (["--quick", "--cells", "50", "--robots", "2"], ""),
+    "benchmarks/scenes.py": (["--agents", "2", "--objects", "3", "--seeds", "1", "--out",
+                              "{out}/scenes.jsonl"], ""),
     "benchmarks/rl.py": (["--quick", "--steps", "8", "--n-steps", "8", "--batch-size", "8",
                           "--eval-episodes", "1", "--arms", "ppo", "--no-reference",
                           "--threads", "1", "--out", "{out}/rl", "--no-progress"], ""),
