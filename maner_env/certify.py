@@ -697,7 +697,9 @@ def search_witness(env: RearrangeParallelEnv, scene: Scene, rng: np.random.Gener
     restored = False
     neutral = 0
     first = _View(cur.scene, tol) if cur.scene is not None else None
-    if first is None or not _statically_possible(scene):
+    if (first is None or len(first.misplaced) > limit * scene.n_robots
+            or not _statically_possible(scene)):
+        # (a macro-step moves at most one object per robot)
         return _SearchResult(steps, False, trials, restored, 0.0, 0.0)
     best = first.potential()
     stale = 0
@@ -814,7 +816,9 @@ def certify_scene(env: RearrangeParallelEnv, draw: Any, rng: np.random.Generator
         return out
     cfg = env.config
     raise CertificationError(
-        f"certified=True: no scene certified in {MAX_CERTIFY_ATTEMPTS} draws for "
+        f"certified=True: no scene certified (solved within max_cycles={cfg.max_cycles} "
+        f"macro-steps) in {MAX_CERTIFY_ATTEMPTS} draws for "
         f"n_agents={cfg.n_agents}, n_objects={cfg.n_objects}, n_obstacles={cfg.n_obstacles}, "
-        f"arena_size={cfg.arena_size}; use certified=False or fewer objects/obstacles"
+        f"arena_size={cfg.arena_size}; use certified=False, a larger max_cycles or fewer "
+        "objects/obstacles"
     )

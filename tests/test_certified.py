@@ -142,3 +142,68 @@ def test_witness_replays_on_many_seeds() -> None:
                 assert info["success"], (m, n, seed)
                 done += 1
     assert done >= 200
+
+
+def test_failure_cause_of_an_unsolved_certified_episode_is_counted() -> None:
+    from maner_agents.bench.runner import EpisodeTask, run_episode
+    from maner_agents.bench.summary import summarize
+    from maner_agents.registry import resolve
+
+    cfg = {"n_agents": 2, "n_objects": 2, "certified": True, "image_size": 64,
+           "n_obstacles": [3, 6], "max_cycles": 3}
+    rec = run_episode(EpisodeTask(resolve("wait"), cfg, seed=7))
+    assert rec["certified"] and not rec["success"]
+    assert rec["repeated_states"] == 2  # three steps, nothing moves
+    assert rec["failure_cause"] == "livelock"
+    assert rec["witness_dt_m"] > 0 and rec["witness_steps"] >= 1
+    group = summarize([rec])["groups"][0]
+    assert group["n_certified"] == 1 and group["failure_causes"] == {"livelock": 1}
+    plain = run_episode(EpisodeTask(resolve("wait"), {**cfg, "certified": False}, seed=7))
+    assert "failure_cause" not in plain and plain["certified"] is False
+
+
+def test_certification_that_cannot_fit_max_cycles_says_so() -> None:
+    env = maner_env.parallel_env(n_agents=2, n_objects=8, certified=True, max_cycles=1,
+                                 **SMALL)
+    with pytest.raises(RuntimeError, match="max_cycles=1"):
+        env.reset(seed=0)
+
+
+def test_tour_bound_holds_for_solved_episodes_and_exceeds_the_carry_bound() -> None:
+    from maner_agents.bench.runner import EpisodeTask, run_episode
+    from maner_agents.registry import resolve
+
+    cfg = {"n_agents": 2, "n_objects": 6, "certified": True, "image_size": 64,
+           "n_obstacles": [3, 6]}
+    solved = 0
+    for policy in ("witness", "oracle"):
+        for seed in (1, 4):
+            rec = run_episode(EpisodeTask(resolve(policy), cfg, seed=seed))
+            assert rec["dt_lower_bound_tour"] >= rec["dt_lower_bound"] > 0
+            if rec["success"]:
+                solved += 1
+                assert rec["distance_m"] >= rec["dt_lower_bound_tour"], (policy, seed)
+    assert solved >= 2
+
+
+def test_tour_bound_of_one_robot_one_object_is_the_straight_tour() -> None:
+    from maner_agents.bench.lower_bound import OCTILE_FACTOR, dt_lower_bound, dt_tour_bound
+
+    env = maner_env.parallel_env(n_agents=1, n_objects=1, n_obstacles=0, image_size=64,
+                                 task="random")
+    env.reset(seed=0)
+    scene = env.unwrapped.scene.copy()
+    scene.robot_poses = np.array([[0.5, 0.5, 0.0]])
+    scene.object_positions = np.array([[2.5, 0.5]])
+    scene.target_positions = np.array([[2.5, 3.5]])
+    spec, tol = scene.robot, 0.1
+    bound = dt_tour_bound(scene, tol)
+    assert bound.carry == pytest.approx(dt_lower_bound(scene, tol).value)
+    assert bound.n_picks == 1
+    # Empty leg: start -> within reach of the object; carry: pick region -> place region.
+    empty = 2.0 - spec.reach
+    carry = 3.0 - 2 * spec.reach - tol
+    slack = np.sqrt(2) * scene.cell_size
+    assert empty / OCTILE_FACTOR - slack - 1e-9 <= bound.empty <= empty + 1e-9
+    assert carry / OCTILE_FACTOR - slack - 1e-9 <= bound.carry <= carry + 1e-9
+    assert bound.value == pytest.approx(bound.carry + bound.empty)
