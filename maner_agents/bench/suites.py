@@ -23,6 +23,11 @@ Built-in suites (paper section V):
     Table III: 4 robots x 8, 12, 16, 24 objects (generalisation), MANER.
 ``ablation``
     Table IV: 3 robots x 12 objects, MANER and its ablations.
+
+``quick``, ``standard``, ``table1-2``, ``table3`` and ``ablation`` run on certified scenes
+(``certified=True``, :mod:`maner_env.certify`): every episode comes with a witness that solves
+it, so every failure is the policy's. ``--env certified=False`` reproduces the paper's
+uncertified setting (and the seeds and scenes of earlier releases, see :meth:`Suite.configs`).
 """
 
 from __future__ import annotations
@@ -159,8 +164,13 @@ class Suite:
         return "maner" if "maner" in self.policies else self.policies[0]
 
     def configs(self) -> list[dict[str, Any]]:
-        """Env configurations: ``agents`` x ``objects`` (agents-major), extra keywords merged."""
-        extra = self.env_dict
+        """Env configurations: ``agents`` x ``objects`` (agents-major), extra keywords merged.
+
+        ``certified=False`` is left out of the configuration (it is the env's default), so an
+        uncertified run keeps the configuration keys, hence the seeds and scenes, of the
+        releases before certified scenes.
+        """
+        extra = {k: v for k, v in self.env_dict.items() if not (k == "certified" and v is False)}
         return [{"n_agents": int(a), "n_objects": int(o), **extra}
                 for a in self.agents for o in self.objects]
 
@@ -208,32 +218,34 @@ SUITES: Mapping[str, Suite] = {
             "MANER vs Classical (Greedy/Random): 2 and 3 robots x 8 objects, 3 episodes each "
             "(indicative only: too few to separate the policies; see 'standard')",
             policies=("maner", "greedy", "random"), agents=(2, 3), objects=(8,), episodes=3,
-            tables=("I", "II"),
+            env=(("task", "mixed"), ("certified", True)), tables=("I", "II"),
         ),
         Suite(
             "standard",
             "MANER vs Classical (Greedy/Random): 2 and 3 robots x 8 objects, 20 episodes each "
             "(separates the policies at 95 % confidence on SR or DT; CPU-clock time limit)",
             policies=("maner", "greedy", "random"), agents=(2, 3), objects=(8,), episodes=20,
-            time_limit_clock="cpu", tables=("I", "II"),
+            time_limit_clock="cpu", env=(("task", "mixed"), ("certified", True)),
+            tables=("I", "II"),
         ),
         Suite(
             "table1-2",
             "paper Tables I-II: 2, 3 robots x 8, 12, 16 objects x 50 episodes, mixed tasks",
             policies=("random", "greedy", "maner"), agents=(2, 3), objects=(8, 12, 16),
-            episodes=50, tables=("I", "II"),
+            episodes=50, env=(("task", "mixed"), ("certified", True)), tables=("I", "II"),
         ),
         Suite(
             "table3",
             "paper Table III: 4 robots x 8, 12, 16, 24 objects x 50 episodes (generalisation)",
             policies=("maner",), agents=(4,), objects=(8, 12, 16, 24), episodes=50,
-            tables=("III",),
+            env=(("task", "mixed"), ("certified", True)), tables=("III",),
         ),
         Suite(
             "ablation",
             "paper Table IV: 3 robots x 12 objects x 50 episodes, MANER ablations",
             policies=("maner", "maner-k1", "maner-no-pick", "maner-no-place"), agents=(3,),
-            objects=(12,), episodes=50, tables=("IV",),
+            objects=(12,), episodes=50, env=(("task", "mixed"), ("certified", True)),
+            tables=("IV",),
         ),
     )
 }

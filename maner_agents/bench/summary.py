@@ -71,6 +71,15 @@ DEFINITIONS: dict[str, str] = {
     "env_step_s": "env.step wall time per episode (s; includes the env's planner), successful",
     "dt_lower_bound": "oracle lower bound on DT (m), mean over successful episodes",
     "optimality_gap": "mean(dt)/mean(dt_lower_bound) over successful episodes with a bound > 0",
+    "dt_lower_bound_tour": "tour lower bound on DT (carrying legs + drives to the picks, m), mean "
+                           "over successful episodes",
+    "optimality_gap_tour": "mean(dt)/mean(dt_lower_bound_tour) over successful episodes with a "
+                           "tour bound > 0",
+    "witness_dt": "DT of the certified scene's witness (m, an upper reference), mean over the "
+                  "policy's successful certified episodes",
+    "n_certified": "episodes on certified scenes (certified=True: a witness solves each)",
+    "failure_causes": "unsolved certified episodes by cause: dead_end, livelock, plan_failures, "
+                      "other",
     "bound_errors": "episodes whose DT lower bound raised (missing from dt_lower_bound/gap)",
     "paired": "on seeds every policy of the config solved: means and ratio of means to the "
               "reference policy, paired bootstrap 95% CI",
@@ -83,6 +92,8 @@ _METRICS: tuple[tuple[str, str], ...] = (
     ("it_wall", "inference_wall_s"),
     ("env_step_s", "env_step_wall_s"),
     ("dt_lower_bound", "dt_lower_bound"),
+    ("dt_lower_bound_tour", "dt_lower_bound_tour"),
+    ("witness_dt", "witness_dt_m"),
 )
 _PAIRED: tuple[tuple[str, str], ...] = (
     ("dt", "distance_m"), ("ct", "completion_time_s"), ("it", "inference_time_s"),
@@ -224,6 +235,15 @@ def group_stats(records: Sequence[Mapping[str, Any]], identity: Any = (),
         [r["distance_m"] for r in with_bound], [r["dt_lower_bound"] for r in with_bound],
         stat_rng(identity, "gap"), n_boot)
     out["bound_errors"] = sum(1 for r in records if r.get("dt_lower_bound_error"))
+    with_tour = [r for r in solved if (r.get("dt_lower_bound_tour") or 0) > 0
+                 and r.get("distance_m") is not None]
+    out["optimality_gap_tour"] = bootstrap_ratio_ci(
+        [r["distance_m"] for r in with_tour], [r["dt_lower_bound_tour"] for r in with_tour],
+        stat_rng(identity, "gap_tour"), n_boot)
+    out["n_certified"] = sum(1 for r in records if r.get("certified"))
+    causes = Counter(str(r.get("failure_cause")) for r in records
+                     if r.get("certified") and not r.get("success"))
+    out["failure_causes"] = dict(sorted(causes.items()))
     reasons = Counter(_reason_class(r.get("failure_reason")) for r in records
                       if not r.get("success"))
     out["failure_reasons"] = dict(sorted(reasons.items()))

@@ -156,7 +156,8 @@ def results_table(records: Sequence[Mapping[str, Any]], policies: Sequence[str],
     ref = (summary or {}).get("reference") or default_reference(list(policies))
     t = Table("results", "All results (per policy and configuration)",
               ["Policy", "Agents", "Objects", "Episodes", "SR %", "Solved %", "DT m", "CT s",
-               "IT s (CPU)", "DT / LB", "Paired n", f"DT ÷ {ref}", f"CT ÷ {ref}",
+               "IT s (CPU)", "DT / LB", "DT / tour LB", "Witness DT m",
+               "Paired n", f"DT ÷ {ref}", f"CT ÷ {ref}",
                f"IT ÷ {ref}", "Failures"])
     idx = index_records(records)
     paired = _paired_lookup(summary)
@@ -169,16 +170,20 @@ def results_table(records: Sequence[Mapping[str, Any]], policies: Sequence[str],
             g = group_stats(recs, identity=(p, "results", a, o), n_boot=n_boot)
             pr = paired.get((p, a, o), {})
             fails = ", ".join(f"{k}×{v}" for k, v in g["failure_reasons"].items()) or "–"
+            if g["failure_causes"]:  # certified scenes: why a solvable episode failed
+                fails += " (" + ", ".join(f"{k}×{v}" for k, v in g["failure_causes"].items()) + ")"
             t.rows.append([
                 _label(p), str(a), str(o), str(g["n_episodes"]), fmt(g["sr"]),
                 fmt(g["episode_success_rate"], 0), fmt(g["dt"]), fmt(g["ct"]),
-                fmt(g["it"], 2), _gap(g),
+                fmt(g["it"], 2), _gap(g), fmt(g["optimality_gap_tour"], 2, key="ratio"),
+                fmt(g["witness_dt"]),
                 str(pr.get("n_joint", "–")), fmt(pr.get("dt_ratio"), 2, key="ratio"),
                 fmt(pr.get("ct_ratio"), 2, key="ratio"), fmt(pr.get("it_ratio"), 2, key="ratio"),
                 fails,
             ])
             for metric in ("sr", "episode_success_rate", "dt", "ct", "it", "it_wall",
-                           "env_step_s", "dt_lower_bound", "optimality_gap"):
+                           "env_step_s", "dt_lower_bound", "optimality_gap",
+                           "dt_lower_bound_tour", "optimality_gap_tour", "witness_dt"):
                 t.add_stat(p, "ours", a, o, metric, g[metric])
             for metric in ("dt_ratio", "ct_ratio", "it_ratio"):
                 if metric in pr:
@@ -364,7 +369,24 @@ def build_tables(records: Sequence[Mapping[str, Any]], policies: Sequence[str] |
     tables += [_BUILDERS[w](records, policies, n_boot) for w in which]
     if len(policies) > 1:
         tables.append(separation_table(records, policies, n_boot))
+    setting = scene_setting(records)
+    for t in tables:
+        t.notes.insert(0, setting)
     return tables
+
+
+def scene_setting(records: Sequence[Mapping[str, Any]]) -> str:
+    """The note that says which scenes the records ran on (certified or not)."""
+    n = len(records)
+    k = sum(1 for r in records if r.get("certified"))
+    if n and k == n:
+        return ("Scenes: certified (certified=True): every episode comes with a witness that "
+                "solves it, so every failure is the policy's; DT / tour LB uses the tour "
+                "bound, Witness DT is the witness's distance on the solved episodes.")
+    if k == 0:
+        return ("Scenes: uncertified (certified=False, the paper's setting): some episodes may "
+                "not be solvable at all.")
+    return f"Scenes: mixed, {k} of {n} episodes on certified scenes."
 
 
 def write_tables(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
