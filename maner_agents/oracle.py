@@ -103,9 +103,9 @@ class OraclePolicy(BasePolicy):
     @staticmethod
     def _planning_grid(scene: Any) -> tuple[Any, float]:
         """The grid the env's planner sees now before any place point is added (static map
-        plus floor-object footprints, :func:`maner_env.tasking.planning_grid`) and the nominal
+        plus floor-object footprints, :func:`maner_env.rules.planning_grid`) and the nominal
         planning radius (see :mod:`maner_env.parallel`, macro-step semantics 4)."""
-        from maner_env.tasking import PLAN_MARGIN, planning_grid
+        from maner_env.rules import PLAN_MARGIN, planning_grid
 
         grid, _ = planning_grid(scene.occupancy, scene.cell_size, scene.robot,
                                 np.asarray(scene.object_positions), None,
@@ -193,7 +193,9 @@ class OraclePolicy(BasePolicy):
         match = match_targets(scene, tolerance=self._tol)
         misplaced = np.flatnonzero(match.object_target < 0)
         open_t = np.flatnonzero(match.target_object < 0)
-        block_r = 2.0 * float(scene.robot.object_radius) + 0.01
+        from maner_env.rules import object_clearance
+
+        block_r = object_clearance(scene.robot, 0.01)  # an object lying on a target
         d_ot = np.linalg.norm(obj_p[:, None, :] - tgt_p[None, :, :], axis=-1)
         on_open = d_ot[np.ix_(misplaced, open_t)] < block_r
         free_t = open_t[~on_open.any(axis=0)] if misplaced.size else open_t

@@ -65,7 +65,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from maner_env.matching import match_targets
-from maner_env.rules import PLAN_MARGIN, discs_hit_blocked, planning_grid
+from maner_env.rules import object_clearance, place_points_ok, planning_grid
 from maner_env.scene import Scene
 
 if TYPE_CHECKING:
@@ -206,10 +206,8 @@ class Witness:
 # ------------------------------------------------------------------------------ the copy
 def _copy_env(env: RearrangeParallelEnv, scene: Scene) -> RearrangeParallelEnv:
     """A render-free copy of ``env`` started from ``scene`` with ``env``'s random streams."""
-    from maner_env.parallel import RearrangeParallelEnv
-
     cfg = replace(env.config, certified=False, render_mode=None)
-    clone = RearrangeParallelEnv(config=cfg)
+    clone = type(env)(config=cfg)  # the env's own class: no import of maner_env.parallel
     clone.reset(seed=0, options={"scene": scene})
     clone._rngs = {k: copy.deepcopy(g) for k, g in env._rngs.items()}
     return clone
@@ -247,7 +245,7 @@ class _View:
                                               None, self.robots)
         self.rad = float(spec.radius)
         self.comps = self.grid.components(self.rad)
-        block = 2.0 * spec.object_radius + BLOCK_SLACK
+        block = object_clearance(spec, BLOCK_SLACK)
         d = np.linalg.norm(self.tgt[self.open, None, :] - self.obj[None, :, :], axis=-1)
         self.target_blockers = [np.flatnonzero(row < block) for row in d]
         self.robot_labels = [self._labels_near(p) for p in self.robots]
@@ -273,20 +271,10 @@ class _View:
         return set(np.unique(self.comps[region]).tolist()) - {0}
 
     def free_spot(self, pts: np.ndarray, obj: int) -> np.ndarray:
-        """The env's place rule (without other claims) for carrying ``obj`` to ``pts``."""
-        spec = self.scene.robot
-        ro = spec.object_radius
-        pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
-        h, w = self.scene.occupancy.shape
-        ext = np.array([w, h], dtype=np.float64) * self.scene.cell_size
-        ok = np.all((pts >= ro) & (pts <= ext - ro), axis=1)
-        ok &= ~discs_hit_blocked(pts, ro, self.scene.occupancy, self.scene.cell_size)
-        others = np.delete(self.obj, obj, axis=0)
-        if len(others):
-            ok &= np.linalg.norm(pts[:, None] - others[None], axis=-1).min(axis=1) >= 2 * ro
-        under = spec.radius + ro + PLAN_MARGIN
-        ok &= np.linalg.norm(pts[:, None] - self.robots[None], axis=-1).min(axis=1) >= under
-        return ok
+        """The env's place rule (without other claims) for carrying ``obj`` to ``pts``
+        (:func:`maner_env.rules.place_points_ok`)."""
+        return place_points_ok(self.scene, np.asarray(pts, dtype=np.float64).reshape(-1, 2),
+                               obj=obj)
 
     def dead_ends(self) -> tuple[list[int], list[int]]:
         """(misplaced objects, open targets) that no robot can use now (cached): an object

@@ -18,10 +18,7 @@ PACKAGES = ("maner_env", "maner_agents", "baselines")
 MAX_LINES = 700
 #: Import circles still present, each with why it is allowed for now. The test fails when one
 #: is broken (remove it here) or when any other circle appears.
-KNOWN_CYCLES: dict[tuple[str, ...], str] = {
-    ("maner_env.certify", "maner_env.parallel"):
-        "issue 17 work in progress: certify_scene steps a copy of the env (lazy import)",
-}
+KNOWN_CYCLES: dict[tuple[str, ...], str] = {}
 
 
 def _modules() -> dict[str, Path]:
