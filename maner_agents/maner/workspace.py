@@ -301,7 +301,7 @@ class Workspace:
 
     def keeps_route(self, robot: int, obj: int, place: np.ndarray) -> bool:
         """Whether, with ``place`` accepted, σ's goals of this pick-place stay connected to the
-        robot's start (:mod:`maner_env.tasking`: σ blocks the place footprint for the whole
+        robot's start (:mod:`maner_env.rules`: σ blocks the place footprint for the whole
         plan, so a place point in the robot's own corridor walls it off)."""
         return goals_for(self.scene, np.asarray(place, dtype=np.float64).reshape(1, 2), robot,
                       obj, np.asarray(place, dtype=np.float64)) is not None
