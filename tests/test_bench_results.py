@@ -79,6 +79,15 @@ def test_atomic_write_replaces_and_leaves_no_temp_files(tmp_path) -> None:
     assert os.listdir(tmp_path) == ["summary.json"]
 
 
+def test_atomic_write_gives_readable_files_and_keeps_an_existing_mode(tmp_path) -> None:
+    target = tmp_path / "report.html"
+    atomic_write_json(target, {"x": 1})
+    assert target.stat().st_mode & 0o777 == 0o644  # mkstemp alone gives 0o600
+    target.chmod(0o640)
+    atomic_write_json(target, {"x": 2})
+    assert target.stat().st_mode & 0o777 == 0o640
+
+
 def test_run_spec_mismatch_is_reported_and_extend_accepts(tmp_path) -> None:
     rd = ResultsDir(tmp_path)
     spec = {"suite": {"episodes": 3, "seed": 0}, "policies": {"a": {}}, "version": "0.1.0"}
