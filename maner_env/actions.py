@@ -15,6 +15,15 @@ Accepted forms (:func:`parse_action`):
 Anything else (wrong type or shape; booleans, complex numbers, strings or integers too large for
 a float; NaN/inf; points outside ``[0, S]``; an unknown mode) raises a ``ValueError`` that names
 the agent and what was wrong.
+
+Outcomes and move accounting
+    The env reports each robot's macro-step outcome as ``infos[agent]["action_status"]``
+    (:data:`maner_env.parallel.ACTION_STATUSES`). Besides :data:`STATUS_WAIT`, a status is either
+    one of :data:`FAILED_STATUSES` (a pick-place attempt that moved nothing: no object picked, or
+    no placement) or one of :data:`PLACED_STATUSES` (the object was picked and put down).
+    :func:`move_outcome` turns a status and whether the moved object satisfied a target before
+    and after the step into the move counters of :data:`MOVE_KINDS` that the env accumulates per
+    robot (see "Move accounting" in :mod:`maner_env.parallel`).
 """
 
 from __future__ import annotations
@@ -30,6 +39,22 @@ MODE_WAIT = 0
 """``mode`` value of a wait action."""
 MODE_PICK_PLACE = 1
 """``mode`` value of a pick-place action."""
+
+STATUS_WAIT = "wait"
+"""Action status of a robot that waited (not a pick-place attempt)."""
+
+FAILED_STATUSES: tuple[str, ...] = (
+    "no_object", "object_taken", "place_blocked", "plan_failed", "pick_missed",
+)
+"""Action statuses of a pick-place attempt that moved nothing (no pick, or no placement)."""
+
+PLACED_STATUSES: tuple[str, ...] = ("placed", "placed_nearby")
+"""Action statuses of a pick-place whose object was picked and put down."""
+
+MOVE_KINDS: tuple[str, ...] = ("to_target", "elsewhere", "failed", "off_target")
+"""Move counters of a robot (``infos[agent]["moves_<kind>"]`` at episode end):
+``to_target``, ``elsewhere`` and ``failed`` partition the pick-place attempts;
+``off_target`` is the part of ``elsewhere`` that took an object off a target it satisfied."""
 
 
 @dataclass(frozen=True)
@@ -188,3 +213,39 @@ def parse_action(agent: str, action: Any, image_size: int) -> MacroAction | None
         )
     return MacroAction(_point(agent, "pick", arr[:2], image_size),
                        _point(agent, "place", arr[2:], image_size))
+
+
+def move_outcome(status: str, matched_before: bool, matched_after: bool) -> tuple[str, ...]:
+    """The :data:`MOVE_KINDS` counters one robot's macro-step adds to.
+
+    Parameters
+    ----------
+    status : str
+        The robot's action status this step.
+    matched_before, matched_after : bool
+        Whether the robot's object satisfied a target (the env's one-to-one matching,
+        :func:`maner_env.matching.match_targets`) at the start and at the end of the step;
+        ignored unless ``status`` is one of :data:`PLACED_STATUSES`.
+
+    Returns
+    -------
+    tuple of str
+        ``()`` for a wait; ``("failed",)`` for :data:`FAILED_STATUSES`; for a placement
+        ``("to_target",)`` when the object ends matched, else ``("elsewhere",)``, or
+        ``("elsewhere", "off_target")`` when it was matched before the step.
+
+    Raises
+    ------
+    ValueError
+        For a status that is none of the above.
+    """
+    if status == STATUS_WAIT:
+        return ()
+    if status in FAILED_STATUSES:
+        return ("failed",)
+    if status in PLACED_STATUSES:
+        if matched_after:
+            return ("to_target",)
+        return ("elsewhere", "off_target") if matched_before else ("elsewhere",)
+    raise ValueError(f"unknown action status {status!r}; expected {STATUS_WAIT!r}, one of "
+                     f"{list(FAILED_STATUSES)} or one of {list(PLACED_STATUSES)}")

@@ -76,7 +76,43 @@ Termination and truncation
     ``success``, ``distance_m`` (all robots), ``completion_time_s``, ``collisions`` (robot-robot,
     robot-object and robot-obstacle contacts started; ``collisions_by_kind`` splits them),
     ``plan_failures`` (robot-steps that
-    ended ``"plan_failed"``), ``steps``.
+    ended ``"plan_failed"``), ``steps``, and the move accounting below.
+
+Move accounting (episode-end ``infos[agent]``; :func:`maner_env.actions.move_outcome`)
+    A *pick-place attempt* is a robot-step whose action was not a wait. Each attempt adds one
+    to exactly one of the robot's counters:
+
+    ``moves_to_target``
+        The object was picked and put down (``"placed"`` or ``"placed_nearby"``) and at the end
+        of the macro-step satisfies a target of its colour: the env's one-to-one matching within
+        ``success_tol`` (:func:`~maner_env.matching.match_targets`, the rule behind ``placed``)
+        pairs it with a target. An object within ``success_tol`` of a target that the matching
+        gives to another object of its colour does not count.
+    ``moves_elsewhere``
+        The object was picked and put down but ends matched to no target: parking, relocation,
+        a ``"placed_nearby"`` that missed its target.
+    ``moves_failed``
+        Nothing was moved: no pick (``"no_object"``, ``"object_taken"``, ``"plan_failed"``,
+        ``"pick_missed"``) or no placement (``"place_blocked"``). A picked object is always put
+        down within its step, so a pick without a placement does not occur.
+
+    ``moves_off_target`` counts the part of ``moves_elsewhere`` whose object satisfied a target
+    at the start of the step: a move that took an already-placed object off its target (a
+    regress of ``placed`` unless another object takes that target in the same step). An
+    already-placed object moved onto another target, or back onto its own, counts as
+    ``moves_to_target``. "At the end of the macro-step" means after every robot of the step is
+    done: an object that another robot's body pushes later in the step counts where it ends;
+    objects pushed without being picked are not moves. So per robot
+    ``moves_to_target + moves_elsewhere + moves_failed`` = its pick-place attempts =
+    ``steps - action_status_counts["wait"]``, where ``action_status_counts`` maps each of
+    :data:`ACTION_STATUSES` (zeros included) to the robot's number of macro-steps with that
+    status (summing to ``steps``).
+
+    These keys are the agent's own counts. The team totals, the same in every agent's info and
+    in :meth:`RearrangeParallelEnv.episode_metrics`, are ``team_moves_to_target``,
+    ``team_moves_elsewhere``, ``team_moves_failed``, ``team_moves_off_target`` (sums over the
+    robots) and ``team_action_status_counts`` (summing to ``steps * n_agents``).
+    :meth:`RearrangeParallelEnv.move_counts` reads them at any time.
 
 Reset
     ``reset(seed, options)``: ``options={"scene": scene}`` starts from a copy of a given
@@ -116,11 +152,11 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from maner_env.actions import MacroAction, make_action_space, parse_action
+from maner_env.actions import MOVE_KINDS, MacroAction, make_action_space, move_outcome, parse_action
 from maner_env.camera import Camera
 from maner_env.config import EnvConfig
 from maner_env.generator import generate_scene
-from maner_env.matching import match_targets
+from maner_env.matching import MatchResult, match_targets
 from maner_env.physics import COLLISION_KINDS, PhysicsWorld, PickPlace
 from maner_env.planning import GridMap
 from maner_env.render import SceneRenderer, apply_image_noise, lighting_field
@@ -283,7 +319,10 @@ class RearrangeParallelEnv(ParallelEnv):
                           if cfg.lighting > 0 else None)
         self._target_obs = self._noisy(self.renderer.target())
         self._odometry = np.zeros((scene.n_robots, 3))
-        self._placed = match_targets(scene, tolerance=cfg.success_tol).placed
+        self._match = match_targets(scene, tolerance=cfg.success_tol)
+        self._placed = self._match.placed
+        self._moves = np.zeros((scene.n_robots, len(MOVE_KINDS)), dtype=np.int64)
+        self._status_counts = np.zeros((scene.n_robots, len(ACTION_STATUSES)), dtype=np.int64)
         self._steps = 0
         self._distance = np.zeros(scene.n_robots)
         self._time = 0.0
@@ -382,7 +421,10 @@ class RearrangeParallelEnv(ParallelEnv):
         self._plan_failures += status.count("plan_failed")
         self._update_odometry(step_distance)
 
-        placed = match_targets(scene, tolerance=cfg.success_tol).placed
+        match = match_targets(scene, tolerance=cfg.success_tol)
+        self._count_moves(claims, status, self._match, match)
+        self._match = match
+        placed = match.placed
         self._placed = placed
         terminated = placed == scene.n_objects
         truncated = (not terminated) and self._steps >= cfg.max_cycles
@@ -401,6 +443,7 @@ class RearrangeParallelEnv(ParallelEnv):
                         "step_duration_s": float(duration)}
             if terminated or truncated:
                 infos[a].update(self.episode_metrics())
+                infos[a].update(self.move_counts(i))
         if terminated or truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
@@ -423,7 +466,47 @@ class RearrangeParallelEnv(ParallelEnv):
             "collisions_by_kind": dict(self._collisions),
             "plan_failures": int(self._plan_failures),
             "steps": int(self._steps),
+            **{f"team_{k}": v for k, v in self.move_counts().items()},
         }
+
+    def move_counts(self, robot: int | None = None) -> dict[str, Any]:
+        """Move accounting so far (module docstring, "Move accounting").
+
+        Parameters
+        ----------
+        robot : int, optional
+            Robot index; ``None`` gives the team totals.
+
+        Returns
+        -------
+        dict
+            ``moves_to_target``, ``moves_elsewhere``, ``moves_failed``, ``moves_off_target``
+            (ints) and ``action_status_counts`` (``{status: int}`` over :data:`ACTION_STATUSES`).
+        """
+        if self.scene is None:
+            raise RuntimeError("call reset() before move_counts()")
+        rows = slice(None) if robot is None else slice(int(robot), int(robot) + 1)
+        moves = self._moves[rows].sum(axis=0)
+        statuses = self._status_counts[rows].sum(axis=0)
+        out: dict[str, Any] = {f"moves_{k}": int(v) for k, v in zip(MOVE_KINDS, moves,
+                                                                    strict=True)}
+        out["action_status_counts"] = {s: int(v) for s, v in zip(ACTION_STATUSES, statuses,
+                                                                 strict=True)}
+        return out
+
+    def _count_moves(self, claims: list[_Claim], status: list[str], before: MatchResult,
+                     after: MatchResult) -> None:
+        """Add one macro-step to the move accounting (module docstring): ``before``/``after``
+        are the env's matchings at the start and the end of the step."""
+        moved = {c.robot: c.obj for c in claims}
+        column = {k: i for i, k in enumerate(MOVE_KINDS)}
+        for r, s in enumerate(status):
+            self._status_counts[r, ACTION_STATUSES.index(s)] += 1
+            j = moved.get(r, -1)
+            hit = j >= 0
+            for kind in move_outcome(s, hit and bool(before.object_target[j] >= 0),
+                                     hit and bool(after.object_target[j] >= 0)):
+                self._moves[r, column[kind]] += 1
 
     def _claims(self, parsed: dict[int, MacroAction], status: list[str]) -> list[_Claim]:
         """Resolve pick points to objects and check place points (steps 2-3 of the docstring)."""
