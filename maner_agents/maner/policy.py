@@ -111,6 +111,9 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
     ----------
     last_decision : Decision or None
         The most recent decision (heatmaps, regions, plan, timings).
+    last_context : tuple of (Context, Workspace) or None
+        The perception and planning geometry that decision worked from (read by
+        :mod:`maner_agents.maner.candidates` to propose alternatives on the same world model).
     """
 
     name = "maner"
@@ -225,6 +228,7 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         self._best_placed = -1
         self._since_progress = 0
         self.last_decision = None
+        self.last_context: tuple[Context, Workspace] | None = None
 
     def reset(self, infos: dict[str, dict[str, Any]], seed: int | None = None) -> None:
         """Start an episode: read camera, robot spec and env config from the reset infos."""
@@ -268,6 +272,7 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         index = {a: int(self.infos.get(a, {}).get("agent_index", i)) for i, a in enumerate(agents)}
         m = max(index.values()) + 1
         ctx, ws, t = self._perceive(observations, agents, index, m)
+        self.last_context = (ctx, ws)
         timings["perception"] = t
         decision = self._decide(ctx, ws, timings)
         actions: dict[str, Any] = {}
