@@ -14,7 +14,9 @@ when it is opened):
   the recorded one;
 * breakdowns: how episodes ended per policy and configuration (solved, unsolved
   (max_cycles), errors...), and the moves per episode (macro-steps, ``act`` calls, collisions,
-  plan failures) where the records have them.
+  plan failures) where the records have them, with the env's move accounting (the moves table
+  of :func:`maner_agents.bench.tables.moves_table`: attempts to a target, elsewhere, off a
+  target, failed) when the records carry it.
 """
 
 from __future__ import annotations
@@ -34,7 +36,8 @@ from maner_agents.bench.backends import outcome_label
 from maner_agents.bench.summary import N_BOOT, bootstrap_mean_ci, stat_rng
 from maner_agents.bench.tables import Table, build_tables, fmt, index_records
 
-__all__ = ["GIF_HEIGHT", "GIF_MAX_FRAMES", "episode_gif", "render_html", "write_html_report"]
+__all__ = ["GIF_HEIGHT", "GIF_MAX_FRAMES", "PLOTS", "episode_gif", "render_html",
+           "write_html_report"]
 
 #: Height in pixels of the episode GIFs (``current | target``, so about twice as wide).
 GIF_HEIGHT = 128
@@ -47,6 +50,10 @@ MOVE_FIELDS: tuple[tuple[str, str], ...] = (
     ("steps", "macro-steps"), ("act_calls", "act calls"), ("collisions", "collisions"),
     ("plan_failures", "plan failures"), ("waits", "waits"),
 )
+
+#: PNG files of :mod:`maner_agents.bench.plots` the page inlines, in order (those present).
+PLOTS: tuple[str, ...] = ("sr_vs_objects.png", "dt_ct_bars.png", "inference_time.png",
+                          "moves.png")
 
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:24px;
@@ -261,8 +268,7 @@ def render_html(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
     if gifs:
         parts.append("<h2>One seeded episode per policy</h2>")
         parts.append(_gif_section(records, policies, gif_height))
-    plots = [p for p in ("sr_vs_objects.png", "dt_ct_bars.png", "inference_time.png")
-             if (out / p).exists()]
+    plots = [p for p in PLOTS if (out / p).exists()]
     parts.append("<h2>Plots</h2>")
     parts += [f'<figure><img class="plot" src="{_data_uri((out / p).read_bytes(), "image/png")}"'
               f' alt="{p}"><figcaption>{p}</figcaption></figure>' for p in plots]
@@ -275,11 +281,16 @@ def render_html(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
                  "inference-time cap; unsolved (stalled): the policy reported that it could "
                  "make no more progress; error (...): the policy or env raised.</p>")
     header, rows = move_breakdown(records, policies, n_boot)
-    if len(header) > 2:
+    moves = by_key.get("moves")
+    if len(header) > 2 or moves is not None:
         parts.append("<h2>Moves per episode (all episodes, mean with 95 % CI)</h2>")
+    if len(header) > 2:
         parts.append(_simple_table(header, rows))
+    if moves is not None:
+        parts.append(_table_html(moves))
     parts.append("<h2>Separation and all results</h2>")
-    parts += [_table_html(t) for t in tables if not t.key.startswith("table")]
+    parts += [_table_html(t) for t in tables
+              if not t.key.startswith("table") and t.key != "moves"]
     parts.append("</body></html>")
     return "\n".join(parts)
 

@@ -10,6 +10,13 @@
     Like the paper's Fig. 3, one clock per axis: the top row is ``policy.act`` process CPU time
     per episode (IT, 95 % CI), the bottom row the wall time spent in ``env.step`` (the env's
     planner σ and physics) per episode; one column per robot count, successful episodes.
+``moves.png``
+    The env's move accounting: per configuration and policy one stacked bar of the mean
+    pick-place attempts per episode (all episodes with the counts), split into moves to a
+    target, moves elsewhere (parking, relocation), moves off a target (an already-placed object
+    moved to no target) and failed attempts; the error bar is the 95 % CI of the attempts, the
+    label on top the share that went to a target. Written only when some record carries the
+    counts.
 
 Legends sit outside the axes, so they never cover data.
 """
@@ -24,7 +31,7 @@ import numpy as np
 
 from maner_agents.bench import paper
 from maner_agents.bench.summary import N_BOOT, group_stats
-from maner_agents.bench.tables import index_records, stratified_sr
+from maner_agents.bench.tables import has_moves, index_records, stratified_sr
 
 __all__ = ["config_label", "dodge_offsets", "write_plots"]
 
@@ -79,7 +86,8 @@ def _spacing(xs: Sequence[float], n_series: int) -> float:
 
 def write_plots(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
                 policies: Sequence[str] | None = None, n_boot: int = N_BOOT) -> list[Path]:
-    """Write the three figures into ``out_dir``; returns their paths (none without records)."""
+    """Write the figures into ``out_dir`` (three, and ``moves.png`` when the records carry
+    move counts); returns their paths (none without records)."""
     if not records:
         return []
     plt = _pyplot()
@@ -97,7 +105,70 @@ def write_plots(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
         _dt_ct_plot(plt, out, idx, policies, objects, agents, colors, n_boot),
         _time_plot(plt, out, idx, policies, objects, agents, colors, n_boot),
     ]
+    if has_moves(records):
+        paths.append(_moves_plot(plt, out, idx, policies, objects, agents, n_boot))
     return paths
+
+
+#: Segments of a ``moves.png`` bar: (label, colour, value from a group's stats).
+_MOVE_SEGMENTS: tuple[tuple[str, str], ...] = (
+    ("to a target", "#2a9d55"), ("elsewhere (parking, relocation)", "#f0a030"),
+    ("off a target (placed object moved to no target)", "#d04040"),
+    ("failed (no pick or no placement)", "#9a9a9a"),
+)
+
+
+def _moves_plot(plt: Any, out: Path, idx: Mapping, policies: Sequence[str],
+                objects: list[int], agents: list[int], n_boot: int) -> Path:
+    configs = [(a, o) for a in agents for o in objects if any((p, a, o) in idx for p in policies)]
+    bars: list[tuple[float, str, dict[str, Any]]] = []
+    centres = []
+    width = 0.8 / max(1, len(policies))
+    offsets = dodge_offsets(len(policies), width)
+    for c, (a, o) in enumerate(configs):
+        centres.append(float(c))
+        for k, p in enumerate(policies):
+            recs = idx.get((p, a, o), [])
+            g = group_stats(recs, identity=(p, "moves", a, o), n_boot=n_boot) if recs else None
+            if g is not None and g["n_with_moves"]:
+                bars.append((c + offsets[k], p, g))
+    fig, ax = plt.subplots(figsize=(max(7.0, 0.55 * len(bars) + 4.5), 4.6))
+    top = 0.0
+    for x, _, g in bars:
+        to = g["moves_to_target"]["mean"] or 0.0
+        off = g["moves_off_target"]["mean"] or 0.0
+        parked = max((g["moves_elsewhere"]["mean"] or 0.0) - off, 0.0)
+        failed = g["moves_failed"]["mean"] or 0.0
+        bottom = 0.0
+        for (label, color), value in zip(_MOVE_SEGMENTS, (to, parked, off, failed),
+                                         strict=True):
+            ax.bar(x, value, width * 0.92, bottom=bottom, color=color, label=label)
+            bottom += value
+        m, lo, hi = _err(g["move_attempts"])
+        if np.isfinite(m):
+            ax.errorbar(x, m, yerr=[[lo], [hi]], color="black", capsize=2, linewidth=0.8)
+            top = max(top, m + hi)
+        share = g["share_to_target"].get("ratio")
+        ax.text(x, (m + hi if np.isfinite(m) else bottom), "–" if share is None
+                else f"{share:.0f} %", ha="center", va="bottom", fontsize=7)
+    ax.set_xticks([x for x, _, _ in bars])
+    ax.set_xticklabels([p for _, p, _ in bars], rotation=45, ha="right", fontsize=8)
+    for c, (a, o) in zip(centres, configs, strict=True):
+        ax.text(c, -0.24, config_label(a, o), ha="center", va="top", fontsize=8,
+                transform=ax.get_xaxis_transform())
+    ax.set_ylim(0, 1.12 * top if top > 0 else 1.0)
+    ax.set_ylabel("pick-place attempts per episode")
+    ax.grid(axis="y", alpha=0.3)
+    ax.set_title("Moves per episode (env move accounting; bar top: % to a target; "
+                 "error bar: 95 % CI of attempts)", fontsize=9)
+    handles, labels = ax.get_legend_handles_labels()
+    unique = dict(zip(labels, handles, strict=True))
+    ax.legend(list(unique.values()), list(unique), loc="upper left", bbox_to_anchor=(1.02, 1.0),
+              borderaxespad=0.0, fontsize=8)
+    fig.tight_layout()
+    path = _save(fig, out / "moves.png")
+    plt.close(fig)
+    return path
 
 
 def _sr_plot(plt: Any, out: Path, idx: Mapping, policies: Sequence[str], objects: list[int],

@@ -22,6 +22,19 @@ Definitions (per policy x env configuration, over the recorded episodes):
     whose bound could not be computed (``dt_lower_bound_error`` in the record): they are
     missing from ``dt_lower_bound`` and ``optimality_gap``, and the tables show the count.
 
+``moves_to_target``, ``moves_elsewhere``, ``moves_failed``, ``moves_off_target``, ``move_attempts``
+    The env's move accounting per episode (team totals of the record, see
+    :mod:`maner_agents.bench.runner`; ``move_attempts`` is the sum of the first three): means
+    over *all* episodes that carry the counts (``n_with_moves``; records written before the
+    accounting existed lack them and are left out), bootstrap CI.
+``share_to_target``, ``share_elsewhere``, ``share_failed``
+    Percent of the pick-place attempts that ended on a target / elsewhere / failed:
+    ``100 * sum(count) / sum(move_attempts)`` over those episodes (a ratio of means, bootstrap
+    CI resampling episodes); ``None`` without attempts.
+``action_statuses``
+    Mean number of robot-steps per episode with each action status (``action_status_counts``
+    of the records), over the episodes that carry them.
+
 Paired figures (per env configuration): the *jointly solved* episodes are the seeds that every
 policy of that configuration solved. On them, each policy's mean DT/CT/IT and its ratio to the
 reference policy, ``mean(x_policy) / mean(x_reference)`` (ratio of means, paired bootstrap CI
@@ -51,6 +64,8 @@ __all__ = [
     "bootstrap_ratio_ci",
     "default_reference",
     "group_stats",
+    "move_attempts",
+    "move_stats",
     "paired_stats",
     "stat_rng",
     "summarize",
@@ -83,7 +98,33 @@ DEFINITIONS: dict[str, str] = {
     "bound_errors": "episodes whose DT lower bound raised (missing from dt_lower_bound/gap)",
     "paired": "on seeds every policy of the config solved: means and ratio of means to the "
               "reference policy, paired bootstrap 95% CI",
+    "moves_to_target": "pick-places per episode whose object ends matched to a target of its "
+                       "colour (env move accounting, team total), mean over all episodes with "
+                       "the counts",
+    "moves_elsewhere": "pick-places per episode whose object ends on no target (parking, "
+                       "relocation), mean over all episodes with the counts",
+    "moves_failed": "pick-place attempts per episode that moved nothing (no pick or no "
+                    "placement), mean over all episodes with the counts",
+    "moves_off_target": "part of moves_elsewhere that took an object off a target it "
+                        "satisfied, mean over all episodes with the counts",
+    "move_attempts": "pick-place attempts per episode (to_target + elsewhere + failed), mean",
+    "share_to_target": "percent of pick-place attempts that ended on a target: 100 * "
+                       "sum(moves_to_target) / sum(move_attempts); bootstrap 95% CI",
+    "share_elsewhere": "percent of pick-place attempts that ended elsewhere",
+    "share_failed": "percent of pick-place attempts that failed",
+    "action_statuses": "mean robot-steps per episode with each env action status",
+    "n_with_moves": "episodes whose record carries the move counts",
 }
+
+#: Per-episode move counts summarised by :func:`group_stats` (record fields).
+MOVE_COUNTS: tuple[str, ...] = (
+    "moves_to_target", "moves_elsewhere", "moves_failed", "moves_off_target",
+)
+#: The counts that partition the pick-place attempts, with the share each one gives.
+_SHARES: tuple[tuple[str, str], ...] = (
+    ("share_to_target", "moves_to_target"), ("share_elsewhere", "moves_elsewhere"),
+    ("share_failed", "moves_failed"),
+)
 
 _METRICS: tuple[tuple[str, str], ...] = (
     ("dt", "distance_m"),
@@ -247,6 +288,39 @@ def group_stats(records: Sequence[Mapping[str, Any]], identity: Any = (),
     reasons = Counter(_reason_class(r.get("failure_reason")) for r in records
                       if not r.get("success"))
     out["failure_reasons"] = dict(sorted(reasons.items()))
+    out.update(move_stats(records, identity, n_boot))
+    return out
+
+
+def move_attempts(record: Mapping[str, Any]) -> int | None:
+    """Pick-place attempts of one record (to target + elsewhere + failed), ``None`` when the
+    record lacks a count (e.g. written before the env's move accounting existed)."""
+    values = [record.get(k) for k in ("moves_to_target", "moves_elsewhere", "moves_failed")]
+    if any(isinstance(v, bool) or not isinstance(v, int | float) for v in values):
+        return None
+    return int(sum(values))
+
+
+def move_stats(records: Sequence[Mapping[str, Any]], identity: Any = (),
+               n_boot: int = N_BOOT) -> dict[str, Any]:
+    """The move-accounting statistics of a group (module docstring): ``n_with_moves``, the
+    :data:`MOVE_COUNTS` and ``move_attempts`` means, the shares and ``action_statuses``."""
+    with_moves = [r for r in records if move_attempts(r) is not None]
+    out: dict[str, Any] = {"n_with_moves": len(with_moves)}
+    for key in MOVE_COUNTS:
+        out[key] = bootstrap_mean_ci([r.get(key) for r in with_moves],
+                                     stat_rng(identity, key), n_boot)
+    attempts = [move_attempts(r) for r in with_moves]
+    out["move_attempts"] = bootstrap_mean_ci(attempts, stat_rng(identity, "move_attempts"),
+                                             n_boot)
+    for name, key in _SHARES:
+        out[name] = bootstrap_ratio_ci([100.0 * float(r[key]) for r in with_moves], attempts,
+                                       stat_rng(identity, name), n_boot)
+    counted = [r["action_status_counts"] for r in records
+               if isinstance(r.get("action_status_counts"), Mapping)]
+    statuses = list(dict.fromkeys(str(k) for c in counted for k in c))
+    out["action_statuses"] = {
+        k: float(np.mean([float(c.get(k) or 0) for c in counted])) for k in statuses}
     return out
 
 

@@ -10,9 +10,15 @@ Files written by :func:`write_tables` into the results directory:
 ``tables.md``
     All tables in Markdown, opened by the separation verdict (``> INDICATIVE ONLY: ...`` when
     the run's paired 95 % intervals do not tell every pair of policies apart on SR or DT).
-``results.csv``, ``separation.csv``, ``table1.csv`` ... ``table4.csv``
+``results.csv``, ``moves.csv``, ``separation.csv``, ``table1.csv`` ... ``table4.csv``
     The same numbers in long form: one row per (policy, source, n_agents, n_objects, metric)
     with ``value``, ``ci_low``, ``ci_high``, ``n``; ``source`` is ``ours`` or ``paper``.
+
+The moves table (:func:`moves_table`, right after the all-results table) shows the env's move
+accounting per policy and configuration: pick-place attempts per episode and how they ended
+(to a target, elsewhere, of which off a target, failed), the share that went to a target and
+the failed attempts by action status. It is left out when no record carries the counts (results
+written before the accounting existed).
 
 Table I averages SR over the agent counts present (the mean of the per-configuration SRs, CI by
 a stratified bootstrap); Tables II-IV use one configuration per cell.
@@ -34,11 +40,12 @@ from maner_agents.bench.summary import (
     N_BOOT,
     default_reference,
     group_stats,
+    move_attempts,
     placed_fraction,
     stat_rng,
 )
 
-__all__ = ["Table", "build_tables", "fmt", "separation_table", "write_tables"]
+__all__ = ["Table", "build_tables", "fmt", "moves_table", "separation_table", "write_tables"]
 
 CSV_COLUMNS = ("table", "policy", "source", "n_agents", "n_objects", "metric", "value",
                "ci_low", "ci_high", "n")
@@ -196,6 +203,56 @@ def results_table(records: Sequence[Mapping[str, Any]], policies: Sequence[str],
     return t
 
 
+def has_moves(records: Sequence[Mapping[str, Any]]) -> bool:
+    """Whether any record carries the env's move counts."""
+    return any(move_attempts(r) is not None for r in records)
+
+
+def moves_table(records: Sequence[Mapping[str, Any]], policies: Sequence[str],
+                n_boot: int = N_BOOT) -> Table:
+    """Moves per episode per policy and configuration (the env's move accounting)."""
+    from maner_env.actions import FAILED_STATUSES  # the env's partition of the statuses
+
+    t = Table("moves", "Moves per episode (env move accounting: all episodes with the counts, "
+              "mean with 95 % CI)",
+              ["Policy", "Agents", "Objects", "Episodes", "Attempts", "To target",
+               "Elsewhere", "Off target", "Failed", "% to target", "% failed",
+               "Failed by status / episode"])
+    idx = index_records(records)
+    for a, o in sorted({(a, o) for (_, a, o) in idx}):
+        for p in policies:
+            recs = idx.get((p, a, o))
+            if not recs:
+                continue
+            g = group_stats(recs, identity=(p, "moves", a, o), n_boot=n_boot)
+            if not g["n_with_moves"]:
+                continue
+            statuses = g["action_statuses"]
+            failed = ", ".join(f"{k} {statuses[k]:.1f}" for k in FAILED_STATUSES
+                               if statuses.get(k)) or "–"
+            t.rows.append([
+                _label(p), str(a), str(o), str(g["n_with_moves"]), fmt(g["move_attempts"]),
+                fmt(g["moves_to_target"]), fmt(g["moves_elsewhere"]),
+                fmt(g["moves_off_target"]), fmt(g["moves_failed"]),
+                fmt(g["share_to_target"], key="ratio"), fmt(g["share_failed"], key="ratio"),
+                failed,
+            ])
+            for metric in ("move_attempts", "moves_to_target", "moves_elsewhere",
+                           "moves_off_target", "moves_failed", "share_to_target",
+                           "share_elsewhere", "share_failed"):
+                t.add_stat(p, "ours", a, o, metric, g[metric])
+            for k, v in statuses.items():
+                t.add_stat(p, "ours", a, o, f"status_{k}", value=v)
+    t.notes.append(
+        "Attempts: robot-steps that were not a wait. To target: the object ends matched to a "
+        "target of its colour (within success_tol); Elsewhere: picked and put down but on no "
+        "target (parking, relocation); Off target: the part of Elsewhere that took an object "
+        "off a target it satisfied; Failed: nothing moved (no pick or no placement). % to "
+        "target / % failed: share of all attempts (ratio of sums). Counts are team totals over "
+        "all robots, per episode, over solved and unsolved episodes alike.")
+    return t
+
+
 def table_i(records: Sequence[Mapping[str, Any]], policies: Sequence[str],
             n_boot: int = N_BOOT) -> Table:
     """Table I: SR (%) by number of objects, averaged over the agent counts present."""
@@ -346,8 +403,9 @@ _BUILDERS = {"I": table_i, "II": table_ii, "III": table_iii, "IV": table_iv}
 def build_tables(records: Sequence[Mapping[str, Any]], policies: Sequence[str] | None = None,
                  summary: Mapping[str, Any] | None = None,
                  which: Sequence[str] = ("I", "II", "III"), n_boot: int = N_BOOT) -> list[Table]:
-    """The all-results table, the paper tables in ``which`` and (with two or more policies)
-    the separation table (:func:`separation_table`).
+    """The all-results table, the moves table (when the records carry move counts,
+    :func:`moves_table`), the paper tables in ``which`` and (with two or more policies) the
+    separation table (:func:`separation_table`).
 
     Parameters
     ----------
@@ -366,6 +424,8 @@ def build_tables(records: Sequence[Mapping[str, Any]], policies: Sequence[str] |
     if policies is None:
         policies = sorted({str(r["policy"]) for r in records})
     tables = [results_table(records, policies, summary, n_boot)]
+    if has_moves(records):
+        tables.append(moves_table(records, policies, n_boot))
     tables += [_BUILDERS[w](records, policies, n_boot) for w in which]
     if len(policies) > 1:
         tables.append(separation_table(records, policies, n_boot))
