@@ -75,7 +75,12 @@ def _register() -> None:
     import gymnasium
 
     if CENTRAL_ENV_ID not in gymnasium.registry:
-        gymnasium.register(CENTRAL_ENV_ID, entry_point="maner_env.central:RearrangeCentralEnv")
+        from gymnasium.envs.registration import WrapperSpec
+
+        # Outermost wrapper forwarding action_masks() (maner_env.central.ActionMasksForwarded).
+        masks = WrapperSpec("ActionMasksForwarded", "maner_env.central:ActionMasksForwarded", {})
+        gymnasium.register(CENTRAL_ENV_ID, entry_point="maner_env.central:RearrangeCentralEnv",
+                           additional_wrappers=(masks,))
 
 
 _register()

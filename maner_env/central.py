@@ -18,6 +18,10 @@ Action masks
     accepts (:class:`maner_env.rules.PlaceRule`: the object disc overlaps no obstacle, no border
     and no floor object, and the centre is not under a robot; the carried object is not known
     yet, so every floor object counts), wait always allowed.
+    ``gymnasium.make`` returns the env inside :class:`ActionMasksForwarded` (its outermost
+    wrapper, registered as an ``additional_wrappers`` entry), so
+    ``gymnasium.make("maner_env/RearrangeCentral-v0").action_masks()`` works; through any other
+    wrapper (e.g. SB3's ``Monitor``) use ``env.get_wrapper_attr("action_masks")()``.
 
 Observation space
     ``Dict({"current": Box(0, 255, (o, o, 3), uint8), "target": same,
@@ -53,6 +57,29 @@ from gymnasium import spaces
 from maner_env.config import EnvConfig
 from maner_env.parallel import DISTANCE_PENALTY, RearrangeParallelEnv
 from maner_env.rules import PlaceRule
+
+#: ``additional_wrappers`` entry of the registered views: :class:`ActionMasksForwarded`.
+ACTION_MASKS_WRAPPER = "maner_env.central:ActionMasksForwarded"
+
+
+class ActionMasksForwarded(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
+    """Outermost wrapper that ``gymnasium.make`` adds to the registered views: forwards
+    :meth:`action_masks` from the wrapped env (gymnasium >= 1.0 wrappers forward no methods)."""
+
+    def __init__(self, env: gymnasium.Env) -> None:
+        gymnasium.utils.RecordConstructorArgs.__init__(self)
+        gymnasium.Wrapper.__init__(self, env)
+
+    def action_masks(self) -> np.ndarray:
+        """The wrapped env's masks (``self.env.get_wrapper_attr("action_masks")()``)."""
+        return self.env.get_wrapper_attr("action_masks")()
+
+
+def masks_wrapper_spec() -> Any:
+    """The ``gymnasium.envs.registration.WrapperSpec`` of :class:`ActionMasksForwarded`."""
+    from gymnasium.envs.registration import WrapperSpec
+
+    return WrapperSpec("ActionMasksForwarded", ACTION_MASKS_WRAPPER, {})
 
 
 class RearrangeCentralEnv(gymnasium.Env):
