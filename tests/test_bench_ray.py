@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from maner_agents.bench.backends import run_tasks
-from maner_agents.bench.runner import TIMING_FIELDS, RunSpec
+from maner_agents.bench.runner import MOVE_FIELDS, TIMING_FIELDS, RunSpec
 from maner_agents.bench.suites import Suite
 from maner_agents.registry import resolve
 
@@ -35,3 +35,6 @@ def test_ray_backend_matches_local_on_two_episodes() -> None:
     key = lambda r: r["seed"]  # noqa: E731
     assert sorted(map(strip, local), key=key) == sorted(map(strip, remote), key=key)
     assert all(r["success"] for r in remote)
+    for r in remote:  # the env's move accounting passes through Ray like every other field
+        assert set(MOVE_FIELDS) <= set(r) and len(r["moves_by_robot"]) == 2
+        assert r["moves_to_target"] > 0

@@ -61,7 +61,7 @@ def run_dir(tmp_path_factory) -> Path:
 def test_bench_writes_a_self_contained_report(run_dir: Path) -> None:
     page = (run_dir / "bench_report.html").read_text()
     srcs = re.findall(r'<img[^>]* src="([^"]*)"', page)
-    assert len(srcs) == 5  # three plots + one GIF per policy
+    assert len(srcs) == 6  # four plots (moves.png included) + one GIF per policy
     assert all(s.startswith(("data:image/png;base64,", "data:image/gif;base64,")) for s in srcs)
     assert not re.search(r'(src|href)="(https?:|file:|/)', page)
     gifs = [base64.b64decode(s.split(",", 1)[1]) for s in srcs if s.startswith("data:image/gif")]
@@ -74,6 +74,7 @@ def test_bench_writes_a_self_contained_report(run_dir: Path) -> None:
     assert "Table I" in page and "Table II" in page and "Can this run tell" in page
     assert "How the episodes ended" in page and "unsolved (max_cycles)" in page
     assert "Moves per episode" in page and "macro-steps / episode" in page
+    assert "env move accounting" in page and "% to target" in page  # the moves table
     assert "INDICATIVE ONLY" in page
     # the replay of the recorded seed reproduces the recorded outcome
     records = [json.loads(line) for line in (run_dir / "episodes.jsonl").read_text().splitlines()]
@@ -90,7 +91,7 @@ def test_report_html_flag_and_no_gifs(run_dir: Path, capsys) -> None:
     out = capsys.readouterr().out
     assert "HTML report:" in out and "INDICATIVE ONLY" in out
     page = (run_dir / "report.html").read_text()
-    assert "data:image/gif" not in page and page.count("data:image/png") == 3
+    assert "data:image/gif" not in page and page.count("data:image/png") == 4
     assert main(["report", str(run_dir), "--no-gifs"]) == 2
 
 
@@ -109,7 +110,7 @@ def test_report_renders_in_headless_chromium(run_dir: Path, tmp_path: Path) -> N
     match = re.search(r'<pre id="maner-check">(.*?)</pre>', proc.stdout, re.S)
     assert match, f"no check output from {browser}: rc {proc.returncode}, {proc.stderr[-2000:]}"
     result = json.loads(match.group(1).replace("&quot;", '"').replace("&amp;", "&"))
-    assert len(result["images"]) == 5
+    assert len(result["images"]) == 6
     for image in result["images"]:
         assert image["complete"] and image["width"] > 0, image
     assert len(result["tables"]) >= 7 and all(n >= 1 for n in result["tables"]), result
