@@ -19,6 +19,11 @@ models) with SB3's own ``load`` and drives the PettingZoo env with it:
    is the perceived object centroid in the pick patch nearest the patch centre (the patch centre
    if none), the place point the place patch's centre; index ``P`` in either entry = wait.
 
+Models of the decision-level view (``maner_agents/RearrangeManer-v0``, policies of
+:mod:`maner_agents.rl.decision_policy`) are recognised from the zip's plain JSON and driven by
+:class:`~maner_agents.rl.decision_adapter.DecisionSB3Policy` instead (``SB3Policy(path)`` returns
+one): Algorithm 1's candidates, the model's choice among them.
+
 Security: an SB3 ``.zip`` contains pickled Python objects that SB3 unpickles when loading, which
 can run arbitrary code. Only benchmark ``sb3:`` models from trusted sources. This module adds
 no unpickling of its own (:func:`read_model_meta` reads only the zip's plain JSON).
@@ -94,6 +99,17 @@ class SB3Policy(BasePolicy):
     """
 
     name = "sb3"
+
+    def __new__(cls, path: str | None = None, *args: Any, **kwargs: Any) -> Any:
+        """A model of the decision view (``maner_agents/RearrangeManer-v0``) is handed to
+        :class:`~maner_agents.rl.decision_adapter.DecisionSB3Policy` (same arguments), so one
+        ``sb3:PATH.zip`` token benchmarks both kinds of model."""
+        if cls is SB3Policy and path is not None:
+            from .decision_adapter import DecisionSB3Policy, is_decision_model
+
+            if is_decision_model(path):
+                return DecisionSB3Policy(path, *args, **kwargs)
+        return super().__new__(cls)
 
     def __init__(self, path: str, algo: str = "auto", deterministic: bool = True,
                  use_masks: bool = True, device: str = "cpu") -> None:
