@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 import maner_env
+from maner_agents.bench.moves import MOVE_FIELDS, move_attempts
 from maner_agents.bench.results import ResultsDir
-from maner_agents.bench.runner import MOVE_FIELDS, EpisodeTask, run_episode
-from maner_agents.bench.summary import group_stats, move_attempts, summarize
+from maner_agents.bench.runner import EpisodeTask, run_episode
+from maner_agents.bench.summary import group_stats, summarize
 from maner_agents.bench.tables import build_tables
 from maner_agents.policy import BasePolicy
 from maner_agents.registry import PolicySpec, resolve

@@ -33,15 +33,9 @@ else ``"other"``. The summary counts them per policy (``failure_causes``).
 
 Move accounting
 ---------------
-The env's move accounting (module docstring of :mod:`maner_env.parallel`) goes into the record
-as team totals: ``moves_to_target``, ``moves_elsewhere``, ``moves_failed`` (they partition the
-episode's pick-place attempts), ``moves_off_target`` (the part of ``moves_elsewhere`` that took
-an object off a target it satisfied) and ``action_status_counts`` (``{status: robot-steps}``
-over every action status, summing to ``steps * n_agents``), read from the episode-end
-``infos`` (``team_*`` keys); ``moves_by_robot`` lists the four move counts of each robot (its
-own ``infos[agent]``). An episode that ended before the env did (time limit, policy error,
-invalid action) gets the counts so far from ``env.unwrapped.move_counts``. Records of envs
-without the accounting (and records written before it existed) lack these fields.
+The env's move accounting (team totals ``moves_to_target``, ``moves_elsewhere``,
+``moves_failed``, ``moves_off_target``, ``action_status_counts`` and ``moves_by_robot``) goes
+into the record by :func:`maner_agents.bench.moves.read_moves`.
 
 Failure reasons
 ---------------
@@ -69,11 +63,12 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from maner_agents.bench.moves import MOVE_FIELDS, read_moves
 from maner_agents.bench.suites import Suite, config_key
 from maner_agents.registry import PolicySpec
 
-__all__ = ["MOVE_FIELDS", "ROBOT_MOVE_FIELDS", "TIMING_FIELDS", "EpisodeTask", "RunSpec",
-           "run_episode", "single_thread_env"]
+__all__ = ["MOVE_FIELDS", "TIMING_FIELDS", "EpisodeTask", "RunSpec", "run_episode",
+           "single_thread_env"]
 
 #: Record fields that measure time (they differ between runs of the same episode; every other
 #: field is deterministic given the episode's policy, config and seed).
@@ -81,14 +76,6 @@ TIMING_FIELDS: tuple[str, ...] = (
     "inference_time_s", "inference_wall_s", "env_step_wall_s", "policy_init_s", "reset_s",
     "lower_bound_s", "wall_s",
 )
-
-#: Per-robot move counts of the env (``infos[agent]`` keys; ``moves_by_robot`` entries).
-ROBOT_MOVE_FIELDS: tuple[str, ...] = (
-    "moves_to_target", "moves_elsewhere", "moves_failed", "moves_off_target",
-)
-
-#: Record fields of the env's move accounting: team totals (episode-end info ``team_<field>``).
-MOVE_FIELDS: tuple[str, ...] = ROBOT_MOVE_FIELDS + ("action_status_counts",)
 
 #: Clocks the per-episode inference time limit can use.
 TIME_LIMIT_CLOCKS: tuple[str, ...] = ("wall", "cpu")
@@ -568,7 +555,7 @@ def _loop(task: EpisodeTask, env: Any, policy: Any, obs: Any, infos: Any,
         record["env_step_wall_s"] = step_wall
         record["steps"] = steps
         _read_metrics(env, task, last_infos, record, terminated, truncated)
-        _read_moves(env, last_infos, record)
+        read_moves(env, last_infos, record)
         _failure_cause(env, task, record)
         _policy_reason(policy, record)
 
@@ -656,36 +643,6 @@ def _read_metrics(env: Any, task: EpisodeTask, last_infos: Mapping[str, Any],
             record["failure_reason"] = "terminated"
         else:
             record["failure_reason"] = "incomplete"
-
-
-def _read_moves(env: Any, last_infos: Mapping[str, Any] | None,
-                record: dict[str, Any]) -> None:
-    """Copy the env's move accounting into the record (module docstring, "Move accounting"):
-    from the episode-end infos, else live from ``env.unwrapped.move_counts``; nothing for an
-    env without it. Never raises."""
-    infos = last_infos if isinstance(last_infos, Mapping) else {}
-    agents = list(getattr(env, "possible_agents", None) or infos)
-    per_agent = [infos.get(a) for a in agents]
-    try:
-        if per_agent and all(isinstance(i, Mapping) and "team_moves_to_target" in i
-                             for i in per_agent):
-            team = {k: per_agent[0][f"team_{k}"] for k in MOVE_FIELDS
-                    if f"team_{k}" in per_agent[0]}
-            robots = [{k: i[k] for k in ROBOT_MOVE_FIELDS if k in i} for i in per_agent]
-        else:
-            counts = getattr(getattr(env, "unwrapped", env), "move_counts", None)
-            if not callable(counts):
-                return
-            team = {k: v for k, v in counts().items() if k in MOVE_FIELDS}
-            robots = []
-            for r in range(len(agents)):
-                mine = counts(r)
-                robots.append({k: mine[k] for k in ROBOT_MOVE_FIELDS if k in mine})
-    except Exception as exc:  # informative only; never fail the episode
-        record["moves_error"] = _describe(exc)
-        return
-    record.update({k: _plain(v) for k, v in team.items()})
-    record["moves_by_robot"] = _plain(robots)
 
 
 def _live_metrics(env: Any, task: EpisodeTask) -> dict[str, Any]:

@@ -24,7 +24,7 @@ Definitions (per policy x env configuration, over the recorded episodes):
 
 ``moves_to_target``, ``moves_elsewhere``, ``moves_failed``, ``moves_off_target``, ``move_attempts``
     The env's move accounting per episode (team totals of the record, see
-    :mod:`maner_agents.bench.runner`; ``move_attempts`` is the sum of the first three): means
+    :mod:`maner_agents.bench.moves`; ``move_attempts`` is the sum of the first three): means
     over *all* episodes that carry the counts (``n_with_moves``; records written before the
     accounting existed lack them and are left out), bootstrap CI.
 ``share_to_target``, ``share_elsewhere``, ``share_failed``
@@ -56,6 +56,7 @@ from typing import Any
 
 import numpy as np
 
+from maner_agents.bench.moves import move_attempts
 from maner_agents.bench.results import dedupe, read_records
 
 __all__ = [
@@ -290,15 +291,6 @@ def group_stats(records: Sequence[Mapping[str, Any]], identity: Any = (),
     out["failure_reasons"] = dict(sorted(reasons.items()))
     out.update(move_stats(records, identity, n_boot))
     return out
-
-
-def move_attempts(record: Mapping[str, Any]) -> int | None:
-    """Pick-place attempts of one record (to target + elsewhere + failed), ``None`` when the
-    record lacks a count (e.g. written before the env's move accounting existed)."""
-    values = [record.get(k) for k in ("moves_to_target", "moves_elsewhere", "moves_failed")]
-    if any(isinstance(v, bool) or not isinstance(v, int | float) for v in values):
-        return None
-    return int(sum(values))
 
 
 def move_stats(records: Sequence[Mapping[str, Any]], identity: Any = (),

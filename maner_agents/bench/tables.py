@@ -36,11 +36,11 @@ from typing import Any
 import numpy as np
 
 from maner_agents.bench import paper
+from maner_agents.bench.moves import move_attempts
 from maner_agents.bench.summary import (
     N_BOOT,
     default_reference,
     group_stats,
-    move_attempts,
     placed_fraction,
     stat_rng,
 )
