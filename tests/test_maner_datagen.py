@@ -11,10 +11,13 @@ import pytest
 from maner_agents.maner.datagen import (
     DatagenConfig,
     datagen_preset,
+    dataset_fingerprint,
     generate_dataset,
     generate_shard,
+    label_code,
     main_datagen,
     make_state,
+    read_summary,
 )
 from maner_agents.maner.dataset import ShardDataset, read_manifest
 from maner_env.config import EnvConfig
@@ -60,6 +63,33 @@ def test_resume_continues_and_same_seed_gives_identical_shards(tmp_path: Path,
         assert _shard_hashes(tmp_path / net) == _shard_hashes(tiny / net)
     generate_dataset(tmp_path, TINY, workers=1, progress=False)  # complete: nothing to do
     assert len(read_manifest(tmp_path / "pick")["shards"]) == 2
+    # same seed -> same manifests -> same fingerprint; the summary keeps both calls' rates
+    assert read_summary(tmp_path)["fingerprint"] == read_summary(tiny)["fingerprint"]
+    assert [r["states"] for r in read_summary(tmp_path)["runs"]] == [2, 2]
+
+
+def test_manifest_records_label_code_shard_meta_and_rate(tiny: Path) -> None:
+    for net in ("pick", "feas", "qual"):
+        man = read_manifest(tiny / net)
+        assert man["format_version"] == 2 and man["label_code"] == label_code()
+        assert [sh["meta"] for sh in man["shards"]] == [
+            {"env_range": [0, 1], "n_states": 2}, {"env_range": [1, 2], "n_states": 2}]
+    summary = read_summary(tiny)
+    assert summary["states"] == summary["states_total"] == 4
+    assert summary["samples"]["pick"] == len(ShardDataset(tiny / "pick"))
+    assert summary["fingerprint"] == dataset_fingerprint(tiny)
+    run = summary["runs"][-1]
+    assert run["states"] == 4 and run["states_per_s"] > 0 and run["states_per_cpu_s"] > 0
+    assert len(label_code()["source_sha256"]) == 64
+
+
+def test_resume_with_other_label_code_is_refused(tmp_path: Path, monkeypatch) -> None:
+    from maner_agents.maner import datagen
+
+    generate_dataset(tmp_path, TINY, progress=False, max_shards=1)
+    monkeypatch.setattr(datagen, "label_code", lambda: {"module": "x", "version": 2})
+    with pytest.raises(ValueError, match="cannot resume .* label_code"):
+        generate_dataset(tmp_path, TINY, progress=False)
 
 
 def test_resume_with_other_config_is_refused(tmp_path: Path) -> None:

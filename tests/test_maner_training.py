@@ -66,7 +66,7 @@ def _one_thread():
 def test_writer_manifest_and_dataset_roundtrip(tmp_path) -> None:
     writer = _write(tmp_path, 20, shard_size=8)
     manifest = read_manifest(tmp_path)
-    assert manifest["format_version"] == 1 and manifest["net"] == "pick"
+    assert manifest["format_version"] == 2 and manifest["net"] == "pick"
     assert [s["n_samples"] for s in manifest["shards"]] == [8, 8, 4]
     assert manifest["generator_config"] == {"kind": "toy", "n": 20}
     assert manifest["arrays"]["img"] == {"dtype": "uint8", "shape": [6, SIZE, SIZE]}
@@ -180,6 +180,117 @@ def test_lru_cache_bounds_open_shards(tmp_path) -> None:
         ds.get_arrays(i)
     assert len(ds._cache) == 2
 
+
+
+# ----------------------------------------------------------------------------- streaming
+def _stream_samples(loader) -> list[dict[str, np.ndarray]]:
+    out = []
+    for batch in loader:
+        for j in range(batch["y"].shape[0]):
+            out.append({k: v[j].numpy() for k, v in batch.items()})
+    return out
+
+
+def test_stream_matches_dataset_sample_for_sample(tmp_path) -> None:
+    from maner_agents.maner.dataset import ShardStream
+
+    _write(tmp_path, 50, shard_size=6)
+    ds = ShardDataset(tmp_path, "train", split_seed=1, augment=True, aug_seed=4)
+    st = ShardStream(tmp_path, batch_size=8, split="train", split_seed=1, seed=2, window=2,
+                     augment=True, aug_seed=4)
+    assert st.num_samples == len(ds) == 40 and len(st) == 5
+    for epoch in (0, 1):
+        ds.set_epoch(epoch)
+        st.set_epoch(epoch)
+        order = st.order()
+        assert sorted(order[:, 1].tolist()) == list(range(40))  # each sample once per epoch
+        got = _stream_samples(st)
+        for (_, pos), item in zip(order.tolist(), got, strict=True):
+            want = ds.get_arrays(pos)
+            assert np.array_equal(item["img"], want["img"])
+            assert np.array_equal(item["y"], want["y"].astype(np.float32))
+    assert not np.array_equal(st.order(0), st.order(1))  # reshuffled per epoch
+    assert np.array_equal(st.order(1), ShardStream(tmp_path, 8, "train", split_seed=1, seed=2,
+                                                   window=2).order(1))
+    # without shuffling: manifest order, the split ShardDataset exposes
+    plain = ShardStream(tmp_path, 16, "val", split_seed=1, shuffle=False, drop_last=False)
+    val = ShardDataset(tmp_path, "val", split_seed=1)
+    assert [s["img"].tobytes() for s in _stream_samples(plain)] == [
+        val.get_arrays(i)["img"].tobytes() for i in range(len(val))]
+
+
+def test_stream_shuffles_across_shards_and_bounds_decoded_shards(tmp_path, monkeypatch) -> None:
+    from maner_agents.maner import dataset as dataset_mod
+    from maner_agents.maner.dataset import ShardStream
+
+    _write(tmp_path, 48, shard_size=4)  # 12 shards
+    loads: list[str] = []
+    real = dataset_mod._load_shard
+
+    def counting(path, entry, arrays):
+        loads.append(path.name)
+        return real(path, entry, arrays)
+
+    monkeypatch.setattr(dataset_mod, "_load_shard", counting)
+    st = ShardStream(tmp_path, batch_size=4, seed=0, window=3)
+    batches = list(st)
+    assert len(loads) == 12 and len(set(loads)) == 12  # each shard decoded once per epoch
+    order = st.order()
+    first_window = set(order[:12, 0].tolist())
+    assert len(first_window) == 3  # a window mixes 3 shards ...
+    assert len(set(order[:4, 0].tolist())) > 1  # ... so a batch is not one shard
+    assert sum(b["y"].shape[0] for b in batches) == 48
+
+
+def test_stream_is_the_same_with_loader_workers(tmp_path) -> None:
+    from torch.utils.data import DataLoader
+
+    from maner_agents.maner.dataset import ShardStream
+
+    _write(tmp_path, 30, shard_size=4)
+    st = ShardStream(tmp_path, batch_size=4, seed=3, window=2, augment=True, drop_last=True)
+    st.set_epoch(2)
+    ys = {w: [b["y"].numpy() for b in DataLoader(st, batch_size=None, num_workers=w)]
+          for w in (0, 2)}
+    assert len(ys[0]) == 7
+    assert all(np.array_equal(a, b) for a, b in zip(ys[0], ys[2], strict=True))
+
+
+def test_format_1_datasets_still_load_but_do_not_resume(tmp_path) -> None:
+    from maner_agents.maner.dataset import ShardStream
+
+    _write(tmp_path, 10, shard_size=4)
+    mpath = tmp_path / "manifest.json"
+    manifest = json.loads(mpath.read_text())
+    manifest["format_version"] = 1
+    del manifest["label_code"]
+    for sh in manifest["shards"]:
+        del sh["meta"]
+    mpath.write_text(json.dumps(manifest))
+    assert len(ShardDataset(tmp_path)) == 10
+    assert ShardStream(tmp_path, 4).num_samples == 10
+    with pytest.raises(ValueError, match="dataset format 1"):
+        ShardWriter(tmp_path, "pick", SIZE, GRID, shard_size=4,
+                    generator_config={"kind": "toy", "n": 10})
+    manifest["format_version"] = 2  # format 2 without label_code is malformed
+    mpath.write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="lacks the field 'label_code'"):
+        ShardDataset(tmp_path)
+
+
+def test_writer_refuses_to_resume_with_other_label_code(tmp_path) -> None:
+    w = ShardWriter(tmp_path, "pick", SIZE, GRID, shard_size=2, label_code={"v": 1})
+    w.set_meta({"env_range": [0, 1]})
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        w.add(*_sample(rng))
+    w.close()
+    shards = read_manifest(tmp_path)["shards"]
+    assert shards[0]["meta"] == {"env_range": [0, 1]} and shards[1]["meta"] == {}
+    assert ShardWriter(tmp_path, "pick", SIZE, GRID, shard_size=2,
+                       label_code={"v": 1}).num_shards == 2
+    with pytest.raises(ValueError, match="cannot resume .* label_code"):
+        ShardWriter(tmp_path, "pick", SIZE, GRID, shard_size=2, label_code={"v": 2})
 
 # ----------------------------------------------------------------------------- augmentation
 # Hot pixel at (row 1, col 6) of an 8x8 image, i.e. patch (0, 1) of a 2x2 grid (p = 4).

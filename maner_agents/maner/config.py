@@ -233,8 +233,15 @@ class TrainConfig:
     num_workers : int
         DataLoader worker processes (0 = load in the main process).
     max_cached_shards : int
-        LRU size of decoded shards per dataset (0 = decode every shard once and keep it; set a
-        small number for datasets larger than memory, e.g. paper-resolution data).
+        LRU size of decoded shards of map-style readers (:class:`~.dataset.ShardDataset`, used
+        by evaluation; 0 = keep every decoded shard). Training streams
+        (:class:`~.dataset.ShardStream`) and holds at most ``2 * stream_window`` shards.
+    stream_window : int
+        Shards whose samples are shuffled together per window of the training stream (the
+        shard order is shuffled too); a batch mixes up to this many shards.
+    channels_last : bool
+        Run the FCN encoder in channels-last memory format (+25 % training samples/s on CPU,
+        ``benchmarks/maner_train_speed.py --variants``; same numbers up to float rounding).
     label_weight : float
         ``λ >= 0`` of the label-weighted L2 loss ``mean((1 + λ y) (ŷ - y)²)``. ``0`` is the
         paper's plain L2. A positive ``λ`` stops a sparse label (Φ_pick's is non-zero only on
@@ -259,6 +266,8 @@ class TrainConfig:
     num_workers: int = 0
     max_cached_shards: int = 0
     label_weight: float = 0.0
+    stream_window: int = 8
+    channels_last: bool = True
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "epochs", "warmup_steps"):
@@ -305,6 +314,16 @@ class TrainConfig:
         if not (math.isfinite(self.label_weight) and self.label_weight >= 0):
             raise ValueError(
                 f"TrainConfig.label_weight must be a finite float >= 0, got {self.label_weight!r}"
+            )
+        if isinstance(self.stream_window, bool) or not (
+            isinstance(self.stream_window, int) and self.stream_window >= 1
+        ):
+            raise ValueError(
+                f"TrainConfig.stream_window must be an int >= 1, got {self.stream_window!r}"
+            )
+        if not isinstance(self.channels_last, bool):
+            raise ValueError(
+                f"TrainConfig.channels_last must be a bool, got {self.channels_last!r}"
             )
         if not (isinstance(self.max_cached_shards, int) and self.max_cached_shards >= 0):
             raise ValueError(

@@ -28,12 +28,23 @@ drawn from ``np.random.default_rng(writer.shard_seed(s))`` -- so a shard is a de
 function of the config and its index, whichever process computes it. Shards are computed in
 parallel (local processes or Ray) and written in order by the main process; re-running the same
 command continues after the last complete shard of each network.
+
+Every manifest records the recipe (``generator_config``), the label code (:func:`label_code`:
+the label module's ``LABELS_VERSION`` if it has one and the sha256 of its source -- resuming
+with other label code is refused) and, per shard, its seed, environment range and state count
+(deterministic facts only: the same seed regenerates the same manifests).
+``OUT/datagen.json`` (:data:`SUMMARY_NAME`) sums it up: config, label code,
+states and samples per network, each manifest's sha256 (:func:`dataset_fingerprint` hashes
+them into one identifier of the whole dataset) and the measured rate of every call (states per
+wall second and per worker CPU second).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
+import json
 import math
 import multiprocessing as mp
 import os
@@ -53,7 +64,7 @@ from maner_env.render import SceneRenderer
 from maner_env.scene import Scene
 
 from .config import NET_NAMES, PRESET_NAMES, NetConfig, preset
-from .dataset import ShardWriter
+from .dataset import ShardWriter, _atomic_write_bytes, manifest_hash, read_manifest
 from .encoding import NetGeometry, feas_input, pick_input, qual_input, scene_view
 from .labels import (
     LabelConfig,
@@ -67,8 +78,12 @@ from .labels import (
 __all__ = [
     "DATAGEN_VERSION",
     "DatagenConfig",
+    "SUMMARY_NAME",
     "configure",
     "datagen_preset",
+    "dataset_fingerprint",
+    "label_code",
+    "read_summary",
     "generate_dataset",
     "generate_shard",
     "main_datagen",
@@ -81,6 +96,26 @@ DATAGEN_VERSION = 1
 
 #: Configuration redraws on one environment before a fresh environment is drawn instead.
 MAX_CONFIG_ATTEMPTS = 20
+
+#: File name of the dataset-level summary written beside the per-network directories.
+SUMMARY_NAME = "datagen.json"
+
+
+def label_code() -> dict[str, Any]:
+    """Identity of the label code: ``{"module", "version", "source_sha256"}``.
+
+    ``version`` is ``maner_agents.maner.labels.LABELS_VERSION`` when the module defines one
+    (else ``None``); ``source_sha256`` hashes the module's source file, so any edit of the
+    label functions gives a new identity (conservative: a docstring edit does too).
+    """
+    from . import labels
+
+    src = Path(labels.__file__).read_bytes()
+    return {
+        "module": labels.__name__,
+        "version": getattr(labels, "LABELS_VERSION", None),
+        "source_sha256": hashlib.sha256(src).hexdigest(),
+    }
 
 
 @dataclass(frozen=True)
@@ -206,15 +241,15 @@ class DatagenConfig:
 def datagen_preset(name: str, **overrides: Any) -> DatagenConfig:
     """Dataset recipe matching a network preset.
 
-    ``"paper"``: 600 x 20 at 480 x 480 (p = 20). ``"cpu"``: 100 x 20 configurations at 96 x 96
-    (p = 4), about 5,000 samples per network, sized so generation plus training of the three
-    networks fits about an hour on 2 CPU cores. ``overrides`` replace fields.
+    ``"paper"``: 600 x 20 at 480 x 480 (p = 20). ``"cpu"``: 1,000 x 20 = 20,000 states at
+    96 x 96 (p = 4), about 50,000 Φ_pick and 40,000 Φ_feas / Φ_qual samples (issue 13: ten times
+    the 2,000 states the first shipped weights saw). ``overrides`` replace fields.
     """
     net = preset(name).net  # validates the name
     if name == "paper":
         base = DatagenConfig(net_size=net.image_size, patch_size=net.patch_size)
     else:
-        base = DatagenConfig(n_envs=100, configs_per_env=20, net_size=net.image_size,
+        base = DatagenConfig(n_envs=1000, configs_per_env=20, net_size=net.image_size,
                              patch_size=net.patch_size)
     return dataclasses.replace(base, **overrides)
 
@@ -407,24 +442,90 @@ def generate_shard(config: DatagenConfig, shard_index: int, seed: int) -> dict[s
     return out
 
 
-def _shard_job(args: tuple[dict[str, Any], int, int]) -> tuple[int, dict[str, list[Sample]]]:
+ShardResult = tuple[int, dict[str, list[Sample]], float]
+
+
+def _shard_job(args: tuple[dict[str, Any], int, int]) -> ShardResult:
+    """``(index, samples, cpu_seconds)`` of one shard (CPU time of the process computing it)."""
     cfg_dict, index, seed = args
-    return index, generate_shard(DatagenConfig.from_dict(cfg_dict), index, seed)
+    c0 = time.process_time()
+    samples = generate_shard(DatagenConfig.from_dict(cfg_dict), index, seed)
+    return index, samples, time.process_time() - c0
+
+
+def _shard_envs(config: DatagenConfig, index: int) -> tuple[int, int]:
+    lo = index * config.envs_per_shard
+    return lo, min(lo + config.envs_per_shard, config.n_envs)
 
 
 # ============================================================================ driver
 def _writers(out_dir: Path, config: DatagenConfig) -> dict[str, ShardWriter]:
     gen_cfg = {**config.to_dict(), "datagen_version": DATAGEN_VERSION}
+    code = label_code()
     return {
         net: ShardWriter(out_dir / net, net, image_size=config.net_size,
                          grid_size=config.grid_size, shard_size=config.shard_capacity,
-                         generator_config=gen_cfg, base_seed=config.seed)
+                         generator_config=gen_cfg, base_seed=config.seed, label_code=code)
         for net in NET_NAMES
     }
 
 
+def read_summary(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
+    """``OUT/datagen.json`` as a dict (``{}`` when there is none yet).
+
+    Raises
+    ------
+    ValueError
+        If the file exists but is not a JSON object (naming it).
+    """
+    path = Path(out_dir) / SUMMARY_NAME
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"dataset summary {path} is not valid JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"dataset summary {path} must hold a JSON object")
+    return data
+
+
+def dataset_fingerprint(out_dir: str | os.PathLike[str],
+                        nets: tuple[str, ...] | list[str] = NET_NAMES) -> str:
+    """One sha256 for a whole dataset: of the nets' manifest hashes (``net:sha256`` lines).
+
+    A manifest lists every shard's sha256, so this identifies the exact bytes trained on.
+    """
+    lines = "".join(f"{net}:{manifest_hash(Path(out_dir) / net)}\n" for net in nets)
+    return hashlib.sha256(lines.encode()).hexdigest()
+
+
+def _write_summary(out: Path, config: DatagenConfig, writers: dict[str, ShardWriter],
+                   runs: list[dict[str, Any]]) -> None:
+    manifests = {net: read_manifest(w.directory) for net, w in writers.items()}
+    n_shards = min(len(m["shards"]) for m in manifests.values())
+    states = sum(int(sh.get("meta", {}).get("n_states", 0))
+                 for sh in manifests["pick"]["shards"][:n_shards])
+    summary = {
+        "datagen_version": DATAGEN_VERSION,
+        "config": config.to_dict(),
+        "label_code": manifests["pick"]["label_code"],
+        "shards_done": n_shards,
+        "shards_total": config.n_shards,
+        "states": states,
+        "states_total": config.n_envs * config.configs_per_env,
+        "samples": {net: sum(sh["n_samples"] for sh in m["shards"])
+                    for net, m in manifests.items()},
+        "manifest_sha256": {net: manifest_hash(w.directory) for net, w in writers.items()},
+        "fingerprint": dataset_fingerprint(out),
+        "runs": runs,
+    }
+    text = (json.dumps(summary, indent=1, sort_keys=True) + "\n").encode()
+    _atomic_write_bytes(out / SUMMARY_NAME, lambda f: f.write(text))
+
+
 def _local_results(jobs: list[tuple[dict[str, Any], int, int]], workers: int
-                   ) -> Iterator[tuple[int, dict[str, list[Sample]]]]:
+                   ) -> Iterator[ShardResult]:
     """Yield job results in order, keeping at most ``2 * workers`` shards in flight."""
     if workers <= 1:
         for job in jobs:
@@ -450,7 +551,7 @@ def _local_results(jobs: list[tuple[dict[str, Any], int, int]], workers: int
 
 
 def _ray_results(jobs: list[tuple[dict[str, Any], int, int]], address: str | None
-                 ) -> Iterator[tuple[int, dict[str, list[Sample]]]]:
+                 ) -> Iterator[ShardResult]:
     import ray  # optional extra, imported only when asked
 
     if not ray.is_initialized():
@@ -516,24 +617,51 @@ def generate_dataset(
     any_writer = writers["pick"]
     cfg_dict = config.to_dict()
     jobs = [(cfg_dict, s, any_writer.shard_seed(s)) for s in range(start, stop)]
-    results: Iterator[tuple[int, dict[str, list[Sample]]]]
+    results: Iterator[ShardResult]
     if backend == "ray":
         results = _ray_results(jobs, ray_address)
     else:
         results = _local_results(jobs, workers)
-    bar = _progress(progress, total=config.n_shards, initial=start)
+    previous = read_summary(out).get("runs", []) if start else []
+    states_before = config.configs_per_env * min(start * config.envs_per_shard, config.n_envs)
+    bar = _progress(progress, total=config.n_envs * config.configs_per_env,
+                    initial=states_before)
     t0 = time.perf_counter()
-    for index, samples in results:
+    new_states, cpu_seconds = 0, 0.0
+    run: dict[str, Any] = {"first_shard": start, "workers": workers, "backend": backend}
+    for index, samples, seconds in results:
+        lo, hi = _shard_envs(config, index)
+        n_states = (hi - lo) * config.configs_per_env
+        # Only deterministic facts go into the manifests (so a dataset regenerated from the
+        # same seed has the same manifests and fingerprint); timings go into the summary.
+        meta = {"env_range": [lo, hi], "n_states": n_states}
         for net, writer in writers.items():
             if writer.num_shards != index:  # this net already has the shard (earlier run)
                 continue
+            writer.set_meta(meta)
             for img, map_, y in samples[net]:
                 writer.add(img, map_, y)
             writer.flush()
-        bar.update(1)
-        bar.set_postfix(samples=writers["pick"].num_samples,
-                        s_per_shard=f"{(time.perf_counter() - t0) / (index - start + 1):.1f}")
+        new_states += n_states
+        cpu_seconds += seconds
+        wall = time.perf_counter() - t0
+        run.update(shards=index - start + 1, states=new_states,
+                   wall_seconds=round(wall, 2), worker_cpu_seconds=round(cpu_seconds, 2),
+                   states_per_s=round(new_states / max(wall, 1e-9), 3),
+                   states_per_cpu_s=round(new_states / max(cpu_seconds, 1e-9), 3),
+                   load_average=[round(x, 2) for x in os.getloadavg()])
+        _write_summary(out, config, writers, [*previous, run])
+        bar.update(n_states)
+        bar.set_postfix(states_per_s=f"{run['states_per_s']:.2f}",
+                        pick_samples=writers["pick"].num_samples)
     bar.close()
+    if not (out / SUMMARY_NAME).is_file():
+        _write_summary(out, config, writers, previous)
+    if progress and new_states:
+        print(f"datagen: {new_states} new states in {run['wall_seconds']:.1f} s = "
+              f"{run['states_per_s']:.2f} states/s ({run['states_per_cpu_s']:.2f} per worker "
+              f"CPU-second; {workers} worker(s), {backend}; load average "
+              f"{run['load_average'][0]:.2f})")
     return {net: w.directory for net, w in writers.items()}
 
 
@@ -541,7 +669,7 @@ def _progress(enabled: bool, total: int, initial: int) -> Any:
     if enabled:
         from tqdm.auto import tqdm
 
-        return tqdm(total=total, initial=initial, desc="datagen shards", unit="shard")
+        return tqdm(total=total, initial=initial, desc="datagen", unit="state")
 
     class _Null:
         def update(self, n: int) -> None:
@@ -594,6 +722,16 @@ def _run(args: argparse.Namespace) -> int:
         return 2
     for net, d in dirs.items():
         print(f"{net}: {d}")
+    summary = read_summary(args.out)
+    print(f"states: {summary['states']} of {summary['states_total']} "
+          f"(shards {summary['shards_done']} of {summary['shards_total']}); samples "
+          + ", ".join(f"{k} {v}" for k, v in summary["samples"].items()))
+    if summary.get("runs"):
+        last = summary["runs"][-1]
+        if last.get("states"):
+            print(f"rate (this call): {last['states_per_s']:.2f} states/s, "
+                  f"{last['states_per_cpu_s']:.2f} states per worker CPU-second")
+    print(f"fingerprint: {summary['fingerprint']}")
     return 0
 
 

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, IterableDataset
 
 from .checkpoint import (
     CheckpointError,
@@ -50,7 +50,7 @@ from .config import (
     noam_lr,
     preset,
 )
-from .dataset import ShardDataset, ShardGroupedSampler, manifest_hash
+from .dataset import ShardStream, manifest_hash
 from .networks import HeatmapNet, build_network, normalize_input
 
 RESUME_FORMAT_VERSION = 1
@@ -115,12 +115,14 @@ def train_step(
     scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
     grad_clip: float | None = None,
     label_weight: float = 0.0,
+    channels_last: bool = False,
 ) -> float:
     """One optimiser step on a batch of stored-format tensors; returns the loss before the step
-    (:func:`heatmap_loss` with ``label_weight``)."""
+    (:func:`heatmap_loss` with ``label_weight``). ``channels_last`` feeds the input in
+    channels-last memory format (the model should have been converted likewise)."""
     device = next(model.parameters()).device
     model.train()
-    x = normalize_input(batch["img"], batch["map"], device=device)
+    x = _input(batch, device, channels_last)
     y = batch["y"].to(device=device, dtype=torch.float32)
     optimizer.zero_grad(set_to_none=True)
     loss = heatmap_loss(model(x), y, label_weight)
@@ -133,9 +135,17 @@ def train_step(
     return float(loss.detach())
 
 
+def _input(batch: dict[str, torch.Tensor], device: torch.device,
+           channels_last: bool) -> torch.Tensor:
+    img = batch["img"] if batch["img"].shape[-3] else None
+    x = normalize_input(img, batch["map"], device=device)
+    return x.contiguous(memory_format=torch.channels_last) if channels_last else x
+
+
 @torch.no_grad()
-def evaluate(model: HeatmapNet, loader: DataLoader, label_weight: float = 0.0,
-             with_top1: bool = False) -> float | tuple[float, float]:
+def evaluate(model: HeatmapNet, loader: DataLoader | IterableDataset,
+             label_weight: float = 0.0, with_top1: bool = False,
+             channels_last: bool = False) -> float | tuple[float, float]:
     """Mean loss over a loader (eval mode, sample-weighted; :func:`heatmap_loss`).
 
     With ``with_top1`` also returns the fraction of :func:`top1_hits`.
@@ -145,7 +155,7 @@ def evaluate(model: HeatmapNet, loader: DataLoader, label_weight: float = 0.0,
     model.eval()
     total, n, hits = 0.0, 0, 0
     for batch in loader:
-        x = normalize_input(batch["img"], batch["map"], device=device)
+        x = _input(batch, device, channels_last)
         y = batch["y"].to(device=device, dtype=torch.float32)
         pred = model(x)
         total += float(heatmap_loss(pred, y, label_weight)) * y.shape[0]
@@ -236,7 +246,7 @@ def train(
 #: TrainConfig fields that may change between a run and its resumption: how long and where
 #: it runs, not what it learns.
 RUNTIME_FIELDS: tuple[str, ...] = ("epochs", "device", "num_threads", "num_workers",
-                                   "max_cached_shards")
+                                   "max_cached_shards", "channels_last")
 
 
 def _recipe(cfg_text: str) -> dict[str, Any]:
@@ -280,11 +290,12 @@ def _train(
     device = resolve_device(tcfg.device)
 
     common = dict(
-        val_fraction=tcfg.val_fraction, split_by=tcfg.split_by, split_seed=tcfg.seed,
-        max_cached_shards=tcfg.max_cached_shards,
+        batch_size=tcfg.batch_size, val_fraction=tcfg.val_fraction, split_by=tcfg.split_by,
+        split_seed=tcfg.seed, window=tcfg.stream_window,
     )
-    train_ds = ShardDataset(data_dir, "train", augment=tcfg.augment, aug_seed=tcfg.seed, **common)
-    val_ds = ShardDataset(data_dir, "val", augment=False, verify=False, **common)
+    train_ds = ShardStream(data_dir, split="train", shuffle=True, seed=tcfg.seed,
+                           augment=tcfg.augment, aug_seed=tcfg.seed, drop_last=True, **common)
+    val_ds = ShardStream(data_dir, split="val", shuffle=False, verify=False, **common)
     if train_ds.net_name != net_name:
         raise ValueError(
             f"dataset {data_dir} is for network {train_ds.net_name!r}, not {net_name!r}"
@@ -301,17 +312,16 @@ def _train(
     data_hash = manifest_hash(data_dir)
 
     model = build_network(net_name, net_cfg, seed=tcfg.seed).to(device)
+    if tcfg.channels_last:
+        model = model.to(memory_format=torch.channels_last)
     optimizer, scheduler = make_optimizer(model, tcfg, net_cfg.d_model)
-    sampler = ShardGroupedSampler(train_ds.shard_indices(), seed=tcfg.seed)
     pin = device.type == "cuda"
-    train_loader = DataLoader(
-        train_ds, batch_size=tcfg.batch_size, sampler=sampler, num_workers=tcfg.num_workers,
-        pin_memory=pin, drop_last=len(train_ds) > tcfg.batch_size,
-    )
-    val_loader = DataLoader(
-        val_ds, batch_size=tcfg.batch_size, shuffle=False, num_workers=tcfg.num_workers,
-        pin_memory=pin,
-    )
+    # Streams yield whole batches (batch_size=None); the batch sequence does not depend on
+    # num_workers (see ShardStream).
+    train_loader = DataLoader(train_ds, batch_size=None, num_workers=tcfg.num_workers,
+                              pin_memory=pin)
+    val_loader = DataLoader(val_ds, batch_size=None, num_workers=tcfg.num_workers,
+                            pin_memory=pin)
 
     best_path = out_dir / f"{net_name}_best.safetensors"
     last_path = out_dir / f"{net_name}_last.safetensors"
@@ -358,15 +368,16 @@ def _train(
     for epoch in epoch_bar:
         t0 = time.perf_counter()
         train_ds.set_epoch(epoch)
-        sampler.set_epoch(epoch)
         losses: list[float] = []
         batch_bar = tqdm(train_loader, desc=f"epoch {epoch + 1}", leave=False, unit="batch")
         for batch in batch_bar:
             losses.append(train_step(model, batch, optimizer, scheduler, tcfg.grad_clip,
-                                     tcfg.label_weight))
+                                     tcfg.label_weight, tcfg.channels_last))
             step += 1
             batch_bar.set_postfix(loss=f"{losses[-1]:.4f}")
-        val_loss, val_top1 = evaluate(model, val_loader, tcfg.label_weight, with_top1=True)
+        train_seconds = time.perf_counter() - t0
+        val_loss, val_top1 = evaluate(model, val_loader, tcfg.label_weight, with_top1=True,
+                                      channels_last=tcfg.channels_last)
         train_loss = float(np.mean(losses)) if losses else float("nan")
         improved = val_loss < best_val
         if improved:
@@ -399,6 +410,9 @@ def _train(
             "best": improved,
             "lr": scheduler.get_last_lr()[0],
             "seconds": round(time.perf_counter() - t0, 3),
+            "train_samples": len(losses) * tcfg.batch_size,
+            "train_samples_per_s": round(len(losses) * tcfg.batch_size / max(train_seconds, 1e-9),
+                                         2),
         }
         with open(log_path, "a") as f:
             f.write(json.dumps(record) + "\n")
