@@ -51,10 +51,11 @@ FAILED_STATUSES: tuple[str, ...] = (
 PLACED_STATUSES: tuple[str, ...] = ("placed", "placed_nearby")
 """Action statuses of a pick-place whose object was picked and put down."""
 
-MOVE_KINDS: tuple[str, ...] = ("to_target", "elsewhere", "failed", "off_target")
+MOVE_KINDS: tuple[str, ...] = ("to_target", "elsewhere", "failed", "off_target", "retarget")
 """Move counters of a robot (``infos[agent]["moves_<kind>"]`` at episode end):
 ``to_target``, ``elsewhere`` and ``failed`` partition the pick-place attempts;
-``off_target`` is the part of ``elsewhere`` that took an object off a target it satisfied."""
+``off_target`` is the part of ``elsewhere`` that took an object off a target it satisfied,
+``retarget`` the part of ``to_target`` whose object already satisfied a target before."""
 
 
 @dataclass(frozen=True)
@@ -231,8 +232,9 @@ def move_outcome(status: str, matched_before: bool, matched_after: bool) -> tupl
     -------
     tuple of str
         ``()`` for a wait; ``("failed",)`` for :data:`FAILED_STATUSES`; for a placement
-        ``("to_target",)`` when the object ends matched, else ``("elsewhere",)``, or
-        ``("elsewhere", "off_target")`` when it was matched before the step.
+        ``("to_target",)`` when the object ends matched (``("to_target", "retarget")`` when it
+        was matched before the step too), else ``("elsewhere",)`` (``("elsewhere",
+        "off_target")`` when it was matched before the step).
 
     Raises
     ------
@@ -245,7 +247,7 @@ def move_outcome(status: str, matched_before: bool, matched_after: bool) -> tupl
         return ("failed",)
     if status in PLACED_STATUSES:
         if matched_after:
-            return ("to_target",)
+            return ("to_target", "retarget") if matched_before else ("to_target",)
         return ("elsewhere", "off_target") if matched_before else ("elsewhere",)
     raise ValueError(f"unknown action status {status!r}; expected {STATUS_WAIT!r}, one of "
                      f"{list(FAILED_STATUSES)} or one of {list(PLACED_STATUSES)}")

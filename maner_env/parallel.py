@@ -96,11 +96,14 @@ Move accounting (episode-end ``infos[agent]``; :func:`maner_env.actions.move_out
         ``"pick_missed"``) or no placement (``"place_blocked"``). A picked object is always put
         down within its step, so a pick without a placement does not occur.
 
-    ``moves_off_target`` counts the part of ``moves_elsewhere`` whose object satisfied a target
-    at the start of the step: a move that took an already-placed object off its target (a
-    regress of ``placed`` unless another object takes that target in the same step). An
-    already-placed object moved onto another target, or back onto its own, counts as
-    ``moves_to_target``. "At the end of the macro-step" means after every robot of the step is
+    Two counters split these by where the object was at the start of the step:
+    ``moves_off_target`` is the part of ``moves_elsewhere`` whose object satisfied a target
+    then (a move that took an already-placed object off its target, a regress of ``placed``
+    unless another object takes that target in the same step); ``moves_retarget`` is the part
+    of ``moves_to_target`` whose object satisfied a target then (an already-placed object moved
+    onto another target or back onto its own: on a target, but no progress). So
+    ``moves_to_target - moves_retarget`` counts the moves that put an object onto a target it
+    did not satisfy before. "At the end of the macro-step" means after every robot of the step is
     done: an object that another robot's body pushes later in the step counts where it ends;
     objects pushed without being picked are not moves. So per robot
     ``moves_to_target + moves_elsewhere + moves_failed`` = its pick-place attempts =
@@ -110,8 +113,9 @@ Move accounting (episode-end ``infos[agent]``; :func:`maner_env.actions.move_out
 
     These keys are the agent's own counts. The team totals, the same in every agent's info and
     in :meth:`RearrangeParallelEnv.episode_metrics`, are ``team_moves_to_target``,
-    ``team_moves_elsewhere``, ``team_moves_failed``, ``team_moves_off_target`` (sums over the
-    robots) and ``team_action_status_counts`` (summing to ``steps * n_agents``).
+    ``team_moves_elsewhere``, ``team_moves_failed``, ``team_moves_off_target``,
+    ``team_moves_retarget`` (sums over the robots) and ``team_action_status_counts`` (summing
+    to ``steps * n_agents``).
     :meth:`RearrangeParallelEnv.move_counts` reads them at any time.
 
 Reset
@@ -480,8 +484,9 @@ class RearrangeParallelEnv(ParallelEnv):
         Returns
         -------
         dict
-            ``moves_to_target``, ``moves_elsewhere``, ``moves_failed``, ``moves_off_target``
-            (ints) and ``action_status_counts`` (``{status: int}`` over :data:`ACTION_STATUSES`).
+            ``moves_to_target``, ``moves_elsewhere``, ``moves_failed``, ``moves_off_target``,
+            ``moves_retarget`` (ints) and ``action_status_counts`` (``{status: int}`` over
+            :data:`ACTION_STATUSES`).
         """
         if self.scene is None:
             raise RuntimeError("call reset() before move_counts()")

@@ -60,7 +60,8 @@ def run_scene(scene, actions_per_step, **config):
     return env, steps
 
 
-def moves(info: dict) -> tuple[int, int, int, int]:
+def moves(info: dict) -> tuple[int, int, int, int, int]:
+    """(to_target, elsewhere, failed, off_target, retarget) of one agent's info."""
     return tuple(int(info[k]) for k in ROBOT_KEYS)
 
 
@@ -75,7 +76,7 @@ def test_status_partition_and_move_outcome() -> None:
         assert move_outcome(s, True, True) == ("failed",)
     for s in PLACED_STATUSES:
         assert move_outcome(s, False, True) == ("to_target",)
-        assert move_outcome(s, True, True) == ("to_target",)
+        assert move_outcome(s, True, True) == ("to_target", "retarget")
         assert move_outcome(s, False, False) == ("elsewhere",)
         assert move_outcome(s, True, False) == ("elsewhere", "off_target")
     with pytest.raises(ValueError, match="unknown action status"):
@@ -87,7 +88,7 @@ def test_move_to_target_counts_one_to_target(make_scene) -> None:
     env, steps = run_scene(scene, [{"robot_0": ((1.2, 1.5), (2.2, 1.5))}])
     info = steps[-1]["robot_0"]
     assert info["action_status"] == "placed" and info["success"]  # terminated: episode end
-    assert moves(info) == (1, 0, 0, 0)
+    assert moves(info) == (1, 0, 0, 0, 0)
     assert info["action_status_counts"] == {**dict.fromkeys(ACTION_STATUSES, 0), "placed": 1}
     assert info["team_moves_to_target"] == 1 and info["team_moves_elsewhere"] == 0
     assert env.unwrapped.move_counts(0)["moves_to_target"] == 1
@@ -98,7 +99,7 @@ def test_parking_move_counts_elsewhere(make_scene) -> None:
     _, steps = run_scene(scene, [{"robot_0": ((1.2, 1.5), (2.2, 0.8))}], max_cycles=1)
     info = steps[-1]["robot_0"]
     assert info["action_status"] == "placed" and not info["success"]
-    assert moves(info) == (0, 1, 0, 0)  # picked and put down, but on no target
+    assert moves(info) == (0, 1, 0, 0, 0)  # picked and put down, but on no target
 
 
 @pytest.mark.parametrize("what,status", [("pick on the empty floor", "no_object"),
@@ -109,7 +110,7 @@ def test_failed_attempt_counts_failed(make_scene, what, status) -> None:
     env, steps = run_scene(scene, [{"robot_0": act}], max_cycles=1)
     info = steps[-1]["robot_0"]
     assert info["action_status"] == status, what
-    assert moves(info) == (0, 0, 1, 0)
+    assert moves(info) == (0, 0, 1, 0, 0)
     assert info["action_status_counts"][status] == 1
     np.testing.assert_allclose(env.unwrapped.scene.object_positions, [(1.2, 1.5)])
 
@@ -126,15 +127,16 @@ def test_moving_a_placed_object_off_its_target_counts_elsewhere_and_off_target(
     env, steps = run_scene(scene, [{"robot_0": ((1.2, 1.5), (2.2, 0.8))}], max_cycles=1)
     info = steps[-1]["robot_0"]
     assert info["action_status"] == "placed" and info["placed"] == 0  # it was 1 at reset
-    assert moves(info) == (0, 1, 0, 1)
+    assert moves(info) == (0, 1, 0, 1, 0)
 
 
-def test_moving_a_placed_object_to_another_target_counts_to_target(make_scene) -> None:
+def test_moving_a_placed_object_to_another_target_counts_to_target_and_retarget(
+        make_scene) -> None:
     scene = two_same_coloured(make_scene)
     _, steps = run_scene(scene, [{"robot_0": ((1.2, 1.5), (2.5, 2.5))}], max_cycles=1)
     info = steps[-1]["robot_0"]
     assert info["action_status"] == "placed" and info["placed"] == 1
-    assert moves(info) == (1, 0, 0, 0)
+    assert moves(info) == (1, 0, 0, 0, 1)  # on a target, but no progress
 
 
 def test_to_target_is_the_env_matching_not_mere_proximity(make_scene) -> None:
@@ -148,7 +150,7 @@ def test_to_target_is_the_env_matching_not_mere_proximity(make_scene) -> None:
     assert info["action_status"] == "placed"
     assert np.linalg.norm(s.object_positions[1] - s.target_positions[0]) <= 0.3
     assert match_targets(s, tolerance=0.3).object_target[1] == -1
-    assert moves(info) == (0, 1, 0, 0)
+    assert moves(info) == (0, 1, 0, 0, 0)
 
 
 def test_per_robot_counts_and_team_totals(make_scene) -> None:
@@ -160,14 +162,13 @@ def test_per_robot_counts_and_team_totals(make_scene) -> None:
     ], max_cycles=2)
     assert "moves_to_target" not in steps[0]["robot_0"]  # only at episode end
     end = steps[-1]
-    assert moves(end["robot_0"]) == (1, 0, 0, 0)
-    assert moves(end["robot_1"]) == (0, 0, 1, 0)
+    assert moves(end["robot_0"]) == (1, 0, 0, 0, 0)
+    assert moves(end["robot_1"]) == (0, 0, 1, 0, 0)
     zeros = dict.fromkeys(ACTION_STATUSES, 0)
     assert end["robot_0"]["action_status_counts"] == {**zeros, "placed": 1, "wait": 1}
     assert end["robot_1"]["action_status_counts"] == {**zeros, "no_object": 1, "wait": 1}
     for info in end.values():  # the team totals, the same in every agent's info
-        assert (info["team_moves_to_target"], info["team_moves_elsewhere"],
-                info["team_moves_failed"], info["team_moves_off_target"]) == (1, 0, 1, 0)
+        assert tuple(info[f"team_{k}"] for k in ROBOT_KEYS) == (1, 0, 1, 0, 0)
         assert info["team_action_status_counts"] == {**zeros, "placed": 1, "no_object": 1,
                                                      "wait": 2}
 
@@ -209,6 +210,7 @@ def test_counts_partition_the_attempts_on_random_play(seed) -> None:
                 j = picks[a]
                 if after[j] >= 0:
                     expect[a]["to_target"] += 1
+                    expect[a]["retarget"] += int(before[j] >= 0)
                 else:
                     expect[a]["elsewhere"] += 1
                     expect[a]["off_target"] += int(before[j] >= 0)
@@ -220,6 +222,7 @@ def test_counts_partition_the_attempts_on_random_play(seed) -> None:
         assert info["moves_to_target"] + info["moves_elsewhere"] + info["moves_failed"] \
             == attempts == n_steps - info["action_status_counts"]["wait"]
         assert info["moves_off_target"] <= info["moves_elsewhere"]
+        assert info["moves_retarget"] <= info["moves_to_target"]
         assert sum(info["action_status_counts"].values()) == n_steps
         for k in ROBOT_KEYS:
             team[k] += info[k]
@@ -281,7 +284,8 @@ def test_record_of_failing_attempts_and_of_an_early_end() -> None:
     check_record(r)
     assert r["action_status_counts"]["no_object"] == 4 and r["moves_failed"] == 4
     assert r["moves_by_robot"] == [{"moves_to_target": 0, "moves_elsewhere": 0,
-                                    "moves_failed": 2, "moves_off_target": 0}] * 2
+                                    "moves_failed": 2, "moves_off_target": 0,
+                                    "moves_retarget": 0}] * 2
     # A policy error after one step: no episode-end infos, the counts come from the env.
     r = run_episode(EpisodeTask(spec(WaitThenRaisePolicy), config, 11, 0, lower_bound=False))
     assert r["failure_reason"].startswith("policy_error") and r["steps"] == 1
@@ -290,20 +294,21 @@ def test_record_of_failing_attempts_and_of_an_early_end() -> None:
 
 
 def moves_rec(policy: str, seed: int, to: int | None, elsewhere: int = 0, failed: int = 0,
-              off: int = 0) -> dict:
+              off: int = 0, again: int = 0) -> dict:
     r = {"policy": policy, "n_agents": 2, "n_objects": 4, "task": "mixed", "seed": seed,
          "episode_index": seed, "config_key": "a2o4", "placed": 4, "n_targets": 4,
          "success": True, "distance_m": 10.0, "completion_time_s": 50.0,
          "inference_time_s": 1.0, "inference_wall_s": 1.0, "steps": 5, "failure_reason": None}
     if to is not None:  # None: an old-format record, written before the move accounting
         r.update(moves_to_target=to, moves_elsewhere=elsewhere, moves_failed=failed,
-                 moves_off_target=off, action_status_counts={"wait": 1, "placed": to + elsewhere,
-                                                            "plan_failed": failed})
+                 moves_off_target=off, moves_retarget=again,
+                 action_status_counts={"wait": 1, "placed": to + elsewhere,
+                                       "plan_failed": failed})
     return r
 
 
 def test_summary_tables_and_plot_carry_the_counts(tmp_path) -> None:
-    records = [moves_rec("a", 1, 3, 1, 0), moves_rec("a", 2, 1, 1, 2, off=1),
+    records = [moves_rec("a", 1, 3, 1, 0, again=2), moves_rec("a", 2, 1, 1, 2, off=1),
                moves_rec("a", 3, None), moves_rec("b", 1, 4), moves_rec("b", 2, 4)]
     g = group_stats([r for r in records if r["policy"] == "a"], identity="t")
     assert g["n_episodes"] == 3 and g["n_with_moves"] == 2  # the old record is left out
@@ -314,6 +319,8 @@ def test_summary_tables_and_plot_carry_the_counts(tmp_path) -> None:
     assert g["move_attempts"]["mean"] == pytest.approx(4.0)
     assert g["share_to_target"]["ratio"] == pytest.approx(50.0)  # 4 of 8 attempts
     assert g["share_failed"]["ratio"] == pytest.approx(25.0)
+    assert g["moves_retarget"]["mean"] == pytest.approx(1.0)
+    assert g["share_newly_placed"]["ratio"] == pytest.approx(25.0)  # (4 - 2) of 8
     assert g["action_statuses"] == {"wait": 1.0, "placed": 3.0, "plan_failed": 1.0}
     summary = summarize(records, policies=["a", "b"])
     (gb,) = [x for x in summary["groups"] if x["policy"] == "b"]

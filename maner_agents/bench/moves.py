@@ -8,14 +8,16 @@ team totals:
     Attempts whose object ended matched to a target of its colour / picked and put down but on
     no target (parking, relocation) / that moved nothing (no pick or no placement); together
     they are every pick-place attempt of the episode (:func:`move_attempts`).
-``moves_off_target``
-    The part of ``moves_elsewhere`` that took an object off a target it satisfied.
+``moves_off_target``, ``moves_retarget``
+    The part of ``moves_elsewhere`` that took an object off a target it satisfied, and the part
+    of ``moves_to_target`` whose object already satisfied a target (moved from one target to
+    another, or back onto its own: no progress).
 ``action_status_counts``
     ``{status: robot-steps}`` over every action status of the env (summing to
     ``steps * n_agents``).
 ``moves_by_robot``
-    One ``{moves_to_target, moves_elsewhere, moves_failed, moves_off_target}`` per robot (its own
-    ``infos[agent]``), in agent order.
+    One ``{moves_to_target, moves_elsewhere, moves_failed, moves_off_target, moves_retarget}``
+    per robot (its own ``infos[agent]``), in agent order.
 
 They come from the episode-end ``infos`` (``team_*`` keys). An episode that ended before the
 env did (time limit, policy error, invalid action) gets the counts so far from
@@ -32,7 +34,7 @@ __all__ = ["MOVE_FIELDS", "ROBOT_MOVE_FIELDS", "move_attempts", "read_moves"]
 
 #: Per-robot move counts of the env (``infos[agent]`` keys; ``moves_by_robot`` entries).
 ROBOT_MOVE_FIELDS: tuple[str, ...] = (
-    "moves_to_target", "moves_elsewhere", "moves_failed", "moves_off_target",
+    "moves_to_target", "moves_elsewhere", "moves_failed", "moves_off_target", "moves_retarget",
 )
 
 #: Record fields of the env's move accounting: team totals (episode-end info ``team_<field>``).

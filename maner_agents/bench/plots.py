@@ -12,11 +12,11 @@
     planner σ and physics) per episode; one column per robot count, successful episodes.
 ``moves.png``
     The env's move accounting: per configuration and policy one stacked bar of the mean
-    pick-place attempts per episode (all episodes with the counts), split into moves to a
-    target, moves elsewhere (parking, relocation), moves off a target (an already-placed object
-    moved to no target) and failed attempts; the error bar is the 95 % CI of the attempts, the
-    label on top the share that went to a target. Written only when some record carries the
-    counts.
+    pick-place attempts per episode (all episodes with the counts), split into moves that
+    placed an object newly, retargets (an already-placed object moved onto a target), moves
+    elsewhere (parking, relocation), moves off a target (an already-placed object moved to no
+    target) and failed attempts; the error bar is the 95 % CI of the attempts, the label on
+    top the share that went to a target. Written only when some record carries the counts.
 
 Legends sit outside the axes, so they never cover data.
 """
@@ -112,7 +112,9 @@ def write_plots(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
 
 #: Segments of a ``moves.png`` bar: (label, colour, value from a group's stats).
 _MOVE_SEGMENTS: tuple[tuple[str, str], ...] = (
-    ("to a target", "#2a9d55"), ("elsewhere (parking, relocation)", "#f0a030"),
+    ("to a target, newly placed", "#2a9d55"),
+    ("retarget (placed object moved onto a target)", "#a8dcb5"),
+    ("elsewhere (parking, relocation)", "#f0a030"),
     ("off a target (placed object moved to no target)", "#d04040"),
     ("failed (no pick or no placement)", "#9a9a9a"),
 )
@@ -135,12 +137,13 @@ def _moves_plot(plt: Any, out: Path, idx: Mapping, policies: Sequence[str],
     fig, ax = plt.subplots(figsize=(max(7.0, 0.55 * len(bars) + 4.5), 4.6))
     top = 0.0
     for x, _, g in bars:
-        to = g["moves_to_target"]["mean"] or 0.0
+        again = g["moves_retarget"]["mean"] or 0.0
+        to = max((g["moves_to_target"]["mean"] or 0.0) - again, 0.0)
         off = g["moves_off_target"]["mean"] or 0.0
         parked = max((g["moves_elsewhere"]["mean"] or 0.0) - off, 0.0)
         failed = g["moves_failed"]["mean"] or 0.0
         bottom = 0.0
-        for (label, color), value in zip(_MOVE_SEGMENTS, (to, parked, off, failed),
+        for (label, color), value in zip(_MOVE_SEGMENTS, (to, again, parked, off, failed),
                                          strict=True):
             ax.bar(x, value, width * 0.92, bottom=bottom, color=color, label=label)
             bottom += value

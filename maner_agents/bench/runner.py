@@ -34,8 +34,8 @@ else ``"other"``. The summary counts them per policy (``failure_causes``).
 Move accounting
 ---------------
 The env's move accounting (team totals ``moves_to_target``, ``moves_elsewhere``,
-``moves_failed``, ``moves_off_target``, ``action_status_counts`` and ``moves_by_robot``) goes
-into the record by :func:`maner_agents.bench.moves.read_moves`.
+``moves_failed``, ``moves_off_target``, ``moves_retarget``, ``action_status_counts`` and
+``moves_by_robot``) goes into the record by :func:`maner_agents.bench.moves.read_moves`.
 
 Failure reasons
 ---------------

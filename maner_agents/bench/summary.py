@@ -22,13 +22,14 @@ Definitions (per policy x env configuration, over the recorded episodes):
     whose bound could not be computed (``dt_lower_bound_error`` in the record): they are
     missing from ``dt_lower_bound`` and ``optimality_gap``, and the tables show the count.
 
-``moves_to_target``, ``moves_elsewhere``, ``moves_failed``, ``moves_off_target``, ``move_attempts``
+``moves_to_target``, ``moves_elsewhere``, ``moves_failed``, ``moves_off_target``, ``moves_retarget``
     The env's move accounting per episode (team totals of the record, see
-    :mod:`maner_agents.bench.moves`; ``move_attempts`` is the sum of the first three): means
+    :mod:`maner_agents.bench.moves`) and ``move_attempts`` (the sum of the first three): means
     over *all* episodes that carry the counts (``n_with_moves``; records written before the
     accounting existed lack them and are left out), bootstrap CI.
-``share_to_target``, ``share_elsewhere``, ``share_failed``
-    Percent of the pick-place attempts that ended on a target / elsewhere / failed:
+``share_to_target``, ``share_elsewhere``, ``share_failed``, ``share_newly_placed``
+    Percent of the pick-place attempts that ended on a target / elsewhere / failed / on a
+    target their object did not satisfy before (``moves_to_target - moves_retarget``):
     ``100 * sum(count) / sum(move_attempts)`` over those episodes (a ratio of means, bootstrap
     CI resampling episodes); ``None`` without attempts.
 ``action_statuses``
@@ -108,18 +109,23 @@ DEFINITIONS: dict[str, str] = {
                     "placement), mean over all episodes with the counts",
     "moves_off_target": "part of moves_elsewhere that took an object off a target it "
                         "satisfied, mean over all episodes with the counts",
+    "moves_retarget": "part of moves_to_target whose object already satisfied a target (moved "
+                      "between targets: no progress), mean over all episodes with the counts",
     "move_attempts": "pick-place attempts per episode (to_target + elsewhere + failed), mean",
     "share_to_target": "percent of pick-place attempts that ended on a target: 100 * "
                        "sum(moves_to_target) / sum(move_attempts); bootstrap 95% CI",
     "share_elsewhere": "percent of pick-place attempts that ended elsewhere",
     "share_failed": "percent of pick-place attempts that failed",
+    "share_newly_placed": "percent of pick-place attempts that put an object onto a target it "
+                          "did not satisfy before: 100 * sum(moves_to_target - moves_retarget) "
+                          "/ sum(move_attempts)",
     "action_statuses": "mean robot-steps per episode with each env action status",
     "n_with_moves": "episodes whose record carries the move counts",
 }
 
 #: Per-episode move counts summarised by :func:`group_stats` (record fields).
 MOVE_COUNTS: tuple[str, ...] = (
-    "moves_to_target", "moves_elsewhere", "moves_failed", "moves_off_target",
+    "moves_to_target", "moves_elsewhere", "moves_failed", "moves_off_target", "moves_retarget",
 )
 #: The counts that partition the pick-place attempts, with the share each one gives.
 _SHARES: tuple[tuple[str, str], ...] = (
@@ -308,6 +314,13 @@ def move_stats(records: Sequence[Mapping[str, Any]], identity: Any = (),
     for name, key in _SHARES:
         out[name] = bootstrap_ratio_ci([100.0 * float(r[key]) for r in with_moves], attempts,
                                        stat_rng(identity, name), n_boot)
+    # Records from before moves_retarget existed lack it: they are left out of this share.
+    new = [(100.0 * (float(r["moves_to_target"]) - float(r["moves_retarget"])), n)
+           for r, n in zip(with_moves, attempts, strict=True)
+           if isinstance(r.get("moves_retarget"), int | float)]
+    out["share_newly_placed"] = bootstrap_ratio_ci(
+        [v for v, _ in new], [n for _, n in new], stat_rng(identity, "share_newly_placed"),
+        n_boot)
     counted = [r["action_status_counts"] for r in records
                if isinstance(r.get("action_status_counts"), Mapping)]
     statuses = list(dict.fromkeys(str(k) for c in counted for k in c))

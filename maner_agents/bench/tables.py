@@ -216,8 +216,8 @@ def moves_table(records: Sequence[Mapping[str, Any]], policies: Sequence[str],
     t = Table("moves", "Moves per episode (env move accounting: all episodes with the counts, "
               "mean with 95 % CI)",
               ["Policy", "Agents", "Objects", "Episodes", "Attempts", "To target",
-               "Elsewhere", "Off target", "Failed", "% to target", "% failed",
-               "Failed by status / episode"])
+               "Retarget", "Elsewhere", "Off target", "Failed", "% to target",
+               "% newly placed", "% failed", "Failed by status / episode"])
     idx = index_records(records)
     for a, o in sorted({(a, o) for (_, a, o) in idx}):
         for p in policies:
@@ -232,24 +232,28 @@ def moves_table(records: Sequence[Mapping[str, Any]], policies: Sequence[str],
                                if statuses.get(k)) or "–"
             t.rows.append([
                 _label(p), str(a), str(o), str(g["n_with_moves"]), fmt(g["move_attempts"]),
-                fmt(g["moves_to_target"]), fmt(g["moves_elsewhere"]),
+                fmt(g["moves_to_target"]), fmt(g["moves_retarget"]), fmt(g["moves_elsewhere"]),
                 fmt(g["moves_off_target"]), fmt(g["moves_failed"]),
-                fmt(g["share_to_target"], key="ratio"), fmt(g["share_failed"], key="ratio"),
+                fmt(g["share_to_target"], key="ratio"),
+                fmt(g["share_newly_placed"], key="ratio"), fmt(g["share_failed"], key="ratio"),
                 failed,
             ])
-            for metric in ("move_attempts", "moves_to_target", "moves_elsewhere",
-                           "moves_off_target", "moves_failed", "share_to_target",
-                           "share_elsewhere", "share_failed"):
+            for metric in ("move_attempts", "moves_to_target", "moves_retarget",
+                           "moves_elsewhere", "moves_off_target", "moves_failed",
+                           "share_to_target", "share_newly_placed", "share_elsewhere",
+                           "share_failed"):
                 t.add_stat(p, "ours", a, o, metric, g[metric])
             for k, v in statuses.items():
                 t.add_stat(p, "ours", a, o, f"status_{k}", value=v)
     t.notes.append(
         "Attempts: robot-steps that were not a wait. To target: the object ends matched to a "
-        "target of its colour (within success_tol); Elsewhere: picked and put down but on no "
-        "target (parking, relocation); Off target: the part of Elsewhere that took an object "
-        "off a target it satisfied; Failed: nothing moved (no pick or no placement). % to "
-        "target / % failed: share of all attempts (ratio of sums). Counts are team totals over "
-        "all robots, per episode, over solved and unsolved episodes alike.")
+        "target of its colour (within success_tol); Retarget: the part of To target whose "
+        "object already satisfied a target (moved between targets: no progress); Elsewhere: "
+        "picked and put down but on no target (parking, relocation); Off target: the part of "
+        "Elsewhere that took an object off a target it satisfied; Failed: nothing moved (no "
+        "pick or no placement). % to target / % newly placed (To target - Retarget) / % "
+        "failed: share of all attempts (ratio of sums). Counts are team totals over all "
+        "robots, per episode, over solved and unsolved episodes alike.")
     return t
 
 
