@@ -11,6 +11,15 @@ Usage::
     python benchmarks/maner_train_speed.py [--threads 2] [--repeats 3] [--iters 3] [--quick]
                                            [--cpu-only]
     python benchmarks/maner_train_speed.py --e2e-only --e2e 1000 --threads 1
+    python benchmarks/maner_train_speed.py --variants [--repeats 5] [--nets pick qual]
+
+``--variants`` measures what pays off for training the ``cpu`` preset on a CPU, *paired*: the
+variants run interleaved (variant A, B, C, then A, B, C again ...) in one process on one
+thread, so load changes hit them alike; figures are training samples per CPU-second (= per
+idle core) and per wall second, median over repeats, with the load average before and after.
+Variants: the plain model (contiguous NCHW, as before issue 13), channels-last, channels-last +
+``torch.compile``, and the streaming loader alone (:class:`ShardStream` decoding + augmenting
+batches, 0 workers) to show whether data loading is a bottleneck.
 """
 
 from __future__ import annotations
@@ -119,6 +128,78 @@ def end_to_end(n_samples: int, threads: int) -> None:
           f"{total * n_epochs / 60:.1f} min")
 
 
+def variants(nets: list[str], repeats: int, batch: int = 32) -> None:
+    """Paired, interleaved training-step throughput of the speed-ups (see the module doc)."""
+    import os
+
+    from maner_agents.maner.dataset import ShardStream
+
+    torch.set_num_threads(1)
+    cfg = preset("cpu").net
+    print(f"torch {torch.__version__}, 1 thread, batch {batch}, median of {repeats} paired "
+          f"rounds; load average before {tuple(round(x, 2) for x in os.getloadavg())}")
+
+    def make(net: str, channels_last: bool, compile_: bool):
+        model = build_network(net, cfg, seed=0)
+        if channels_last:
+            model = model.to(memory_format=torch.channels_last)
+        fwd = torch.compile(model) if compile_ else model
+        opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+        x = torch.rand(batch, in_channels(net), cfg.image_size, cfg.image_size)
+        if channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        y = torch.rand(batch, cfg.grid_size, cfg.grid_size)
+
+        def step() -> None:
+            model.train()
+            opt.zero_grad(set_to_none=True)
+            torch.nn.functional.mse_loss(fwd(x), y).backward()
+            opt.step()
+
+        step()
+        step()  # warm-up (compilation for torch.compile)
+        return step
+
+    with tempfile.TemporaryDirectory() as tmp:
+        steps: dict[str, object] = {}
+        for net in nets:
+            steps[f"{net}: plain (NCHW)"] = make(net, False, False)
+            steps[f"{net}: channels-last"] = make(net, True, False)
+            steps[f"{net}: channels-last + compile"] = make(net, True, True)
+            n_img, n_map = NET_CHANNELS[net]
+            rng = np.random.default_rng(0)
+            size, grid = cfg.image_size, cfg.grid_size
+            with ShardWriter(Path(tmp) / net, net, size, grid, shard_size=64) as w:
+                for _ in range(256):
+                    w.add(rng.integers(0, 256, (n_img, size, size), dtype=np.uint8),
+                          encode_map(rng.uniform(-1, 1, (n_map, size, size))),
+                          rng.uniform(0, 1, (grid, grid)))
+            stream = ShardStream(Path(tmp) / net, batch_size=batch, window=4, augment=True)
+
+            def load(stream: ShardStream = stream) -> None:
+                for _ in stream:
+                    pass
+
+            steps[f"{net}: loader only (ShardStream)"] = (load, stream.num_samples)
+        rates: dict[str, list[tuple[float, float]]] = {k: [] for k in steps}
+        for _ in range(repeats):
+            for name, fn in steps.items():
+                fn, n = fn if isinstance(fn, tuple) else (fn, batch)
+                t0, c0 = time.perf_counter(), time.process_time()
+                fn()
+                rates[name].append((n / (time.process_time() - c0),
+                                    n / (time.perf_counter() - t0)))
+    print(f"{'variant':40s} {'samples/cpu-s':>13s} {'samples/s':>10s} {'x plain':>8s}")
+    base = 0.0
+    for name, r in rates.items():
+        cpu = statistics.median(v[0] for v in r)
+        wall = statistics.median(v[1] for v in r)
+        if "plain" in name:
+            base = cpu
+        print(f"{name:40s} {cpu:13.1f} {wall:10.1f} {cpu / base:8.2f}")
+    print(f"load average after {tuple(round(x, 2) for x in os.getloadavg())}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=2)
@@ -131,7 +212,14 @@ def main() -> None:
     parser.add_argument("--e2e", type=int, default=0, metavar="N",
                         help="also time one real training epoch per net on N random samples")
     parser.add_argument("--e2e-only", action="store_true", help="skip the micro-benchmarks")
+    parser.add_argument("--variants", action="store_true",
+                        help="paired speed-ups: plain vs channels-last vs compile, loader")
+    parser.add_argument("--nets", nargs="+", default=["pick", "feas", "qual"],
+                        choices=["pick", "feas", "qual"])
     args = parser.parse_args()
+    if args.variants:
+        variants(args.nets, args.repeats)
+        return
     if args.e2e_only:
         end_to_end(args.e2e or 1000, args.threads)
         return
