@@ -1,25 +1,40 @@
-"""RL fine-tuning benchmark: PPO vs MaskablePPO vs MANER-initialised MaskablePPO (equal budgets).
+"""RL benchmark: PPO from scratch (patch-level view) vs fine-tuning from MANER (decision view).
 
-    python benchmarks/rl.py [--steps 1024] [--eval-episodes 10] [--out results/rl]
-    python benchmarks/rl.py --quick [--random-init]      # a few hundred steps, end to end
+    python benchmarks/rl.py throughput [--workers 2] [--steps 48]
+    python benchmarks/rl.py learn [--steps 2048] [--seeds 0 1 2] [--eval-every 512]
+    python benchmarks/rl.py harness [--episodes 50]       # after learn: maner bench on the models
+    python benchmarks/rl.py all --quick                   # tiny end to end (a few minutes)
 
-Config: 2 robots, 8 objects, ``maner_env/RearrangeCentral-v0`` with 24 x 24 patches and 96 x 96
-observations (``max_cycles`` 30, 10 with ``--quick``). Arms, each with the same env-step budget
-``--steps`` and seed:
+Config: 2 robots x 8 objects, the env's defaults (480 px images, ``max_cycles`` 32, mixed
+tasks) on certified scenes (as the harness's suites; ``--uncertified`` to switch off). Threads
+are pinned to one per process.
 
-* ``ppo``: PPO from scratch (``MultiInputPolicy``, no masks);
-* ``maskable_ppo``: MaskablePPO from scratch with the env's action masks;
-* ``maner_ppo``: MaskablePPO with :class:`~maner_agents.rl.maner_sb3.ManerActorCriticPolicy`,
-  networks from the pretrained weights (skipped with a message when they are missing, unless
-  ``--random-init``, which labels the arm ``maner_ppo_random``);
-* ``maner`` (reference, no training): the pretrained MANER policy (skipped without weights).
+``throughput``
+    ``SubprocVecEnv`` with ``--workers`` workers of ``maner_agents/RearrangeManer-v0``: env
+    steps/s stepping the all-zeros (MANER) action and masked random actions, and MaskablePPO
+    training steps/s with :class:`~maner_agents.rl.decision_policy.MaskableDecisionPolicy`
+    (``n_steps`` 16 per worker); the workers' CPU seconds per step (from ``/proc``, so the
+    figure does not depend on how loaded the machine is) and the load average beside them.
 
-Outputs in ``--out``: ``curves.csv`` (one row per training episode: arm, timesteps, return,
-success, placed), ``eval.csv`` (one row per evaluation episode through the benchmark harness,
-:func:`maner_agents.bench.runner.run_episode`, the trained models via the ``sb3:`` adapter on the
-same seeds), ``summary.json`` and ``curves.png`` (episode return and success rate vs steps).
-Printed: per arm the training wall time, steps/s, training episodes, mean return of the last
-episodes, evaluation SR and mean placed fraction. The machine is shared: wall times are noisy.
+``learn``
+    Two arms with the same env-step budget ``--steps`` and seeds ``--seeds``:
+
+    * ``ppo_scratch``: PPO (``MultiInputPolicy``) from scratch on the patch-level central view
+      ``maner_env/RearrangeCentral-v0`` (24 x 24 patches, 96 px observations);
+    * ``finetune``: MaskablePPO with ``MaskableDecisionPolicy`` on the decision view, starting
+      at MANER (``maner_logit`` 5), reward ``placed - distance_weight * metres`` (0.05 here).
+
+    Each run evaluates its deterministic policy every ``--eval-every`` steps (and at 0) on the
+    same ``--eval-episodes`` seeded scenes. Writes ``curves_raw.csv`` (one row per run and
+    checkpoint), ``curves.csv`` (per arm and checkpoint: mean and 95 % CI over seeds, Student t,
+    of SR, placed fraction, DT and CT; DT/CT over solved episodes), ``curves.png``,
+    ``train_episodes.csv``, the models ``{arm}_seed{S}.zip`` and ``learn.json`` (budget, CPU
+    seconds of every run including its workers, wall time, load average).
+
+``harness``
+    ``maner bench --policies maner finetune_seed{S}=sb3:... --agents 2 --objects 8 --episodes
+    N --env task=mixed certified=True`` on the fine-tuned models (its own summary and paired
+    ratios, in ``OUT/harness``).
 """
 
 from __future__ import annotations
@@ -27,199 +42,408 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
+import os
+import resource
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
 
-from maner_agents.bench.runner import EpisodeTask, run_episode
-from maner_agents.maner.checkpoint import CheckpointNotFoundError
-from maner_agents.maner.policy import find_weights
-from maner_agents.registry import resolve
-from maner_agents.rl.train import (
-    EpisodeLogCallback,
-    TqdmCallback,
-    build_model,
-    configure_logger,
-    make_central_vec_env,
-)
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
 
-ARMS = ("ppo", "maskable_ppo", "maner_ppo")
+ARMS = ("ppo_scratch", "finetune")
+METRICS = ("sr", "placed", "dt", "ct")
+_TICK = os.sysconf("SC_CLK_TCK")
 
 
-def train_arm(arm: str, args: argparse.Namespace, env_kwargs: dict[str, Any],
-              out: Path) -> dict[str, Any]:
-    """Train one arm; returns its record (or a ``skipped`` reason)."""
-    label = arm
-    random_init = False
-    if arm == "maner_ppo" and args.random_init:
-        label, random_init = "maner_ppo_random", True
-    env = make_central_vec_env(1, seed=args.seed, **env_kwargs)
-    try:
-        model = build_model(arm, env, seed=args.seed, n_steps=args.n_steps,
-                            batch_size=args.batch_size, n_epochs=4,
-                            learning_rate=args.lr_maner if arm == "maner_ppo" else args.lr,
-                            weights=args.weights, random_init=random_init)
-    except CheckpointNotFoundError as exc:
-        env.close()
-        return {"arm": label, "skipped": f"{exc} (use --random-init)"}
-    model.set_logger(configure_logger(out / "logs" / label, stdout=False))
-    log = EpisodeLogCallback()
-    cbs = [log] + ([] if args.no_progress else [TqdmCallback(args.steps, label)])
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=args.steps, callback=cbs)
-    wall = time.perf_counter() - t0
-    path = out / f"{label}.zip"
-    model.save(path)
-    env.close()
-    return {"arm": label, "model": str(path), "train_wall_s": wall,
-            "steps": int(model.num_timesteps), "steps_per_s": model.num_timesteps / wall,
-            "episodes": log.episodes}
+# ============================================================================ helpers
+def cpu_seconds() -> float:
+    """CPU seconds of this process and its finished children."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def evaluate(token: str, label: str, config: dict[str, Any], seeds: list[int],
-             **policy_kwargs: Any) -> list[dict]:
-    """Run ``token`` on the evaluation seeds through the benchmark harness.
+def proc_cpu(pids: list[int]) -> float:
+    """CPU seconds (user + system) of running processes, from ``/proc/PID/stat``."""
+    total = 0.0
+    for pid in pids:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        total += (int(fields[11]) + int(fields[12])) / _TICK
+    return total
 
-    Raises
-    ------
-    RuntimeError
-        If the harness reports that the policy could not be built.
-    """
-    spec = resolve(token)
-    if policy_kwargs:
-        spec = spec.with_kwargs(**policy_kwargs)
+
+def load() -> str:
+    """The 1/5/15-minute load averages."""
+    return "/".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The experiment's env config."""
+    kw: dict[str, Any] = {"n_agents": 2, "n_objects": args.objects}
+    if args.quick:
+        kw.update(image_size=240, max_cycles=8)
+    if not args.uncertified:
+        kw["certified"] = True
+    return kw
+
+
+def view_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The decision view's own keywords."""
+    return {"objects_per_robot": args.objects_per_robot,
+            "distance_weight": args.distance_weight}
+
+
+def t_ci(values: list[float]) -> tuple[float, float, float]:
+    """Mean and 95 % Student-t interval over ``values`` (NaNs dropped)."""
+    from scipy import stats
+
+    v = np.array([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    if not len(v):
+        return (math.nan, math.nan, math.nan)
+    mean = float(v.mean())
+    if len(v) < 2:
+        return (mean, math.nan, math.nan)
+    half = float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / math.sqrt(len(v)))
+    return (mean, mean - half, mean + half)
+
+
+# ============================================================================ evaluation
+def evaluate(model: Any, env: Any, seeds: list[int], maskable: bool) -> dict[str, float]:
+    """Deterministic episodes of ``model`` on ``env`` (a single gymnasium env): SR, mean placed
+    fraction, DT and CT (means over solved episodes; NaN when none)."""
     rows = []
-    for i, seed in enumerate(seeds):
-        rec = run_episode(EpisodeTask(spec, config, seed, i, time_limit_s=600.0,
-                                      lower_bound=False))
-        if str(rec.get("failure_reason") or "").startswith("policy_init_error"):
-            raise RuntimeError(f"{label}: {rec['failure_reason']}")
-        rows.append({"arm": label, "seed": seed, "success": bool(rec.get("success")),
-                     "placed_frac": rec.get("placed", 0) / max(rec.get("n_targets", 1), 1),
-                     "steps": rec.get("steps"), "distance_m": rec.get("distance_m"),
-                     "inference_time_s": rec.get("inference_time_s"),
-                     "failure_reason": rec.get("failure_reason")})
+    for seed in seeds:
+        obs, _ = env.reset(seed=int(seed))
+        done, info = False, {}
+        while not done:
+            kw = {"action_masks": env.action_masks()} if maskable else {}
+            action, _ = model.predict(obs, deterministic=True, **kw)
+            obs, _, term, trunc, info = env.step(np.asarray(action).reshape(-1))
+            done = term or trunc
+        rows.append(info)
+    solved = [r for r in rows if r.get("success")]
+    return {"sr": float(np.mean([bool(r.get("success")) for r in rows])),
+            "placed": float(np.mean([r["placed"] / max(r["n_targets"], 1) for r in rows])),
+            "dt": float(np.mean([r["distance_m"] for r in solved])) if solved else math.nan,
+            "ct": float(np.mean([r["completion_time_s"] for r in solved])) if solved
+            else math.nan}
+
+
+def _curve_callback(eval_fn: Any, every: int) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class CurveCallback(BaseCallback):
+        """Evaluate at every multiple of ``every`` env steps."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.points: list[dict[str, float]] = []
+            self.next = every
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next:
+                self.points.append({"step": float(self.num_timesteps), **eval_fn(self.model)})
+                while self.next <= self.num_timesteps:
+                    self.next += every
+            return True
+
+    return CurveCallback()
+
+
+# ============================================================================ throughput
+def throughput(args: argparse.Namespace) -> dict[str, Any]:
+    """Env and training steps/s of the decision view with SubprocVecEnv workers."""
+    import warnings
+
+    from maner_agents.rl.decision_policy import build_decision_model
+    from maner_agents.rl.train import make_decision_vec_env
+
+    warnings.filterwarnings("ignore")
+    torch.set_num_threads(1)
+    kw = {**env_kwargs(args), **view_kwargs(args)}
+    t0 = time.perf_counter()
+    venv = make_decision_vec_env(args.workers, seed=0, subproc=args.workers > 1, **kw)
+    venv.reset()
+    setup = time.perf_counter() - t0
+    pids = [p.pid for p in venv.processes] if hasattr(venv, "processes") else [os.getpid()]
+    out: dict[str, Any] = {"workers": args.workers, "env": kw, "setup_s": setup,
+                           "load_before": load()}
+    rng = np.random.default_rng(0)
+    m = kw["n_agents"]
+    for mode in ("zeros", "masked_random"):
+        c0, w0 = proc_cpu(pids), time.perf_counter()
+        for _ in range(math.ceil(args.steps / args.workers)):
+            if mode == "zeros":
+                act = np.zeros((args.workers, m), np.int64)
+            else:
+                masks = np.stack(venv.env_method("action_masks")).reshape(args.workers, m, -1)
+                act = np.array([[rng.choice(np.flatnonzero(row)) for row in env_m]
+                                for env_m in masks])
+            venv.step(act)
+        wall = time.perf_counter() - w0
+        n = math.ceil(args.steps / args.workers) * args.workers
+        cpu = proc_cpu(pids) - c0
+        out[mode] = {"steps": n, "wall_s": wall, "steps_per_s": n / wall,
+                     "worker_cpu_s_per_step": cpu / n, "load": load()}
+        print(f"[{mode:>13}] {n} env steps in {wall:.1f} s: {n / wall:.2f} env steps/s; "
+              f"worker CPU {1000 * cpu / n:.0f} ms/step ({args.workers} workers -> "
+              f"{args.workers / max(cpu / n, 1e-9):.1f} steps/s on {args.workers} free cores); "
+              f"load {load()}")
+    model = build_decision_model(venv, n_steps=16, batch_size=16, n_epochs=2)
+    main0 = cpu_seconds()
+    c0, w0 = proc_cpu(pids), time.perf_counter()
+    model.learn(args.steps)
+    wall = time.perf_counter() - w0
+    cpu = proc_cpu(pids) - c0 + cpu_seconds() - main0
+    n = int(model.num_timesteps)
+    out["maskable_ppo_learn"] = {"steps": n, "wall_s": wall, "steps_per_s": n / wall,
+                                 "cpu_s_per_step": cpu / n, "load": load()}
+    print(f"[MaskablePPO learn] {n} env steps in {wall:.1f} s: {n / wall:.2f} steps/s; CPU "
+          f"(workers + learner) {1000 * cpu / n:.0f} ms/step; load {load()}")
+    venv.close()
+    path = Path(args.out) / "throughput.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=2))
+    print(f"wrote {path}")
+    return out
+
+
+# ============================================================================ learning
+def train_run(arm: str, seed: int, args: argparse.Namespace, out: Path) -> dict[str, Any]:
+    """Train one (arm, seed); returns its curve points, training episodes and costs."""
+    import warnings
+
+    from maner_agents.rl.decision_env import RearrangeManerEnv
+    from maner_agents.rl.decision_policy import build_decision_model
+    from maner_agents.rl.train import (
+        EpisodeLogCallback,
+        build_model,
+        make_central_vec_env,
+        make_decision_vec_env,
+    )
+    from maner_env.central import RearrangeCentralEnv
+
+    warnings.filterwarnings("ignore")
+    torch.set_num_threads(1)
+    cpu0, wall0 = cpu_seconds(), time.perf_counter()
+    ekw = env_kwargs(args)
+    subproc = args.workers > 1
+    if arm == "ppo_scratch":
+        venv = make_central_vec_env(args.workers, seed=seed, subproc=subproc, **ekw)
+        model = build_model("ppo", venv, seed=seed, n_steps=args.n_steps,
+                            batch_size=args.batch_size, n_epochs=4, learning_rate=args.lr)
+        eval_env: Any = RearrangeCentralEnv(**ekw)
+        maskable = False
+    else:
+        vkw = view_kwargs(args)
+        venv = make_decision_vec_env(args.workers, seed=seed, subproc=subproc, **ekw, **vkw)
+        model = build_decision_model(venv, "maskable_ppo", seed=seed, n_steps=args.n_steps,
+                                     batch_size=args.batch_size, n_epochs=4,
+                                     learning_rate=args.lr_finetune, target_kl=args.target_kl)
+        eval_env = RearrangeManerEnv(**ekw, **vkw)
+        maskable = True
+    seeds = [50_000 + i for i in range(args.eval_episodes)]
+
+    def eval_fn(mdl: Any) -> dict[str, float]:
+        return evaluate(mdl, eval_env, seeds, maskable)
+
+    curve = _curve_callback(eval_fn, args.eval_every)
+    log = EpisodeLogCallback()
+    points = [{"step": 0.0, **eval_fn(model)}]
+    model.learn(total_timesteps=args.steps, callback=[curve, log])
+    points += curve.points
+    if points[-1]["step"] < model.num_timesteps:
+        points.append({"step": float(model.num_timesteps), **eval_fn(model)})
+    path = out / f"{arm}_seed{seed}.zip"
+    model.save(path)
+    venv.close()
+    eval_env.close()
+    rec = {"arm": arm, "seed": seed, "model": str(path), "steps": int(model.num_timesteps),
+           "cpu_s": cpu_seconds() - cpu0, "wall_s": time.perf_counter() - wall0,
+           "load_end": load(), "points": points, "episodes": log.episodes}
+    last = points[-1]
+    print(f"[{arm} seed {seed}] {rec['steps']} steps, {rec['cpu_s'] / 60:.1f} CPU-min, "
+          f"{rec['wall_s'] / 60:.1f} wall-min (load {load()}); final SR {last['sr']:.2f}, "
+          f"placed {last['placed']:.2f}, DT {last['dt']:.1f} m, CT {last['ct']:.1f} s "
+          f"(step 0: SR {points[0]['sr']:.2f}, DT {points[0]['dt']:.1f} m)", flush=True)
+    return rec
+
+
+def summarise_curves(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per arm and checkpoint: mean and 95 % CI over seeds of each metric."""
+    rows = []
+    for arm in ARMS:
+        mine = [r for r in runs if r["arm"] == arm]
+        if not mine:
+            continue
+        steps = sorted({p["step"] for r in mine for p in r["points"]})
+        for step in steps:
+            vals = {k: [p[k] for r in mine for p in r["points"] if p["step"] == step]
+                    for k in METRICS}
+            row: dict[str, Any] = {"arm": arm, "step": int(step),
+                                   "n_seeds": len(vals["sr"])}
+            for k in METRICS:
+                mean, lo, hi = t_ci(vals[k])
+                row.update({k: mean, f"{k}_lo": lo, f"{k}_hi": hi})
+            rows.append(row)
     return rows
 
 
-def plot(curves: list[dict], path: Path) -> None:
-    """Episode return and success rate (moving average) against training steps."""
+def plot_curves(rows: list[dict[str, Any]], path: Path, title: str) -> None:
+    """SR, placed fraction, DT and CT against env steps (mean and 95 % CI band)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-    for arm in sorted({c["arm"] for c in curves}):
-        rows = [c for c in curves if c["arm"] == arm]
-        t = np.array([r["timesteps"] for r in rows])
-        w = max(1, len(rows) // 10)
-        for ax, key in zip(axes, ("return", "success"), strict=True):
-            y = np.array([r[key] for r in rows], dtype=float)
-            ys = np.convolve(y, np.ones(w) / w, mode="valid")
-            ax.plot(t[w - 1:], ys, label=arm, marker="." if len(ys) < 20 else None)
-    axes[0].set(xlabel="env steps", ylabel="episode return", title="return")
-    axes[1].set(xlabel="env steps", ylabel="success rate", title="SR (training episodes)")
+    labels = {"sr": "SR", "placed": "placed fraction", "dt": "DT (m, solved)",
+              "ct": "CT (s, solved)"}
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.8))
+    for arm in ARMS:
+        r = [x for x in rows if x["arm"] == arm]
+        if not r:
+            continue
+        t = np.array([x["step"] for x in r])
+        for ax, k in zip(axes, METRICS, strict=True):
+            y = np.array([x[k] for x in r], dtype=float)
+            lo = np.array([x[f"{k}_lo"] for x in r], dtype=float)
+            hi = np.array([x[f"{k}_hi"] for x in r], dtype=float)
+            line, = ax.plot(t, y, marker="o", label=arm)
+            ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.2)
+    for ax, k in zip(axes, METRICS, strict=True):
+        ax.set(xlabel="env steps", title=labels[k])
     axes[0].legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> dict[str, Any]:
-    """Run the benchmark; returns the summary."""
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=1024, help="env steps per arm")
-    ap.add_argument("--quick", action="store_true", help="a few hundred steps, 2 eval episodes")
-    ap.add_argument("--eval-episodes", type=int, default=10)
-    ap.add_argument("--n-steps", type=int, default=128, help="rollout length")
-    ap.add_argument("--batch-size", type=int, default=64)
-    ap.add_argument("--lr", type=float, default=3e-4)
-    ap.add_argument("--lr-maner", type=float, default=1e-4)
-    ap.add_argument("--weights", default=None, help="pretrained MANER weights folder")
-    ap.add_argument("--random-init", action="store_true",
-                    help="run the MANER arm from random networks when weights are missing")
-    ap.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS))
-    ap.add_argument("--no-reference", action="store_true", help="skip pretrained MANER eval")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--out", default="results/rl")
-    ap.add_argument("--no-progress", action="store_true")
-    args = ap.parse_args(argv)
-    if args.quick:
-        args.steps = min(args.steps, 192)
-        args.n_steps, args.batch_size = 64, 32
-        args.eval_episodes = min(args.eval_episodes, 2)
-    torch.set_num_threads(args.threads)
+def learn(args: argparse.Namespace) -> dict[str, Any]:
+    """Both arms on every seed; curves and costs (see the module docstring)."""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    max_cycles = 10 if args.quick else 30
-    env_kwargs = {"n_agents": 2, "n_objects": 8, "max_cycles": max_cycles}
-    eval_config = dict(env_kwargs)
-    seeds = [10_000 + i for i in range(args.eval_episodes)]
-
-    results, curves, evals = [], [], []
-    for arm in args.arms:
-        res = train_arm(arm, args, env_kwargs, out)
-        results.append(res)
-        if "skipped" in res:
-            print(f"[{res['arm']}] skipped: {res['skipped']}")
-            continue
-        curves += [{"arm": res["arm"], **e} for e in res.pop("episodes")]
-        t0 = time.perf_counter()
-        evals += evaluate(f"{res['arm']}=sb3:{res['model']}", res["arm"], eval_config, seeds)
-        res["eval_wall_s"] = time.perf_counter() - t0
-    if not args.no_reference:
-        ref = "maner (pretrained, no RL)"
-        kw = {} if args.weights is None else {"weights": args.weights}
-        try:
-            find_weights(args.weights)
-            evals += evaluate("maner", ref, eval_config, seeds, **kw)
-            results.append({"arm": ref, "steps": 0})
-        except (CheckpointNotFoundError, RuntimeError) as exc:
-            results.append({"arm": ref, "skipped": str(exc)})
-            print(f"[{ref}] skipped: {exc}")
-
+    cpu0, wall0, load0 = cpu_seconds(), time.perf_counter(), load()
+    runs = [train_run(arm, seed, args, out) for seed in args.seeds for arm in args.arms]
+    rows = summarise_curves(runs)
+    with open(out / "curves_raw.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, ["arm", "seed", "step", *METRICS])
+        w.writeheader()
+        for r in runs:
+            for p in r["points"]:
+                w.writerow({"arm": r["arm"], "seed": r["seed"], "step": int(p["step"]),
+                            **{k: p[k] for k in METRICS}})
     with open(out / "curves.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, ["arm", "timesteps", "return", "length", "success", "placed"])
+        keys = ["arm", "step", "n_seeds"] + [f"{k}{s}" for k in METRICS
+                                             for s in ("", "_lo", "_hi")]
+        w = csv.DictWriter(f, keys)
         w.writeheader()
-        w.writerows(curves)
-    with open(out / "eval.csv", "w", newline="") as f:
-        fields = ["arm", "seed", "success", "placed_frac", "steps", "distance_m",
-                  "inference_time_s", "failure_reason"]
-        w = csv.DictWriter(f, fields)
+        w.writerows(rows)
+    with open(out / "train_episodes.csv", "w", newline="") as f:
+        keys = ["arm", "seed", "timesteps", "return", "length", "success", "placed",
+                "distance_m", "completion_time_s"]
+        w = csv.DictWriter(f, keys)
         w.writeheader()
-        w.writerows(evals)
-    if curves:
-        plot(curves, out / "curves.png")
-
-    print(f"\nRL benchmark: 2 robots x 8 objects, {args.steps} env steps per arm, "
-          f"{args.eval_episodes} eval episodes, torch threads {args.threads}")
-    print(f"{'arm':<28}{'train s':>9}{'steps/s':>9}{'train ep':>9}{'last ret':>10}"
-          f"{'eval SR':>9}{'placed':>8}")
-    for res in results:
-        arm = res["arm"]
-        if "skipped" in res:
-            print(f"{arm:<28}  skipped")
-            continue
-        ep = [c for c in curves if c["arm"] == arm]
-        last = ep[-5:]
-        ev = [e for e in evals if e["arm"] == arm]
-        res["train_episodes"] = len(ep)
-        res["last_return"] = float(np.mean([e["return"] for e in last])) if last else None
-        res["eval_sr"] = float(np.mean([e["success"] for e in ev])) if ev else None
-        res["eval_placed"] = float(np.mean([e["placed_frac"] for e in ev])) if ev else None
-        lr = "-" if res["last_return"] is None else f"{res['last_return']:.2f}"
-        print(f"{arm:<28}{res.get('train_wall_s', 0):>9.1f}{res.get('steps_per_s', 0):>9.2f}"
-              f"{len(ep):>9}{lr:>10}{res['eval_sr'] or 0:>9.2f}{res['eval_placed'] or 0:>8.2f}")
-    summary = {"steps": args.steps, "quick": args.quick, "eval_seeds": seeds,
-               "env": env_kwargs, "arms": results}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
-    print(f"wrote {out}/curves.csv, eval.csv, summary.json" + (", curves.png" if curves else ""))
+        for r in runs:
+            for e in r["episodes"]:
+                w.writerow({"arm": r["arm"], "seed": r["seed"], **e})
+    cpu = cpu_seconds() - cpu0
+    title = (f"2 robots x {args.objects} objects, {args.steps} env steps per run, seeds "
+             f"{args.seeds}, {args.eval_episodes} eval scenes; {cpu / 60:.0f} CPU-min in all")
+    plot_curves(rows, out / "curves.png", title)
+    summary = {"steps_per_run": args.steps, "seeds": args.seeds, "arms": args.arms,
+               "env": env_kwargs(args), "view": view_kwargs(args),
+               "eval_episodes": args.eval_episodes, "eval_every": args.eval_every,
+               "cpu_min_total": cpu / 60, "wall_min_total": (time.perf_counter() - wall0) / 60,
+               "load_start": load0, "load_end": load(),
+               "runs": [{k: v for k, v in r.items() if k != "episodes"} for r in runs]}
+    (out / "learn.json").write_text(json.dumps(summary, indent=2, default=str))
+    print(f"\n{'arm':<12}{'step':>7}{'n':>3}  " + "  ".join(f"{k:>22}" for k in METRICS))
+    for r in rows:
+        cells = [f"{r[k]:7.2f} [{r[k + '_lo']:6.2f},{r[k + '_hi']:6.2f}]" for k in METRICS]
+        print(f"{r['arm']:<12}{r['step']:>7}{r['n_seeds']:>3}  " + "  ".join(cells))
+    print(f"budget: {args.steps} env steps x {len(args.seeds)} seeds x {len(args.arms)} arms; "
+          f"{cpu / 60:.1f} CPU-min (incl. workers), "
+          f"{(time.perf_counter() - wall0) / 60:.1f} wall-min; load {load0} -> {load()}")
+    print(f"wrote {out}/curves.csv, curves_raw.csv, curves.png, train_episodes.csv, learn.json")
     return summary
+
+
+# ============================================================================ harness
+def harness(args: argparse.Namespace) -> int:
+    """``maner bench`` on pretrained MANER and the fine-tuned models."""
+    out = Path(args.out)
+    models = sorted(out.glob("finetune_seed*.zip"))
+    if not models:
+        print(f"no finetune_seed*.zip in {out}: run `learn` first")
+        return 1
+    tokens = ["maner"] + [f"{p.stem}=sb3:{p}" for p in models]
+    cmd = [sys.executable, "-m", "maner_agents.cli", "bench", "--policies", *tokens,
+           "--agents", "2", "--objects", str(args.objects), "--episodes", str(args.episodes),
+           "--out", str(out / "harness"), "--workers", str(args.workers), "--no-gifs",
+           "--no-progress", "--extend", "--time-limit-clock", "cpu",
+           "--env", "task=mixed", f"certified={not args.uncertified}"]
+    if args.quick:
+        cmd += ["image_size=240", "max_cycles=8"]
+    print(" ".join(cmd), flush=True)
+    t0, load0 = time.perf_counter(), load()
+    rc = subprocess.call(cmd)
+    print(f"harness: {(time.perf_counter() - t0) / 60:.1f} wall-min, load {load0} -> {load()}")
+    return rc
+
+
+# ============================================================================ main
+def main(argv: list[str] | None = None) -> Any:
+    """Parse the arguments and run the chosen part."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("part", choices=("throughput", "learn", "harness", "all"))
+    ap.add_argument("--quick", action="store_true",
+                    help="tiny end-to-end run (240 px images, max_cycles 8, few steps)")
+    ap.add_argument("--steps", type=int, default=2048, help="env steps per run")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS))
+    ap.add_argument("--objects", type=int, default=8)
+    ap.add_argument("--objects-per-robot", type=int, default=2)
+    ap.add_argument("--distance-weight", type=float, default=0.05,
+                    help="decision view reward: penalty per metre driven")
+    ap.add_argument("--workers", type=int, default=2, help="SubprocVecEnv workers")
+    ap.add_argument("--n-steps", type=int, default=64, help="rollout length per worker")
+    ap.add_argument("--batch-size", type=int, default=64)
+    ap.add_argument("--lr", type=float, default=3e-4, help="PPO from scratch")
+    ap.add_argument("--lr-finetune", type=float, default=1e-4)
+    ap.add_argument("--target-kl", type=float, default=0.03)
+    ap.add_argument("--eval-every", type=int, default=512)
+    ap.add_argument("--eval-episodes", type=int, default=8)
+    ap.add_argument("--episodes", type=int, default=50, help="harness episodes")
+    ap.add_argument("--uncertified", action="store_true",
+                    help="uncertified scenes (default: certified, as the harness's suites)")
+    ap.add_argument("--out", default="results/rl")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.steps = min(args.steps, 64)
+        args.n_steps, args.batch_size = min(args.n_steps, 16), min(args.batch_size, 16)
+        args.eval_every = min(args.eval_every, 32)
+        args.eval_episodes = min(args.eval_episodes, 2)
+        args.episodes = min(args.episodes, 2)
+        args.objects = min(args.objects, 4)
+        if args.part in ("learn", "all"):
+            args.seeds = args.seeds[:2]
+    if args.part == "throughput":
+        args.steps = 16 if args.quick else (args.steps if args.steps != 2048 else 48)
+        return throughput(args)
+    if args.part in ("learn", "all"):
+        learn(args)
+    if args.part in ("harness", "all"):
+        return harness(args)
+    return 0
 
 
 if __name__ == "__main__":

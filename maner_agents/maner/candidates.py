@@ -16,9 +16,9 @@ geometry (:attr:`ManerPolicy.last_context`):
 * **places**: for each object, its region proposal (lines 12-24 on that object's ``Q_place``:
   the filter, k-means, snapping to place points that pass the env's place rule, keep the robot's
   route and take no key point out of reach; :mod:`maner_agents.maner.region_proposal`). For the
-  object Algorithm 1 chose, these are the regions it proposed; for the others, one batched
-  Φ_feas / Φ_qual call per step (the other robots' picks as ``M_f``'s ``-1`` discs, as in
-  Algorithm 1).
+  object Algorithm 1 chose, these are the regions it proposed; an object Algorithm 1 gave
+  another robot reuses that robot's ``Q_place``; the others get one batched Φ_feas / Φ_qual
+  call per step (Algorithm 1's other picks as ``M_f``'s ``-1`` discs).
 
 Alternatives are *not* checked by σ jointly (only Algorithm 1's choice is,
 :attr:`Candidate.sigma_checked`); the env's σ plans whatever joint choice is executed, and a
@@ -427,10 +427,24 @@ class CandidateGenerator:
             return {}
         policy = self.policy
         cfg = policy.config
-        q_maps: list[np.ndarray | None]
-        if cfg.variant == "no-place":
-            q_maps = [None] * len(pending)
-        else:
+        q_maps: list[np.ndarray | None] = [None] * len(pending)
+        if cfg.variant != "no-place" and decision.q_place is not None:
+            # An object Algorithm 1 gave another robot q reuses q's Q_place (same Φ_qual input;
+            # Φ_feas with the other picks as -1 discs); the rest get one batched call.
+            owner = {rd.object_index: rd.robot for rd in decision.robots
+                     if rd.object_index is not None}
+            fresh = []
+            for i, (r, o, _rank) in enumerate(pending):
+                q = owner.get(o)
+                if q is not None and q != r:
+                    q_maps[i] = np.asarray(decision.q_place[q], dtype=np.float64)
+                else:
+                    fresh.append(i)
+            if fresh:
+                q_f, q_q = self._place_heatmaps(decision, ctx, [pending[i] for i in fresh])
+                for i, qmap in zip(fresh, cfg.w_feas * q_f + cfg.w_qual * q_q, strict=True):
+                    q_maps[i] = qmap
+        elif cfg.variant != "no-place":  # no robot proposed (decision.q_place unset)
             q_f, q_q = self._place_heatmaps(decision, ctx, pending)
             q_maps = list(cfg.w_feas * q_f + cfg.w_qual * q_q)
         est = decision.estimate

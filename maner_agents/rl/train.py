@@ -2,6 +2,8 @@
 
 * :func:`make_central_vec_env`: ``make_vec_env`` over ``gymnasium.make(CENTRAL_ID, ...)``
   (``DummyVecEnv`` or ``SubprocVecEnv``), each env wrapped in SB3's ``Monitor``;
+  :func:`make_decision_vec_env` the same over the decision-level view (``DECISION_ID``,
+  :mod:`maner_agents.rl.decision_env`);
 * :func:`build_model`: ``PPO`` / ``MaskablePPO`` from scratch or MANER-initialised MaskablePPO;
 * :class:`TqdmCallback` (a progress bar without ``rich``, which SB3's own bar needs) and
   :class:`EpisodeLogCallback` (per-episode return / success / placed, for learning curves);
@@ -25,16 +27,21 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 __all__ = [
     "ALGOS",
     "CENTRAL_ID",
+    "DECISION_ID",
     "EpisodeLogCallback",
     "TqdmCallback",
     "build_model",
     "configure_logger",
     "make_central_env",
     "make_central_vec_env",
+    "make_decision_env",
+    "make_decision_vec_env",
 ]
 
 #: Registered id of the centralized env.
 CENTRAL_ID = "maner_env/RearrangeCentral-v0"
+#: Registered id of the decision-level view (registered on ``import maner_agents``).
+DECISION_ID = "maner_agents/RearrangeManer-v0"
 #: Algorithms :func:`build_model` builds.
 ALGOS: tuple[str, ...] = ("ppo", "maskable_ppo", "maner_ppo")
 
@@ -61,6 +68,30 @@ def make_central_env(**env_kwargs: Any) -> gymnasium.Env:
     import maner_env  # noqa: F401  (registers CENTRAL_ID)
 
     return gymnasium.make(CENTRAL_ID, **env_kwargs)
+
+
+def make_decision_env(**env_kwargs: Any) -> gymnasium.Env:
+    """``gymnasium.make(DECISION_ID, **env_kwargs)``, importing :mod:`maner_agents` first (so
+    that it also works in fresh ``SubprocVecEnv`` worker processes)."""
+    import maner_agents  # noqa: F401  (registers DECISION_ID)
+
+    return gymnasium.make(DECISION_ID, **env_kwargs)
+
+
+def make_decision_vec_env(n_envs: int = 1, seed: int = 0, subproc: bool = False,
+                          **env_kwargs: Any) -> VecEnv:
+    """Vectorised decision-level view (``env_kwargs``: the view's and the env's keywords).
+
+    Raises
+    ------
+    ValueError
+        If ``n_envs < 1``.
+    """
+    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
+        raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
+    vec_cls = SubprocVecEnv if subproc else DummyVecEnv
+    return make_vec_env(partial(make_decision_env, **env_kwargs), n_envs=n_envs, seed=seed,
+                        vec_env_cls=vec_cls)
 
 
 def configure_logger(log_dir: str | Path, stdout: bool = True) -> Logger:
@@ -131,7 +162,8 @@ class TqdmCallback(BaseCallback):
 
 class EpisodeLogCallback(BaseCallback):
     """Record each finished episode: ``timesteps``, ``return``, ``length``, ``success``,
-    ``placed`` (from the env's episode-end info and SB3's ``Monitor``)."""
+    ``placed``, ``distance_m``, ``completion_time_s`` (from the env's episode-end info and SB3's
+    ``Monitor``; the last two are NaN where the info lacks them)."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -145,6 +177,9 @@ class EpisodeLogCallback(BaseCallback):
                                   "return": float(info["episode"]["r"]),
                                   "length": float(info["episode"]["l"]),
                                   "success": float(bool(info.get("success", False))),
-                                  "placed": float(info.get("placed", 0))})
+                                  "placed": float(info.get("placed", 0)),
+                                  "distance_m": float(info.get("distance_m", float("nan"))),
+                                  "completion_time_s": float(
+                                      info.get("completion_time_s", float("nan")))})
             self.logger.record_mean("rollout/success_rate_ep", self.episodes[-1]["success"])
         return True
