@@ -199,3 +199,30 @@ def test_train_and_export_weights(tmp_path: Path, tiny: Path) -> None:
     assert info.epoch == 1
     with pytest.raises(ValueError, match="best checkpoint"):
         export_weights(run, tiny, tmp_path / "weights", ["pick"])
+
+
+def test_recipe_one_command_generate_train_quality_export(tmp_path: Path) -> None:
+    import json
+
+    from maner_agents.maner.commands import main_recipe
+    from maner_agents.maner.policy import ManerPolicy
+
+    code = main_recipe(["--seed", "3", "--out", str(tmp_path), "--envs", "1", "--configs", "3",
+                        "--epochs", "1", "--workers", "1", "--sequential", "--no-progress"])
+    assert code == 0
+    rec = json.loads((tmp_path / "recipe.json").read_text())
+    assert rec["seed"] == 3 and rec["train_config"]["seed"] == 3
+    assert rec["data"]["states"] == 3 and rec["data"]["config"]["seed"] == 3
+    assert rec["data"]["fingerprint"] == dataset_fingerprint(tmp_path / "data")
+    assert set(rec["phases"]) == {"datagen", "train", "quality", "export"}
+    assert "pick_top1_objects" in rec["quality"] and "| figure |" in rec["quality_table"]
+    for net in ("pick", "feas", "qual"):
+        side = json.loads((tmp_path / "weights" / f"{net}.json").read_text())
+        assert side["recipe"]["seed"] == 3 and side["recipe"]["preset"] == "cpu"
+        assert side["recipe"]["command"][:4] == ["python", "-m", "maner_agents.maner.commands",
+                                                 "recipe"]
+        assert "commit" in side["recipe"]["git"]
+        assert side["data_fingerprint"] == rec["data"]["fingerprint"]
+        assert side["training"]["steps"] == side["step"] >= 1
+        assert side["quality"] == rec["quality"] and side["label_code"] == label_code()
+    ManerPolicy.from_pretrained(tmp_path / "weights")  # loads (checksums, cpu NetConfig)

@@ -1,9 +1,16 @@
-"""``maner train`` and ``maner datagen`` subcommands (the CLI's pluggable-subcommand contract).
+"""``maner train`` and ``maner datagen`` subcommands (the CLI's pluggable-subcommand contract),
+and the one-command weights recipe.
 
 ``maner datagen --preset cpu --out DATA`` writes ``DATA/pick``, ``DATA/feas``, ``DATA/qual``
 (:mod:`.datagen`); ``maner train --preset cpu --data DATA --out RUN`` trains the three networks on
 them (:func:`.training.train`, resumable), one after the other or, with ``--parallel``, in one
 process per network. Each network's best checkpoint lands in ``RUN/{net}_best.safetensors``.
+
+``python -m maner_agents.maner.commands recipe --seed S --out DIR`` (``scripts/train_weights.sh``)
+is the whole recipe of the shipped weights from one seed (:func:`recipe`): generate
+``DIR/data`` -> train ``DIR/run`` -> quality on the validation split -> export
+``DIR/weights`` (or ``--export``) with sidecars that record how they were made, plus
+``DIR/recipe.json``. Every phase resumes, so re-running the command continues.
 """
 
 from __future__ import annotations
@@ -16,7 +23,16 @@ from typing import Any
 
 from .config import NET_NAMES, PRESET_NAMES
 
-__all__ = ["configure_datagen", "configure_train", "export_weights", "main_train", "train_all"]
+__all__ = [
+    "configure_datagen",
+    "configure_train",
+    "export_weights",
+    "git_commit",
+    "main_recipe",
+    "main_train",
+    "recipe",
+    "train_all",
+]
 
 
 def configure_datagen(parser: argparse.ArgumentParser) -> None:
@@ -55,11 +71,14 @@ def configure_train(parser: argparse.ArgumentParser) -> None:
 
 
 def _config(preset_name: str, epochs: int | None, threads: int | None,
-            device: str | None, label_weight: float | None = None) -> Any:
+            device: str | None, label_weight: float | None = None,
+            seed: int | None = None) -> Any:
     from .config import preset
 
     cfg = preset(preset_name)
     over: dict[str, Any] = {}
+    if seed is not None:
+        over["seed"] = seed
     if epochs is not None:
         over["epochs"] = epochs
     if threads is not None:
@@ -90,11 +109,12 @@ def train_all(
     progress: bool = True,
     label_weight: float | None = None,
     init_from: str | Path | None = None,
+    seed: int | None = None,
 ) -> dict[str, Path]:
     """Train several networks on ``data_dir/{net}``; returns net -> best checkpoint path.
 
-    ``label_weight`` overrides the preset's; ``init_from`` warm-starts every network (see
-    :func:`.training.train`).
+    ``label_weight`` and ``seed`` (init, shuffle, augmentation and split) override the
+    preset's; ``init_from`` warm-starts every network (see :func:`.training.train`).
 
     Raises
     ------
@@ -108,7 +128,7 @@ def train_all(
     for n in nets:
         if not (Path(data_dir) / n).is_dir():
             raise ValueError(f"dataset {Path(data_dir) / n} not found (run `maner datagen`)")
-    cfg = _config(preset_name, epochs, threads, device, label_weight)
+    cfg = _config(preset_name, epochs, threads, device, label_weight, seed)
     init = None if init_from is None else str(init_from)
     jobs = [(n, str(data_dir), str(out_dir), cfg, progress and not parallel, init) for n in nets]
     if parallel and len(jobs) > 1:
@@ -195,9 +215,220 @@ def export_weights(
     return done
 
 
+def git_commit(path: str | Path | None = None) -> dict[str, Any]:
+    """``{"commit", "dirty"}`` of the git checkout holding ``path`` (default: this package).
+
+    ``dirty`` is whether tracked files under the package roots (``maner_env``,
+    ``maner_agents``, ``baselines``) differ from the commit; both are ``None`` outside git.
+    """
+    import subprocess
+
+    root = Path(path) if path is not None else Path(__file__).resolve().parents[2]
+
+    def git(*args: str) -> str | None:
+        try:
+            res = subprocess.run(["git", "-C", str(root), *args], capture_output=True,
+                                 text=True, timeout=20, check=False)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return res.stdout.strip() if res.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    if commit is None:
+        return {"commit": None, "dirty": None}
+    status = git("status", "--porcelain", "--untracked-files=no", "--", "maner_env",
+                 "maner_agents", "baselines")
+    return {"commit": commit, "dirty": None if status is None else bool(status)}
+
+
+def recipe(
+    out_dir: str | Path,
+    seed: int = 0,
+    preset_name: str = "cpu",
+    n_envs: int | None = None,
+    configs_per_env: int | None = None,
+    epochs: int | None = None,
+    workers: int = 2,
+    threads: int = 1,
+    parallel: bool = True,
+    export: str | Path | None = None,
+    quality_limit: int | None = None,
+    progress: bool = True,
+    max_shards: int | None = None,
+    command: list[str] | None = None,
+) -> dict[str, Any]:
+    """The weights recipe from one seed: generate -> train -> quality -> export (resumable).
+
+    Parameters
+    ----------
+    out_dir : path
+        Work directory: ``data/`` (dataset), ``run/`` (training), ``weights/`` (export, unless
+        ``export``), ``recipe.json`` (this function's record).
+    seed : int
+        Seed of the data (``DatagenConfig.seed``) and of training (init, shuffle,
+        augmentation, split: ``TrainConfig.seed``).
+    preset_name : str
+        Network + data preset (``"cpu"`` or ``"paper"``).
+    n_envs, configs_per_env : int, optional
+        Override the data preset's sizes (``None``: the preset's, 1,000 x 20 for ``cpu``).
+    epochs : int, optional
+        Override the preset's epochs.
+    workers : int
+        Data generation processes.
+    threads : int
+        Torch threads per training process.
+    parallel : bool
+        Train the three networks at the same time, one process each.
+    export : path, optional
+        Where the weights and sidecars go (default ``out_dir/weights``; the package's are
+        ``maner_agents/weights``).
+    quality_limit : int, optional
+        Score only the first N validation samples per network.
+    progress : bool
+        Progress bars.
+    max_shards : int, optional
+        Generate at most this many new shards in this call, then train on what exists (for a
+        run that must stop early; the record says how many states were used).
+    command : list of str, optional
+        The command line to record.
+
+    Returns
+    -------
+    dict
+        The record written to ``out_dir/recipe.json``: seed, preset, data config and
+        fingerprint, per-network manifest sha256, steps and epochs, git commit, torch
+        version, quality figures and table, wall seconds per phase, load averages.
+    """
+    import json
+    import os
+    import time
+
+    import torch
+
+    from .config import preset as get_preset
+    from .datagen import datagen_preset, dataset_fingerprint, generate_dataset, read_summary
+    from .training import quality, quality_table, read_log
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    data, run = out / "data", out / "run"
+    weights = Path(export) if export is not None else out / "weights"
+    record: dict[str, Any] = {"seed": seed, "preset": preset_name, "command": command,
+                              "git": git_commit(), "torch": torch.__version__, "phases": {}}
+
+    def phase(name: str, t0: float) -> None:
+        record["phases"][name] = {"wall_seconds": round(time.perf_counter() - t0, 1),
+                                  "load_average_end": [round(x, 2) for x in os.getloadavg()]}
+
+    t0 = time.perf_counter()
+    record["load_average_start"] = [round(x, 2) for x in os.getloadavg()]
+    over = {k: v for k, v in (("n_envs", n_envs), ("configs_per_env", configs_per_env))
+            if v is not None}
+    dcfg = datagen_preset(preset_name, seed=seed, **over)
+    generate_dataset(data, dcfg, workers=workers, progress=progress, max_shards=max_shards)
+    phase("datagen", t0)
+    summary = read_summary(data)
+    record["data"] = {
+        "config": dcfg.to_dict(), "fingerprint": dataset_fingerprint(data),
+        "manifest_sha256": summary["manifest_sha256"], "states": summary["states"],
+        "states_total": summary["states_total"], "samples": summary["samples"],
+        "label_code": summary["label_code"], "rate": summary["runs"][-1] if summary["runs"]
+        else None,
+    }
+    t1 = time.perf_counter()
+    train_all(data, run, preset_name, NET_NAMES, epochs, threads, None, parallel, progress,
+              seed=seed)
+    phase("train", t1)
+    tcfg = _config(preset_name, epochs, threads, None, None, seed).train
+    record["train_config"] = tcfg.to_dict()
+    record["net_config"] = get_preset(preset_name).net.to_dict()
+    record["training"] = {}
+    for net in NET_NAMES:
+        log = read_log(run, net)
+        best = min(log, key=lambda r: r["val_loss"]) if log else {}
+        record["training"][net] = {
+            "epochs_run": len(log), "steps": log[-1]["step"] if log else 0,
+            "best_epoch": best.get("epoch"), "best_val_loss": best.get("val_loss"),
+            "train_seconds": round(sum(r["seconds"] for r in log), 1),
+            "train_samples_per_s": [r.get("train_samples_per_s") for r in log],
+        }
+    t2 = time.perf_counter()
+    figures = quality(data, run, quality_limit, tcfg)
+    phase("quality", t2)
+    record["quality"] = figures
+    record["quality_table"] = quality_table(figures)
+    record["wall_seconds_total"] = round(time.perf_counter() - t0, 1)
+    common = {"recipe": {k: record[k] for k in ("seed", "preset", "command", "git", "torch",
+                                                "wall_seconds_total", "phases")},
+              "train_config": record["train_config"],
+              "data_fingerprint": record["data"]["fingerprint"],
+              "data_states": record["data"]["states"],
+              "label_code": record["data"]["label_code"],
+              "quality": figures}
+    t3 = time.perf_counter()
+    export_weights(run, data, weights, NET_NAMES,
+                   extra={n: {**common, "training": record["training"][n]} for n in NET_NAMES})
+    phase("export", t3)
+    record["weights"] = str(weights)
+    (out / "recipe.json").write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+    return record
+
+
+def main_recipe(argv: list[str] | None = None) -> int:
+    """``python -m maner_agents.maner.commands recipe --seed S --out DIR [...]``."""
+    import sys
+
+    parser = argparse.ArgumentParser(
+        prog="python -m maner_agents.maner.commands recipe",
+        description="Reproduce MANER's weights from a seed: generate data -> train pick, feas, "
+                    "qual -> quality on the validation split -> export with sidecars. "
+                    "Resumable.")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", required=True, metavar="DIR", help="work directory")
+    parser.add_argument("--preset", default="cpu", choices=list(PRESET_NAMES))
+    parser.add_argument("--envs", type=int, metavar="N", help="override the data preset's envs")
+    parser.add_argument("--configs", type=int, metavar="K", help="configurations per env")
+    parser.add_argument("--epochs", type=int, metavar="E", help="override the preset's epochs")
+    parser.add_argument("--workers", type=int, default=2, help="data generation processes")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads per network")
+    parser.add_argument("--sequential", action="store_true",
+                        help="train the networks one after the other (default: in parallel)")
+    parser.add_argument("--export", metavar="DIR",
+                        help="weights destination (default DIR/weights; the package's: "
+                             "maner_agents/weights)")
+    parser.add_argument("--quality-limit", type=int, metavar="N")
+    parser.add_argument("--max-shards", type=int, metavar="N",
+                        help="generate at most N new shards in this call")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        rec = recipe(args.out, args.seed, args.preset, args.envs, args.configs, args.epochs,
+                     args.workers, args.threads, not args.sequential, args.export,
+                     args.quality_limit, not args.no_progress, args.max_shards,
+                     command=["python", "-m", "maner_agents.maner.commands", "recipe",
+                              *(sys.argv[2:] if argv is None else argv)])
+    except ValueError as exc:
+        print(f"recipe: error: {exc}")
+        return 2
+    print(rec["quality_table"])
+    for name, ph in rec["phases"].items():
+        print(f"{name}: {ph['wall_seconds']:.1f} s (load average {ph['load_average_end'][0]})")
+    print(f"total: {rec['wall_seconds_total'] / 60:.1f} min; {rec['data']['states']} states; "
+          f"weights in {rec['weights']}; record {Path(args.out) / 'recipe.json'}")
+    return 0
+
+
 def main_train(argv: list[str] | None = None) -> int:
     """``maner train`` as a function: ``main_train(["--data", D, "--out", O])``."""
     parser = argparse.ArgumentParser(prog="maner train")
     configure_train(parser)
     args = parser.parse_args(argv)
     return int(args.run(args) or 0)
+
+
+if __name__ == "__main__":
+    import sys
+
+    if len(sys.argv) < 2 or sys.argv[1] != "recipe":
+        sys.exit("usage: python -m maner_agents.maner.commands recipe --seed S --out DIR [...]")
+    sys.exit(main_recipe(sys.argv[2:]))
