@@ -41,6 +41,9 @@ class BaselineConfig:
     layout_tol : float
         Two object layouts are the same when every object is within this distance (m) of a
         same-coloured object of the other.
+    escape_checks : int
+        σ checks the stall escape (:meth:`baselines.policy.ClassicalPolicy.escape`) may spend
+        in a macro-step where proposal and clearing left every robot waiting (0: no escape).
     """
 
     plan_budget: int | None = 40_000
@@ -52,6 +55,7 @@ class BaselineConfig:
     detour_penalty: float = 5.0
     max_layout_entries: int = 2
     layout_tol: float = 0.05
+    escape_checks: int = 12
 
     def __post_init__(self) -> None:
         if self.plan_budget is not None and (
@@ -60,7 +64,7 @@ class BaselineConfig:
         ):
             raise ValueError(f"plan_budget must be None or an int >= 1, got {self.plan_budget!r}")
         for name, lo in (("max_plan_calls", 1), ("max_candidates", 1), ("max_repeats", 1),
-                        ("max_layout_entries", 1)):
+                        ("max_layout_entries", 1), ("escape_checks", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or int(v) != v or v < lo:
                 raise ValueError(f"{name} must be an int >= {lo}, got {v!r}")

@@ -15,6 +15,9 @@ Each macro-step:
 4. σ checks the tasks jointly (:func:`baselines.feasibility.check_tasks`); a robot whose task
    cannot be planned clears the first obstructor of its route instead, to the *closest*
    available spot.
+5. A step where all of that leaves every robot waiting on an unsolved scene runs the bounded
+   stall escape (:meth:`baselines.policy.ClassicalPolicy.escape`): the first σ-plannable move
+   among the nearest objects' targets and spread-out relocation spots.
 """
 
 from __future__ import annotations

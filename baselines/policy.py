@@ -259,6 +259,75 @@ class ClassicalPolicy(BasePolicy):
         self._issued = {k: v for k, v in self._issued.items() if k[1:] in keys}
 
     def decide(self, state: WorldState, robots: Sequence[int]) -> dict[int, Task]:
+        """Propose, check with σ, clear obstructions (bounded); escape a stall by search.
+
+        When that leaves every robot waiting on an unsolved scene, :meth:`escape` searches for
+        one plannable move instead, so the policy never stands still while a move exists.
+        """
+        tasks = self._decide(state, robots)
+        if tasks or state.solved() or state.objects.shape[0] == 0:
+            return tasks
+        return self.escape(state, robots)
+
+    def escape(self, state: WorldState, robots: Sequence[int]) -> dict[int, Task]:
+        """One σ-checked move when :meth:`propose` and clearing found none (a stall).
+
+        A bounded search (at most :attr:`BaselineConfig.escape_checks` σ checks): misplaced
+        objects nearest a robot first; for each, the robots nearest to it; for each pair, the
+        object's free same-colour targets first, then relocation spots spread over the cost
+        range (nearest, then farther ones). The first move σ plans that keeps clear of the
+        livelock guard is returned (robot -> task); ``{}`` when none is found.
+        """
+        cfg = self.config
+        if cfg.escape_checks == 0 or not robots:
+            return {}
+        budget = self._budget()
+        objs = [int(j) for j in state.misplaced if not self.is_stuck(state, int(j))]
+        rob = np.asarray(list(robots), dtype=np.int64)
+        if not objs:
+            return {}
+        near = np.linalg.norm(state.objects[objs][:, None, :] - state.robots[rob][None], axis=-1)
+        checks = 0
+        for oi in np.argsort(near.min(axis=1), kind="stable"):
+            obj = objs[int(oi)]
+            for ri in np.argsort(near[oi], kind="stable"):
+                r = int(rob[ri])
+                if self.pair_stuck(state, r, obj):
+                    continue
+                for task in self._escape_moves(state, r, obj):
+                    if checks >= cfg.escape_checks:
+                        return {}
+                    if not self._off_capped_layouts(state, {r: task}):
+                        continue
+                    checks += 1
+                    check = check_tasks(state, {r: task}, budget,
+                                        int(self.rng.integers(2**31 - 1)))
+                    self.last_expansions += check.expansions
+                    if not check.failed:
+                        return {r: task}
+        return {}
+
+    def _escape_moves(self, state: WorldState, robot: int, obj: int) -> list[Task]:
+        """Candidate moves of :meth:`escape` for one (robot, object) pair, in trial order."""
+        out = [self.target_task(state, robot, obj, int(t)) for t in state.free_targets()
+               if state.target_colors[t] == state.colors[obj]
+               and state.place_ok(state.targets[t], obj, ())
+               and self.move_allowed(state, obj, state.targets[t])]
+        dm = state.object_distance_map(obj, robot)
+        region = state.pick_region(obj)
+        stand = state.grid.cell_to_point(np.argwhere(region))
+        spots, costs = relocation_spots(state, dm, [stand] if len(stand) else [], (), obj,
+                                        self.config.spot_clearance, self.config.max_candidates)
+        if len(spots):
+            allowed = self.places_allowed(state, obj, spots)
+            spots, costs = spots[allowed], costs[allowed]
+        if len(spots):
+            order = np.argsort(costs, kind="stable")
+            picks = np.unique(np.linspace(0, len(order) - 1, 4).round().astype(int))
+            out += [self.spot_task(state, robot, obj, spots[order[k]], "clear") for k in picks]
+        return out
+
+    def _decide(self, state: WorldState, robots: Sequence[int]) -> dict[int, Task]:
         """Propose, check with σ, replace failed tasks by obstruction clearing (bounded)."""
         cfg = self.config
         self.last_expansions = 0

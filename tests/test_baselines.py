@@ -370,12 +370,37 @@ class StalledGreedy(GreedyClassical):
         return {}
 
 
+def test_the_stall_escape_finds_a_plannable_move_where_proposal_found_none():
+    env = maner_env.parallel_env(n_agents=2, n_objects=3, n_obstacles=0, image_size=128,
+                                 max_cycles=6, task="random")
+    obs, infos = env.reset(seed=0)
+    stuck = StalledGreedy(escape_checks=0)
+    stuck.reset(infos, seed=0)
+    assert not stuck.act(obs) == {} and stuck.last_tasks == {}  # every robot waits
+    policy = StalledGreedy()
+    policy.reset(infos, seed=0)
+    placed = 0
+    for _ in range(6):
+        actions = policy.act(obs)
+        assert len(policy.last_tasks) == 1  # one σ-checked move per stalled step
+        obs, _, _, _, info = env.step(actions)
+        statuses = [v["action_status"] for v in info.values()]
+        assert "plan_failed" not in statuses, statuses  # σ checked it: the env plans it too
+        placed = env.unwrapped.placed
+        if placed == 3:
+            break
+    assert placed == 3  # free same-colour targets come first: the escape solves the scene
+    with pytest.raises(ValueError, match="escape_checks"):
+        BaselineConfig(escape_checks=-1)
+
+
 def test_a_stall_is_recorded_as_the_failure_reason():
     from maner_agents.bench.runner import EpisodeTask
     from maner_agents.bench.runner import run_episode as bench_episode
     from maner_agents.registry import PolicySpec
 
-    task = EpisodeTask(PolicySpec("stalled-greedy", f"{__name__}:StalledGreedy"),
+    task = EpisodeTask(PolicySpec("stalled-greedy", f"{__name__}:StalledGreedy",
+                                  (("escape_checks", 0),)),
                        {"n_agents": 2, "n_objects": 3, "n_obstacles": 0, "image_size": 128,
                         "max_cycles": 2, "task": "random"}, 0, lower_bound=False)
     rec = bench_episode(task)
