@@ -452,9 +452,10 @@ class PhysicsWorld:
         for bodies, rad in ((self.robot_bodies, spec.radius), (floor, spec.object_radius)):
             lo, hi = rad - tol, size - rad + tol
             for body in bodies:
-                (x, y), (vx, vy) = body.position, body.velocity
+                x, y = body.position
                 if lo <= x <= hi and lo <= y <= hi:
                     continue
+                vx, vy = body.velocity
                 body.position = (min(max(x, lo), hi), min(max(y, lo), hi))
                 body.velocity = (0.0 if (x < lo and vx < 0) or (x > hi and vx > 0) else vx,
                                  0.0 if (y < lo and vy < 0) or (y > hi and vy > 0) else vy)
