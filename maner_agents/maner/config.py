@@ -11,8 +11,9 @@ Three frozen dataclasses:
 Two presets are provided: ``"paper"`` (480×480 input, p = 20, d = 512, batch 120, 100 epochs,
 warm-up 3,200 steps; depth 6 / 8 heads / MLP ratio 4 follow the base Transformer [18] that the
 paper cites, since the paper does not state them) and ``"cpu"`` (96×96 input, p = 4, so the same
-24×24 token grid, d = 64, 2 blocks, 20 epochs; chosen from ``benchmarks/maner_train_speed.py`` so
-that all three networks train on 2 CPU cores within an hour on a few thousand samples).
+24×24 token grid, d = 64, 2 blocks, 2 epochs on the 20,000-state ``cpu`` dataset; chosen from
+``benchmarks/maner_train_speed.py`` so that data generation and the training of all three
+networks take about an hour on 2 idle CPU cores).
 
 The input channels of each network are fixed by the paper (see :data:`NET_CHANNELS`).
 """
@@ -393,9 +394,12 @@ _PRESETS: dict[str, ManerConfig] = {
         train=TrainConfig(batch_size=120, epochs=100, warmup_steps=3200),
     ),
     # Chosen from benchmarks/maner_train_speed.py: the paper's 24×24 token grid at 1/5 of the
-    # resolution (96×96, p = 4), d = 64, 2 blocks: ~60-80 samples/s forward+backward on 2 CPU
-    # cores, so pick+feas+qual x 20 epochs on 3,000 samples take ~45 min. The Noam warm-up is
-    # shortened to the shorter run (~1,500 steps) and scaled so the peak lr is ~1.4e-3.
+    # resolution (96×96, p = 4), d = 64, 2 blocks: ~50 training samples per CPU-second and core
+    # (channels-last; half of it is the attention over 576 tokens), so one epoch of pick + feas
+    # + qual on the 20,000-state cpu dataset (~39,000 training samples each) costs ~40 core-min.
+    # Two epochs (~2,400 steps per net, as many as 20 epochs on the earlier 2,000 states) keep
+    # data generation + training near an hour on 2 idle cores. The Noam warm-up is shortened to
+    # the shorter run and scaled so the peak lr is ~1.4e-3.
     "cpu": ManerConfig(
         net=NetConfig(
             image_size=96,
@@ -411,7 +415,7 @@ _PRESETS: dict[str, ManerConfig] = {
         # map for the first 5 epochs (val top-1 at chance); weighting the labelled patches
         # makes the object patches, the only ones the policy reads, dominate the loss.
         train=TrainConfig(
-            batch_size=32, epochs=20, warmup_steps=300, lr_scale=0.2, num_threads=2,
+            batch_size=32, epochs=2, warmup_steps=300, lr_scale=0.2, num_threads=2,
             label_weight=10.0,
         ),
     ),
