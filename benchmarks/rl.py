@@ -14,7 +14,9 @@ are pinned to one per process.
     steps/s stepping the all-zeros (MANER) action and masked random actions, and MaskablePPO
     training steps/s with :class:`~maner_agents.rl.decision_policy.MaskableDecisionPolicy`
     (``n_steps`` 16 per worker); the workers' CPU seconds per step (from ``/proc``, so the
-    figure does not depend on how loaded the machine is) and the load average beside them.
+    figure does not depend on how loaded the machine is) and the load average beside them. In
+    the same run, as the paired baseline, the patch-level view's MANER-initialised MaskablePPO
+    (:mod:`maner_agents.rl.maner_sb3`) with the same workers (``--no-baseline`` skips it).
 
 ``learn``
     Two arms with the same env-step budget ``--steps`` and seeds ``--seeds``:
@@ -22,7 +24,9 @@ are pinned to one per process.
     * ``ppo_scratch``: PPO (``MultiInputPolicy``) from scratch on the patch-level central view
       ``maner_env/RearrangeCentral-v0`` (24 x 24 patches, 96 px observations);
     * ``finetune``: MaskablePPO with ``MaskableDecisionPolicy`` on the decision view, starting
-      at MANER (``maner_logit`` 5), reward ``placed - distance_weight * metres`` (0.05 here).
+      at MANER (``--maner-logit`` 3: Algorithm 1's choice leads every alternative by 3, so the
+      deterministic policy is MANER and sampling explores), reward ``placed -
+      distance_weight * metres`` (``--distance-weight`` 0.05).
 
     Each run evaluates its deterministic policy every ``--eval-every`` steps (and at 0) on the
     same ``--eval-episodes`` seeded scenes. Writes ``curves_raw.csv`` (one row per run and
@@ -209,6 +213,27 @@ def throughput(args: argparse.Namespace) -> dict[str, Any]:
     print(f"[MaskablePPO learn] {n} env steps in {wall:.1f} s: {n / wall:.2f} steps/s; CPU "
           f"(workers + learner) {1000 * cpu / n:.0f} ms/step; load {load()}")
     venv.close()
+    if not args.no_baseline:  # paired: the patch-level MANER-initialised arm (issue: 0.9/s)
+        from maner_agents.rl.train import build_model, make_central_vec_env
+
+        ckw = env_kwargs(args)
+        cvenv = make_central_vec_env(args.workers, seed=0, subproc=args.workers > 1, **ckw)
+        cvenv.reset()
+        cpids = [p.pid for p in cvenv.processes] if hasattr(cvenv, "processes") else []
+        base = build_model("maner_ppo", cvenv, n_steps=8, batch_size=8, n_epochs=1)
+        main0 = cpu_seconds()
+        c0, w0 = proc_cpu(cpids), time.perf_counter()
+        base.learn(args.baseline_steps)
+        wall = time.perf_counter() - w0
+        cpu = proc_cpu(cpids) - c0 + cpu_seconds() - main0
+        n = int(base.num_timesteps)
+        out["baseline_central_maner_ppo_learn"] = {"steps": n, "wall_s": wall,
+                                                   "steps_per_s": n / wall,
+                                                   "cpu_s_per_step": cpu / n, "load": load()}
+        print(f"[baseline: central view, MANER-initialised MaskablePPO learn] {n} env steps in "
+              f"{wall:.1f} s: {n / wall:.2f} steps/s; CPU {1000 * cpu / n:.0f} ms/step; "
+              f"load {load()}")
+        cvenv.close()
     path = Path(args.out) / "throughput.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=2))
@@ -247,7 +272,8 @@ def train_run(arm: str, seed: int, args: argparse.Namespace, out: Path) -> dict[
         venv = make_decision_vec_env(args.workers, seed=seed, subproc=subproc, **ekw, **vkw)
         model = build_decision_model(venv, "maskable_ppo", seed=seed, n_steps=args.n_steps,
                                      batch_size=args.batch_size, n_epochs=4,
-                                     learning_rate=args.lr_finetune, target_kl=args.target_kl)
+                                     learning_rate=args.lr_finetune, target_kl=args.target_kl,
+                                     maner_logit=args.maner_logit)
         eval_env = RearrangeManerEnv(**ekw, **vkw)
         maskable = True
     seeds = [50_000 + i for i in range(args.eval_episodes)]
@@ -418,13 +444,18 @@ def main(argv: list[str] | None = None) -> Any:
     ap.add_argument("--n-steps", type=int, default=64, help="rollout length per worker")
     ap.add_argument("--batch-size", type=int, default=64)
     ap.add_argument("--lr", type=float, default=3e-4, help="PPO from scratch")
-    ap.add_argument("--lr-finetune", type=float, default=1e-4)
+    ap.add_argument("--lr-finetune", type=float, default=3e-4)
     ap.add_argument("--target-kl", type=float, default=0.03)
+    ap.add_argument("--maner-logit", type=float, default=3.0,
+                    help="fine-tuning: initial lead of Algorithm 1's candidate")
     ap.add_argument("--eval-every", type=int, default=512)
     ap.add_argument("--eval-episodes", type=int, default=8)
     ap.add_argument("--episodes", type=int, default=50, help="harness episodes")
     ap.add_argument("--uncertified", action="store_true",
                     help="uncertified scenes (default: certified, as the harness's suites)")
+    ap.add_argument("--no-baseline", action="store_true",
+                    help="throughput: skip the paired patch-level MANER-initialised arm")
+    ap.add_argument("--baseline-steps", type=int, default=16)
     ap.add_argument("--out", default="results/rl")
     args = ap.parse_args(argv)
     if args.quick:

@@ -11,9 +11,10 @@ robots:
 * the ``scorer`` is an MLP over the candidate's features (MANER's own network scores Q_pick and
   Q_place, the driving distances and σ's ranking cost, fills-a-target, ...); its last layer
   starts at **zero**, so at initialisation every alternative scores 0 and **candidate 0
-  (Algorithm 1's choice) leads by** ``maner_logit`` (default 5): the deterministic policy is
-  exactly MANER, and a sampled action keeps Algorithm 1's choice for a robot with probability
-  ``e^5 / (e^5 + n)`` for ``n`` other slots (0.95 for 7);
+  (Algorithm 1's choice) leads by** ``maner_logit`` (default 5; the wait slot starts at
+  ``wait_logit`` = -2): the deterministic policy is exactly MANER, and a sampled action keeps
+  Algorithm 1's choice for a robot with probability ``e^5 / (e^5 + n + e^-2)`` for ``n``
+  other candidates (0.96 for 6);
 * the critic is separate: a small CNN over the current/target images plus the flattened
   features and poses, then an MLP (``value_hidden``).
 
@@ -127,7 +128,7 @@ class DecisionHeads(nn.Module):
 
     def __init__(self, n_robots: int, n_candidates: int, features_dim: int, hidden: int = 64,
                  value_hidden: int = 64, maner_logit: float = 5.0,
-                 wait_logit: float = 0.0) -> None:
+                 wait_logit: float = -2.0) -> None:
         super().__init__()
         self.m, self.c, self.f = int(n_robots), int(n_candidates), len(FEATURES)
         self.maner_logit_init = float(maner_logit)
@@ -227,7 +228,7 @@ class DecisionPolicy(_DecisionMixin, ActorCriticPolicy):
 
     def __init__(self, observation_space: spaces.Dict, action_space: spaces.Space,
                  lr_schedule: Any, hidden: int = 64, value_hidden: int = 64,
-                 maner_logit: float = 5.0, wait_logit: float = 0.0,
+                 maner_logit: float = 5.0, wait_logit: float = -2.0,
                  view_config: dict[str, Any] | None = None, **kwargs: Any) -> None:
         self._decision_init(observation_space, action_space, hidden, value_hidden, maner_logit,
                             wait_logit, view_config, kwargs)
@@ -240,7 +241,7 @@ class MaskableDecisionPolicy(_DecisionMixin, MaskableActorCriticPolicy):
 
     def __init__(self, observation_space: spaces.Dict, action_space: spaces.Space,
                  lr_schedule: Any, hidden: int = 64, value_hidden: int = 64,
-                 maner_logit: float = 5.0, wait_logit: float = 0.0,
+                 maner_logit: float = 5.0, wait_logit: float = -2.0,
                  view_config: dict[str, Any] | None = None, **kwargs: Any) -> None:
         self._decision_init(observation_space, action_space, hidden, value_hidden, maner_logit,
                             wait_logit, view_config, kwargs)
@@ -248,7 +249,7 @@ class MaskableDecisionPolicy(_DecisionMixin, MaskableActorCriticPolicy):
 
 
 def decision_policy_kwargs(env: Any, maner_logit: float = 5.0, hidden: int = 64,
-                           value_hidden: int = 64, wait_logit: float = 0.0) -> dict[str, Any]:
+                           value_hidden: int = 64, wait_logit: float = -2.0) -> dict[str, Any]:
     """Plain-JSON ``policy_kwargs`` for a decision policy on ``env`` (a decision env, wrapped or
     vectorised: its ``view_config`` is read through ``get_wrapper_attr`` / ``env_method``)."""
     view = None
