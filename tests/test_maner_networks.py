@@ -180,6 +180,27 @@ def test_predict_matches_forward_in_eval_mode() -> None:
     assert model.predict(img[0], maps[0]).shape == (4, 4)
 
 
+@pytest.mark.parametrize("net", ["pick", "feas", "qual"])
+def test_predict_channels_last_equals_plain_forward_on_cpu_preset(net: str) -> None:
+    """The inference path (channels-last input, no train/eval switch in eval mode) gives the
+    values of a plain NCHW forward on the ``cpu`` preset's geometry (bit-identical here; the
+    bound leaves room for other CPU kernels)."""
+    rng = np.random.default_rng(1)
+    cfg = preset("cpu").net
+    model = build_network(net, cfg, seed=3).eval()
+    n_img, n_map = {"pick": (6, 1), "feas": (0, 2), "qual": (6, 3)}[net]
+    s = cfg.image_size
+    img = rng.integers(0, 256, (3, n_img, s, s), dtype=np.uint8) if n_img else None
+    maps = encode_map(rng.uniform(-1, 1, (3, n_map, s, s)))
+    y = model.predict(img, maps, batch_size=3)
+    assert not model.training  # an eval-mode network stays in eval mode
+    with torch.no_grad():
+        ref = model(normalize_input(img, maps)).numpy()
+    np.testing.assert_allclose(y, ref, rtol=0, atol=1e-6)
+    # Chunking does not change the values either.
+    np.testing.assert_allclose(model.predict(img, maps, batch_size=2), ref, rtol=0, atol=1e-6)
+
+
 # ----------------------------------------------------------------------------- checkpoints
 def test_checkpoint_roundtrip_identical_outputs(tmp_path) -> None:
     model = build_network("qual", TINY, seed=0).eval()

@@ -66,6 +66,7 @@ __all__ = [
     "downsample_mask",
     "feas_input",
     "feas_qual_inputs_for_view",
+    "net_images",
     "object_disc_mask",
     "pick_input",
     "pick_inputs_for_view",
@@ -366,9 +367,42 @@ class NetInput:
         return normalize_input(self.img, self.map, device=device)
 
 
-def _images(current: np.ndarray, target: np.ndarray, geometry: NetGeometry) -> np.ndarray:
+def net_images(current: np.ndarray, target: np.ndarray | None, geometry: NetGeometry,
+               target_down: np.ndarray | None = None) -> np.ndarray:
+    """The image channels Φ_pick and Φ_qual share: ``Z_t`` and ``Z_T`` RGB area-downsampled,
+    ``(6, H, W)`` uint8.
+
+    Computed once per decision, they can be handed to :func:`pick_input` and
+    :func:`qual_input` (``images=``) for every robot instead of being downsampled again.
+
+    Parameters
+    ----------
+    current, target : (S, S, 3) uint8
+        ``Z_t`` and ``Z_T`` (``target`` may be ``None`` when ``target_down`` is given).
+    geometry : NetGeometry
+    target_down : (3, H, W) uint8, optional
+        ``downsample_image(target, H)`` computed before (``Z_T`` is fixed for an episode).
+    """
     h = geometry.net_size
-    return np.concatenate([downsample_image(current, h), downsample_image(target, h)], axis=0)
+    if target_down is None:
+        if target is None:
+            raise ValueError("net_images needs target or target_down")
+        target_down = downsample_image(target, h)
+    elif np.shape(target_down) != (3, h, h) or np.asarray(target_down).dtype != np.uint8:
+        raise ValueError(f"target_down must be (3, {h}, {h}) uint8, got "
+                         f"{np.asarray(target_down).dtype} {np.shape(target_down)}")
+    return np.concatenate([downsample_image(current, h), target_down], axis=0)
+
+
+def _images(current: np.ndarray, target: np.ndarray, geometry: NetGeometry,
+            images: np.ndarray | None = None) -> np.ndarray:
+    if images is None:
+        return net_images(current, target, geometry)
+    h = geometry.net_size
+    if np.shape(images) != (6, h, h) or np.asarray(images).dtype != np.uint8:
+        raise ValueError(f"images must be (6, {h}, {h}) uint8 (net_images), got "
+                         f"{np.asarray(images).dtype} {np.shape(images)}")
+    return images
 
 
 def _points(name: str, value: np.ndarray | Sequence[Sequence[float]] | None) -> np.ndarray:
@@ -390,6 +424,7 @@ def pick_input(
     other_robots_xy: np.ndarray | Sequence[Sequence[float]] | None,
     geometry: NetGeometry,
     robot: RobotSpec = DEFAULT_ROBOT,
+    images: np.ndarray | None = None,
 ) -> NetInput:
     """Input ``M_pick`` (7 x H x W) of Φ_pick for one robot.
 
@@ -404,6 +439,9 @@ def pick_input(
     geometry : NetGeometry
     robot : RobotSpec
         Gives the robot radius of the discs.
+    images : (6, H, W) uint8, optional
+        :func:`net_images` of ``current`` and ``target`` computed before (shared by the
+        robots of a decision); ``None`` downsamples them here.
 
     Returns
     -------
@@ -416,7 +454,7 @@ def pick_input(
     others = _points("other_robots_xy", other_robots_xy)
     m = disc_map(geometry, others, robot.radius, -1.0)
     disc_map(geometry, own, robot.radius, 1.0, out=m)
-    return NetInput(_images(current, target, geometry), encode_map(m[None]))
+    return NetInput(_images(current, target, geometry, images), encode_map(m[None]))
 
 
 def feas_input(
@@ -461,6 +499,7 @@ def qual_input(
     object_mask: np.ndarray,
     object_color: int,
     geometry: NetGeometry,
+    images: np.ndarray | None = None,
 ) -> NetInput:
     """Input ``M_qual`` (9 x H x W) of Φ_qual: ``Z_t``, ``Z_T`` and the colour one-hot ``M_seg``.
 
@@ -473,6 +512,8 @@ def qual_input(
     object_color : int
         Colour class of the picked object, in ``[0, len(COLOR_NAMES))``.
     geometry : NetGeometry
+    images : (6, H, W) uint8, optional
+        :func:`net_images` of ``current`` and ``target`` computed before.
 
     Returns
     -------
@@ -490,7 +531,7 @@ def qual_input(
         cov = cov / peak
     seg = np.zeros((k, geometry.net_size, geometry.net_size), dtype=np.float32)
     seg[int(object_color)] = cov
-    return NetInput(_images(current, target, geometry), encode_map(seg))
+    return NetInput(_images(current, target, geometry, images), encode_map(seg))
 
 
 # ============================================================================ per-view helpers

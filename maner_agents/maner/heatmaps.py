@@ -19,7 +19,12 @@ __all__ = ["LabelHeatmaps", "NetworkHeatmaps"]
 
 
 class NetworkHeatmaps:
-    """Φ_pick, Φ_feas, Φ_qual evaluated on encoded perception (batched per network)."""
+    """Φ_pick, Φ_feas, Φ_qual evaluated on encoded perception (batched per network).
+
+    The image channels Φ_pick and Φ_qual share (:func:`~.encoding.net_images`) are encoded once
+    per decision for every robot and both networks; the downsampled ``Z_T`` is kept while the
+    target image stays the same (it is fixed for an episode).
+    """
 
     def __init__(self, nets: Mapping[str, Any]) -> None:
         self.nets = dict(nets)
@@ -33,6 +38,27 @@ class NetworkHeatmaps:
                     f"({first.image_size}, {first.patch_size})"
                 )
         self.net_config = first
+        self._target_raw: np.ndarray | None = None
+        self._target_down: np.ndarray | None = None
+        self._images_ctx: Context | None = None  # held, so a new Context is never mistaken
+        self._images: np.ndarray | None = None
+
+    def images(self, ctx: Context) -> np.ndarray:
+        """``(6, H, W)`` uint8 image channels of ``ctx`` (cached for the decision and, for
+        ``Z_T``, while the target image is unchanged)."""
+        from .encoding import downsample_image, net_images
+
+        if self._images is not None and self._images_ctx is ctx:
+            return self._images
+        target = np.asarray(ctx.target)
+        h = ctx.geometry.net_size
+        if (self._target_down is None or self._target_down.shape[-1] != h
+                or self._target_raw is None or not np.array_equal(self._target_raw, target)):
+            self._target_raw = target.copy()
+            self._target_down = downsample_image(target, h)
+        self._images = net_images(ctx.current, None, ctx.geometry, self._target_down)
+        self._images_ctx = ctx
+        return self._images
 
     def _run(self, name: str, imgs: np.ndarray | None, maps: np.ndarray) -> np.ndarray:
         import torch
@@ -44,8 +70,9 @@ class NetworkHeatmaps:
         from .encoding import pick_input
 
         pos = ctx.robot_positions
+        images = self.images(ctx)
         inputs = [pick_input(ctx.current, ctx.target, pos[r], np.delete(pos, r, axis=0),
-                             ctx.geometry, ctx.spec) for r in range(len(pos))]
+                             ctx.geometry, ctx.spec, images=images) for r in range(len(pos))]
         imgs = np.stack([x.img for x in inputs])
         maps = np.stack([x.map for x in inputs])
         return self._run("pick", imgs, maps)
@@ -56,11 +83,12 @@ class NetworkHeatmaps:
         est = ctx.estimate
         pos = np.asarray(est.object_positions, dtype=np.float64).reshape(-1, 2)
         feas, qual = [], []
+        images = self.images(ctx)
         for a, o in enumerate(picked):
             others = [q for b, q in enumerate(picked) if b != a]
             feas.append(feas_input(est.blocked, pos[o], pos[others], ctx.geometry, ctx.spec))
             qual.append(qual_input(ctx.current, ctx.target, est.object_mask(int(o)),
-                                   int(est.object_colors[o]), ctx.geometry))
+                                   int(est.object_colors[o]), ctx.geometry, images=images))
         q_f = self._run("feas", None, np.stack([x.map for x in feas]))
         q_q = self._run("qual", np.stack([x.img for x in qual]), np.stack([x.map for x in qual]))
         return q_f, q_q

@@ -107,6 +107,12 @@ class Workspace:
         self.cand = np.column_stack([(cols + 0.5) * self.cell, (rows + 0.5) * self.cell])
         self.cand_clear = self.rule.robots(self.cand)
         self._cand_reach: dict[int, np.ndarray] = {}
+        # Per-decision memos (the scene is fixed for the Workspace's lifetime): the place rule
+        # and the reach test asked again for the same points (the suitable targets of objects
+        # of one colour, for every robot), the component masks and σ's grid per place point.
+        self._comp: dict[int, np.ndarray] = {}
+        self._ok_memo: dict[tuple[bytes, int, bool], np.ndarray] = {}
+        self._reach_memo: dict[tuple[bytes, int], np.ndarray] = {}
         self._access: tuple[np.ndarray, Any, np.ndarray, np.ndarray] | None = None
         self._lifted_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
@@ -251,16 +257,28 @@ class Workspace:
         return np.clip(rr, 0, h - 1), np.clip(cc, 0, w - 1), ring
 
     def _comp_mask(self, robot: int) -> np.ndarray:
-        labels = self.base.components(float(self.robot_radius[robot]))
-        return np.isin(labels, list(self.robot_comps[robot]))
+        """``(H, W)`` bool: the free cells of the robot's components (cached, read-only)."""
+        if robot not in self._comp:
+            labels = self.base.components(float(self.robot_radius[robot]))
+            comp = np.isin(labels, list(self.robot_comps[robot]))
+            comp.setflags(write=False)
+            self._comp[robot] = comp
+        return self._comp[robot]
 
     def _reachable(self, pts: np.ndarray, robot: int) -> np.ndarray:
-        """Whether a free cell of the robot's component lies in the reach annulus of each point."""
+        """Whether a free cell of the robot's component lies in the reach annulus of each point
+        (memoised per points and robot)."""
         if not len(pts) or not self.robot_comps[robot]:
             return np.zeros(len(pts), dtype=bool)
-        comp = self._comp_mask(robot)
-        rr, cc, ring = self._window(pts)
-        return np.any(ring & comp[rr, cc], axis=1)
+        key = (pts.tobytes(), int(robot))
+        out = self._reach_memo.get(key)
+        if out is None:
+            comp = self._comp_mask(robot)
+            rr, cc, ring = self._window(pts)
+            out = np.any(ring & comp[rr, cc], axis=1)
+            out.setflags(write=False)
+            self._reach_memo[key] = out
+        return out.copy()
 
     def _cand_reachable(self, robot: int) -> np.ndarray:
         """:meth:`_reachable` at every candidate cell centre, by one convolution (cached)."""
@@ -294,10 +312,17 @@ class Workspace:
                      check_robots: bool = True) -> np.ndarray:
         """The same test at arbitrary points ``(K, 2)`` (e.g. targets): ``(K,)`` bool
         (``check_robots=False`` ignores the robots' current discs: they may move away)."""
-        pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+        pts = np.ascontiguousarray(pts, dtype=np.float64).reshape(-1, 2)
         if not len(pts) or not self.robot_comps[robot]:
             return np.zeros(len(pts), dtype=bool)
-        return self.rule.ok(pts, obj, check_robots=check_robots) & self._reachable(pts, robot)
+        # The place rule does not depend on the robot: asked once per (points, object).
+        key = (pts.tobytes(), int(obj), bool(check_robots))
+        ok = self._ok_memo.get(key)
+        if ok is None:
+            ok = self.rule.ok(pts, obj, check_robots=check_robots)
+            ok.setflags(write=False)
+            self._ok_memo[key] = ok
+        return ok & self._reachable(pts, robot)
 
     def keeps_route(self, robot: int, obj: int, place: np.ndarray) -> bool:
         """Whether, with ``place`` accepted, σ's goals of this pick-place stay connected to the
