@@ -45,6 +45,10 @@ class RobotDecision:
     place_cost : np.ndarray
         ``(k_r,)`` driving distance robot -> pick region -> place point (metres, from the
         distance maps).
+    place_quality : np.ndarray
+        ``(k_r,)`` quality cost of each place point, ``-quality_scale * log Q_qual`` at its
+        patch (metres: the distance to the target the object is planned for); zeros when σ's
+        ranking does not use it.
     chosen : int or None
         Index of the region σ chose (``None``: the robot waits).
     status : str
@@ -63,6 +67,7 @@ class RobotDecision:
     place_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     place_target: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     place_cost: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    place_quality: np.ndarray = field(default_factory=lambda: np.zeros(0))
     chosen: int | None = None
     status: str = "wait: no object"
 

@@ -34,11 +34,33 @@ Distance -> score maps (:class:`LabelConfig` holds every constant)
   satisfied by another object (all targets of that colour if none is left). ``t*`` = the
   suitable target closest (Euclidean) to ``o``. ``score(l) = exp(-||l - t*|| / qual_scale)``:
   maximal (1 up to the patch discretisation) at ``t*``'s patch.
+
+Label modes (``LabelConfig.mode``)
+----------------------------------
+``"paper"`` is the paper's IV-B reading above, kept exactly (Table IV and the paper comparison).
+``"efficient"`` (the default) teaches a plan instead of nearest-first choices; it differs in two
+of the three labels, both through one :class:`TargetPlan` of the scene (:func:`target_plan`):
+
+* the misplaced objects are matched to the open targets of their colour by a minimum-cost
+  assignment (Hungarian, per colour) on the *carry* cost: driving distance from the object's
+  pick region to the reach region of the target (unreachable pairs: Euclidean distance plus
+  ``unreachable_penalty``). Each misplaced object has one *planned target*.
+* an object is *ready* when no other floor object keeps its planned target from being a valid
+  place; otherwise the objects in the way are its *blockers*. Blockers form a directed graph;
+  objects on a cycle of it (a shuffle: each waits for the next) are *cycle members*, one of
+  which must be parked; the other blocked objects wait for their chain to move.
+* **pick** (efficient): ``exp(-(d(r, o) + carry_weight * carry(o)) / pick_scale)`` times
+  ``1`` (ready), ``park_factor`` (cycle member), ``wait_factor`` (waits for its chain) or
+  ``placed_factor`` (placed). The nearest *useful* object scores highest; with
+  ``carry_weight > 0`` also the carry to its planned target counts.
+* **qual** (efficient): ``t*`` is the planned target (the matching, not the Euclidean nearest
+  free target) for misplaced objects; placed objects keep the paper's ``t*``.
+* **feas** is the same in both modes.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,20 +68,33 @@ import scipy.ndimage as ndi
 
 from maner_env.matching import match_targets
 from maner_env.planning import GridMap
-from maner_env.rules import PLAN_MARGIN, place_points_ok, reach_region, scene_planning_blocked
+from maner_env.rules import (
+    PLAN_MARGIN,
+    object_clearance,
+    place_points_ok,
+    reach_region,
+    scene_planning_blocked,
+)
 from maner_env.scene import Scene
 
 from .encoding import NetGeometry
 
 __all__ = [
+    "LABEL_MODES",
     "LabelConfig",
+    "TargetPlan",
+    "carry_costs",
     "feas_label",
     "pick_label",
     "pick_scores",
     "planning_grid",
     "qual_label",
     "qual_target",
+    "target_plan",
 ]
+
+#: Label modes of :class:`LabelConfig` (see the module docstring).
+LABEL_MODES: tuple[str, ...] = ("efficient", "paper")
 
 
 @dataclass(frozen=True)
@@ -84,6 +119,17 @@ class LabelConfig:
         Length scale (m) of the quality score ``exp(-||l - t*|| / qual_scale)``.
     success_tol : float
         Distance (m) within which an object counts as at its target (the env's default).
+    mode : str
+        One of :data:`LABEL_MODES`: ``"efficient"`` (default) or ``"paper"`` (IV-B as written).
+    carry_weight : float
+        Efficient pick: weight (>= 0) of the carry cost to the planned target in the pick score.
+    park_factor : float
+        Efficient pick: multiplier of cycle members (one of them must be parked first).
+    wait_factor : float
+        Efficient pick: multiplier of blocked objects that wait for their chain to move.
+    unreachable_penalty : float
+        Metres (>= 0) added to the Euclidean distance of an object-target pair whose carry cannot
+        be driven now (efficient matching).
     """
 
     pick_scale: float = 2.0
@@ -94,13 +140,25 @@ class LabelConfig:
     dense_factor: float = 0.5
     qual_scale: float = 1.0
     success_tol: float = 0.1
+    mode: str = "efficient"
+    carry_weight: float = 0.0
+    park_factor: float = 0.5
+    wait_factor: float = 0.1
+    unreachable_penalty: float = 5.0
 
     def __post_init__(self) -> None:
+        if self.mode not in LABEL_MODES:
+            raise ValueError(f"LabelConfig.mode must be one of {list(LABEL_MODES)}, "
+                             f"got {self.mode!r}")
         for name in ("pick_scale", "feas_scale", "qual_scale", "dense_radius", "success_tol"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"LabelConfig.{name} must be a finite float > 0, got {v!r}")
-        for name in ("placed_factor", "dense_factor"):
+        for name in ("carry_weight", "unreachable_penalty"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"LabelConfig.{name} must be a finite float >= 0, got {v!r}")
+        for name in ("placed_factor", "dense_factor", "park_factor", "wait_factor"):
             v = getattr(self, name)
             if not (0.0 <= v <= 1.0):
                 raise ValueError(f"LabelConfig.{name} must be in [0, 1], got {v!r}")
@@ -111,6 +169,7 @@ class LabelConfig:
 
 
 DEFAULT_LABELS = LabelConfig()
+PAPER_LABELS = LabelConfig(mode="paper")
 
 
 # ============================================================================ helpers
@@ -177,6 +236,177 @@ def _exp_score(d: np.ndarray, scale: float) -> np.ndarray:
     return out
 
 
+# ============================================================================ target plan
+@dataclass(frozen=True)
+class TargetPlan:
+    """Which target each object is planned for, and what keeps it from going there now.
+
+    Built by :func:`target_plan` (the efficient labels on the ground truth, and MANER's
+    decision procedure on the perceived scene share it).
+
+    Attributes
+    ----------
+    target : np.ndarray
+        ``(N,)`` int: the planned target of each object (a placed object: the target it
+        satisfies; a misplaced one: its assignment; ``-1``: none of its colour is open).
+    carry : np.ndarray
+        ``(N,)`` float: carry cost (m) to the planned target (0 when placed, ``inf`` without one).
+    placed : np.ndarray
+        ``(N,)`` bool: the object satisfies a target (one-to-one matching within tolerance).
+    blockers : tuple of tuple of int
+        Per object, the other floor objects closer than two object radii (plus margin) to its
+        planned target (it cannot be put down there while they lie there).
+    ready : np.ndarray
+        ``(N,)`` bool: misplaced, planned target valid for the place rule (robots left out).
+    cycle : np.ndarray
+        ``(N,)`` int: id of the blocking cycle the object lies on, ``-1`` if none.
+    """
+
+    target: np.ndarray
+    carry: np.ndarray
+    placed: np.ndarray
+    blockers: tuple[tuple[int, ...], ...]
+    ready: np.ndarray
+    cycle: np.ndarray
+
+    @property
+    def waiting(self) -> np.ndarray:
+        """``(N,)`` bool: misplaced objects neither ready nor on a cycle (their chain moves
+        first, or nothing of their colour is open)."""
+        return ~self.placed & ~self.ready & (self.cycle < 0)
+
+
+def carry_costs(scene: Scene, objects: Sequence[int], points: np.ndarray,
+                grid: GridMap | None = None) -> np.ndarray:
+    """Driving distance (m) from each object's pick region to the reach region of each point.
+
+    Parameters
+    ----------
+    scene : Scene
+    objects : sequence of int
+        Object indices.
+    points : np.ndarray
+        ``(K, 2)`` points (targets).
+    grid : GridMap, optional
+        :func:`planning_grid` of ``scene``.
+
+    Returns
+    -------
+    np.ndarray
+        ``(len(objects), K)`` float64, ``inf`` where no path exists.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    out = np.full((len(objects), len(pts)), np.inf)
+    if not len(objects) or not len(pts):
+        return out
+    grid = planning_grid(scene) if grid is None else grid
+    radius = _plan_radius(scene)
+    goals = [reach_region(grid, scene.robot, p, radius) for p in pts]
+    for a, o in enumerate(objects):
+        src = reach_region(grid, scene.robot, scene.object_positions[int(o)], radius)
+        if not src.any():
+            continue
+        dist = grid.distance_map(src, radius)
+        for b, goal in enumerate(goals):
+            if goal.any():
+                out[a, b] = float(dist[goal].min())
+    return out
+
+
+def _blocking_cycles(blockers: Sequence[Sequence[int]], active: np.ndarray) -> np.ndarray:
+    """Cycle id per node of the blocker graph (edges o -> q for q in blockers[o], both active),
+    ``-1`` for nodes on no cycle (strongly connected components of two or more nodes)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(blockers)
+    rows = [o for o in range(n) if active[o] for q in blockers[o] if active[q]]
+    cols = [q for o in range(n) if active[o] for q in blockers[o] if active[q]]
+    out = np.full(n, -1, dtype=np.int64)
+    if not rows:
+        return out
+    graph = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    _, comp = connected_components(graph, directed=True, connection="strong")
+    sizes = np.bincount(comp, minlength=comp.max() + 1)
+    ids = {int(c): i for i, c in enumerate(np.flatnonzero(sizes >= 2))}
+    for o in range(n):
+        if sizes[comp[o]] >= 2:
+            out[o] = ids[int(comp[o])]
+    return out
+
+
+def target_plan(
+    scene: Scene,
+    config: LabelConfig = DEFAULT_LABELS,
+    carry: Callable[[int, np.ndarray], np.ndarray] | None = None,
+    grid: GridMap | None = None,
+    margin: float = 0.0,
+) -> TargetPlan:
+    """The :class:`TargetPlan` of ``scene`` (see the module docstring, "efficient").
+
+    Parameters
+    ----------
+    scene : Scene
+        Ground truth (labels) or the perceived scene (decisions).
+    config : LabelConfig
+        ``success_tol`` and ``unreachable_penalty``.
+    carry : callable, optional
+        ``carry(obj, points) -> (K,)`` driving costs; default :func:`carry_costs` on ``grid``.
+    grid : GridMap, optional
+        :func:`planning_grid` of ``scene`` (used by the default ``carry``).
+    margin : float
+        Metres added to the place rule's clearances (blockers, readiness).
+
+    Returns
+    -------
+    TargetPlan
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    n = scene.n_objects
+    pos = np.asarray(scene.object_positions, dtype=np.float64).reshape(-1, 2)
+    tpos = np.asarray(scene.target_positions, dtype=np.float64).reshape(-1, 2)
+    ocol = np.asarray(scene.object_colors)
+    tcol = np.asarray(scene.target_colors)
+    match = match_targets(pos, ocol, tpos, tcol, tolerance=config.success_tol)
+    placed = match.object_target >= 0
+    target = np.where(placed, match.object_target, -1).astype(np.int64)
+    cost = np.where(placed, 0.0, np.inf)
+    open_t = np.flatnonzero(match.target_object < 0)
+    misplaced = np.flatnonzero(~placed)
+    if carry is None:
+        g = planning_grid(scene) if grid is None else grid
+
+        def carry(o: int, pts: np.ndarray) -> np.ndarray:
+            return carry_costs(scene, [o], pts, g)[0]
+
+    for color in np.unique(ocol[misplaced]) if misplaced.size else ():
+        oi = misplaced[ocol[misplaced] == color]
+        ti = open_t[tcol[open_t] == color]
+        if not ti.size:
+            continue
+        c = np.stack([np.asarray(carry(int(o), tpos[ti]), dtype=np.float64) for o in oi])
+        euclid = np.linalg.norm(pos[oi][:, None] - tpos[ti][None], axis=-1)
+        c = np.where(np.isfinite(c), c, euclid + config.unreachable_penalty)
+        rows, cols = linear_sum_assignment(c)
+        target[oi[rows]] = ti[cols]
+        cost[oi[rows]] = c[rows, cols]
+    sep = object_clearance(scene.robot, margin)
+    blockers: list[tuple[int, ...]] = []
+    ready = np.zeros(n, dtype=bool)
+    for o in range(n):
+        if placed[o] or target[o] < 0:
+            blockers.append(())
+            continue
+        d = np.linalg.norm(pos - tpos[target[o]], axis=1)
+        d[o] = np.inf
+        blockers.append(tuple(int(q) for q in np.flatnonzero(d < sep)))
+        ready[o] = not blockers[-1] and bool(place_points_ok(
+            scene, tpos[target[o]], o, margin=margin, check_robots=False)[0])
+    cycle = _blocking_cycles(blockers, ~placed & (target >= 0))
+    return TargetPlan(target, cost, placed, tuple(blockers), ready, cycle)
+
+
 # ============================================================================ pick
 def pick_scores(
     scene: Scene,
@@ -204,10 +434,48 @@ def pick_scores(
         np.min(dist[reach_region(grid, scene.robot, p, radius)], initial=np.inf)
         for p in scene.object_positions
     ])
-    score = _exp_score(d, config.pick_scale)
-    placed = match_targets(scene, tolerance=config.success_tol).object_target >= 0
-    score[placed] *= config.placed_factor
+    if config.mode == "paper":
+        score = _exp_score(d, config.pick_scale)
+        placed = match_targets(scene, tolerance=config.success_tol).object_target >= 0
+        score[placed] *= config.placed_factor
+        return score
+    plan = _cached_plan(scene, config, grid)
+    extra = np.where(np.isfinite(plan.carry), plan.carry, 0.0) * config.carry_weight
+    score = _exp_score(d + np.where(plan.placed, 0.0, extra), config.pick_scale)
+    score[plan.placed] *= config.placed_factor
+    score[plan.cycle >= 0] *= config.park_factor
+    score[plan.waiting] *= config.wait_factor
     return score
+
+
+_PLAN_CACHE: dict[str, tuple[bytes, TargetPlan]] = {}
+
+
+def _scene_key(scene: Scene, config: LabelConfig) -> bytes:
+    """Digest of what a :class:`TargetPlan` depends on (objects, targets, robots -- the grid
+    leaves out objects a robot touches --, static map, config)."""
+    import hashlib
+
+    h = hashlib.sha1()
+    for a in (scene.object_positions, scene.object_colors, scene.target_positions,
+              scene.target_colors, scene.robot_poses, scene.occupancy):
+        arr = np.ascontiguousarray(a)
+        h.update(str(arr.dtype).encode() + str(arr.shape).encode())
+        h.update(arr.tobytes())
+    h.update(repr(config).encode())
+    return h.digest()
+
+
+def _cached_plan(scene: Scene, config: LabelConfig, grid: GridMap | None) -> TargetPlan:
+    """:func:`target_plan` of the ground truth, shared by the robots' pick labels and the
+    qual labels of one state (one-entry cache keyed on the scene's content)."""
+    key = _scene_key(scene, config)
+    hit = _PLAN_CACHE.get("last")
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    plan = target_plan(scene, config, grid=grid)
+    _PLAN_CACHE["last"] = (key, plan)
+    return plan
 
 
 def pick_label(
@@ -276,7 +544,9 @@ def feas_label(
 
 # ============================================================================ qual
 def qual_target(scene: Scene, picked_object: int, config: LabelConfig = DEFAULT_LABELS) -> int:
-    """Index of ``t*``: the closest suitable target of ``picked_object``'s colour.
+    """Index of ``t*``: the closest suitable target of ``picked_object``'s colour (``"paper"``
+    mode), or its planned target of :func:`target_plan` (``"efficient"`` mode, misplaced
+    objects; placed ones as in the paper).
 
     Raises
     ------
@@ -288,6 +558,10 @@ def qual_target(scene: Scene, picked_object: int, config: LabelConfig = DEFAULT_
     same = np.flatnonzero(scene.target_colors == color)
     if same.size == 0:
         raise ValueError(f"no target has the colour {int(color)} of object {o}")
+    if config.mode != "paper":
+        plan = _cached_plan(scene, config, None)
+        if not plan.placed[o] and plan.target[o] >= 0:
+            return int(plan.target[o])
     keep = np.ones(scene.n_objects, dtype=bool)
     keep[o] = False
     match = match_targets(

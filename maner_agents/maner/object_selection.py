@@ -83,6 +83,7 @@ class ObjectSelection:
                 tabu[r] |= np.linalg.norm(est.object_positions - xy, axis=1) < 0.02
         ok &= ~tabu
         self._movable = ok & ~placed[None, :]
+        self._plan = None
         self._recovery = False
         self._blocking_mask = None
         self._open_needed = None
@@ -101,6 +102,10 @@ class ObjectSelection:
             self._open_needed = np.asarray(tgt.object_positions[needed], dtype=np.float64)
         blocking = self._blocking(ctx, ws, needed, placed)
         self._blocking_mask = blocking
+        if self.config.rule_parking == "cycles":
+            planned = self._planned_moves(ctx, ws, ok, ready, blocking)
+            if planned is not None:
+                return planned
         purposeful = ok & (ready | blocking[None, :])
         if purposeful.any():
             return purposeful
@@ -114,6 +119,44 @@ class ObjectSelection:
         if opener.any():
             return opener
         return ok  # last resort: any reachable unplaced object (parking moves)
+
+    def _planned_moves(self, ctx: Context, ws: Workspace, ok: np.ndarray, ready: np.ndarray,
+                       blocking: np.ndarray) -> np.ndarray | None:
+        """``parking="cycles"``: the moves the decision's :class:`~maner_agents.maner.labels.
+        TargetPlan` (perceived scene) calls for, or ``None`` when there is none.
+
+        Offered are the objects whose planned target is free and a valid place point for the
+        robot (``ready``), and the members of blocking cycles (one of each cycle is parked,
+        :meth:`_select_objects`). Objects that wait for their chain are not offered. Leaves
+        ``_plan`` and, as ``_blocking_mask``, the objects that must be parked (cycle members,
+        and blocking objects no robot can take to a target).
+        """
+        from .labels import LabelConfig, target_plan
+
+        tgt = ctx.target_estimate
+        m, n = ok.shape
+        ref = next((r for r in range(m) if ws.robot_comps[r]), None)
+
+        def carry(o: int, pts: np.ndarray) -> np.ndarray:
+            if ref is None:
+                return np.full(len(pts), np.inf)
+            return ws.place_cost(ref, o, pts)
+        plan = target_plan(ws.scene, LabelConfig(mode="efficient", success_tol=self._tol),
+                           carry=carry, margin=ws.margin)
+        self._plan = plan
+        planned_ok = np.zeros((m, n), dtype=bool)
+        for o in np.flatnonzero(plan.ready):
+            t = int(plan.target[o])
+            planned_ok[:, o] = [bool(ws.valid_points(tgt.object_positions[t], r, int(o),
+                                                     check_robots=False)[0]) for r in range(m)]
+        # A ready object no robot can take to its planned target may still fill another
+        # suitable target (the paper rule's readiness).
+        lost = plan.ready & ~planned_ok.any(axis=0)
+        planned_ok[:, lost] = ready[:, lost]
+        cyc = plan.cycle >= 0
+        self._blocking_mask = cyc | (blocking & ~planned_ok.any(axis=0))
+        offer = ok & (planned_ok | cyc[None, :])
+        return offer if offer.any() else None
 
     def _blocking(self, ctx: Context, ws: Workspace, needed: np.ndarray,
                   placed: np.ndarray) -> np.ndarray:
@@ -150,7 +193,8 @@ class ObjectSelection:
 
     def _select_objects(self, q_pick: np.ndarray | None, ok: np.ndarray, ctx: Context,
                         ws: Workspace) -> list[int | None]:
-        """Greedy unique (robot, object) assignment by Q_pick (or at random for no-pick)."""
+        """Unique (robot, object) assignment by Q_pick (or at random for no-pick): greedy
+        (paper) or joint (``assignment="joint"``, :meth:`_joint_assignment`)."""
         m, n = ok.shape
         choice: list[int | None] = [None] * m
         if n == 0:
@@ -160,6 +204,8 @@ class ObjectSelection:
             score = np.where(ok, self._rng.random((m, n)), -np.inf)
         else:
             score = np.where(ok, q_pick[:, patches[:, 0], patches[:, 1]], -np.inf)
+        if self.config.rule_assignment == "joint" and q_pick is not None:
+            return self._joint_assignment(score, patches, ws)
         # Ties (several objects in one patch): the nearer object (driving distance) first.
         tie = np.where(np.isfinite(ws.pick_cost), ws.pick_cost, _BIG)
         order = np.lexsort((tie.ravel(), -score.ravel()))
@@ -174,6 +220,60 @@ class ObjectSelection:
             taken_patch[patches[o, 0], patches[o, 1]] = True
             if all(c is not None for c in choice):
                 break
+        return choice
+
+    def _joint_assignment(self, score: np.ndarray, patches: np.ndarray,
+                          ws: Workspace) -> list[int | None]:
+        """One (robot, object) assignment maximising ``sum log Q_pick`` (Hungarian on
+        ``-log Q_pick``: the summed cost the pick label encodes), one object per robot, one
+        patch per object and, with a :class:`TargetPlan`, one member per blocking cycle;
+        conflicts drop the costlier pair and re-solve."""
+        from scipy.optimize import linear_sum_assignment
+
+        m, n = score.shape
+        big = 1e9
+        # An offered pair scored 0 (e.g. the object's perceived centre fell into the patch next
+        # to the one its score is on) stays possible, at the cost of a score of 1e-6.
+        cost = np.where(np.isfinite(score), -np.log(np.clip(score, 1e-6, None)), big)
+        # Ties (several objects in one patch, equal scores): the nearer object first.
+        tie = np.where(np.isfinite(ws.pick_cost), ws.pick_cost, 1e3) * 1e-6
+        cost = np.where(cost < big, cost + tie, big)
+        cycle = self._plan.cycle if self._plan is not None else np.full(n, -1)
+        banned = np.zeros((m, n), dtype=bool)
+        choice: list[int | None] = [None] * m
+        for _ in range(m * n + 1):
+            c = np.where(banned, big, cost)
+            rows, cols = linear_sum_assignment(c)
+            pairs = sorted(((float(c[r, o]), int(r), int(o)) for r, o in zip(rows, cols,
+                                                                              strict=True)
+                            if c[r, o] < big))
+            choice = [None] * m
+            seen_patch: set[tuple[int, int]] = set()
+            seen_cycle: set[int] = set()
+            conflict = None
+            for _c, r, o in pairs:
+                p = (int(patches[o, 0]), int(patches[o, 1]))
+                cyc = int(cycle[o]) if o < len(cycle) else -1
+                if p in seen_patch or (cyc >= 0 and cyc in seen_cycle):
+                    conflict = (r, o)
+                    break
+                seen_patch.add(p)
+                if cyc >= 0:
+                    seen_cycle.add(cyc)
+                choice[r] = o
+            if conflict is None:
+                return choice
+            # The costlier pair of the conflict loses this object (other robots may take
+            # another object of the patch or cycle).
+            r, o = conflict
+            p = patches[o]
+            same = np.flatnonzero(((patches[:, 0] == p[0]) & (patches[:, 1] == p[1]))
+                                  | ((cycle >= 0) & (cycle == cycle[o])))
+            kept = [q for q in same if q in choice]
+            banned[r, same] = True
+            for q in kept:
+                banned[:, q] = True
+                banned[choice.index(q), q] = False
         return choice
 
     def _step_aside(self, choice: list[int | None], ctx: Context,

@@ -146,6 +146,11 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
             from .config import preset
 
             self.net_config = net_config if net_config is not None else preset("cpu").net
+            if label_config is None:
+                from .labels import LabelConfig
+
+                extra = {} if cfg.carry_weight is None else {"carry_weight": cfg.carry_weight}
+                label_config = LabelConfig(mode=cfg.labels, **extra)
             self._source: Any = LabelHeatmaps(label_config)
         else:
             used = {n: nets[n] for n in needed}
@@ -223,6 +228,7 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         self._suitable: dict[int, np.ndarray] = {}
         self._open_needed: np.ndarray | None = None
         self._movable: np.ndarray | None = None
+        self._plan: Any = None
         self._sigma_stuck = False
         self._recovery = False
         self._best_placed = -1

@@ -7,11 +7,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["VARIANTS", "ManerPolicyConfig"]
+__all__ = ["ASSIGNMENTS", "LABEL_PRESETS", "PARKINGS", "VARIANTS", "ManerPolicyConfig"]
 
 #: Variants accepted by :class:`~maner_agents.maner.policy.ManerPolicy` /
 #: :func:`~maner_agents.maner.policy.make_policy` (see :mod:`maner_agents.maner.policy`).
 VARIANTS: tuple[str, ...] = ("maner", "k1", "no-pick", "no-place", "oracle")
+
+#: Label and rule presets (``ManerPolicyConfig.labels``): ``"efficient"`` (default) or
+#: ``"paper"`` (the paper's IV-B labels and the plain rules of Algorithm 1, for Table IV).
+LABEL_PRESETS: tuple[str, ...] = ("efficient", "paper")
+ASSIGNMENTS: tuple[str, ...] = ("greedy", "joint")
+PARKINGS: tuple[str, ...] = ("blocking", "cycles")
 
 @dataclass(frozen=True)
 class ManerPolicyConfig:
@@ -63,6 +69,32 @@ class ManerPolicyConfig:
     num_threads : int or None
         ``torch.set_num_threads`` value applied when the policy is created (``None``: leave
         torch's setting).
+    labels : str
+        One of :data:`LABEL_PRESETS`: the oracle's label mode
+        (:attr:`maner_agents.maner.labels.LabelConfig.mode`) and the preset of the four rule
+        options below (each ``None`` follows it). ``"paper"`` is the paper-faithful variant
+        (``maner[labels=paper]``, ``maner-oracle[labels=paper]``).
+    assignment : str or None
+        Object selection: ``"greedy"`` (paper: highest remaining (robot, object) ``Q_pick``
+        first) or ``"joint"`` (one assignment maximising the summed ``log Q_pick``, i.e.
+        minimising the summed cost the pick label encodes).
+    parking : str or None
+        What may be parked: ``"blocking"`` (paper rules: any object on a target still needed)
+        or ``"cycles"`` (objects go to their planned target when it is free; of a blocking
+        cycle -- each object waits for the next -- one member per decision is parked; objects
+        whose chain must move first wait).
+    makespan_weight : float or None
+        σ ranks region combinations by ``sum + makespan_weight * max`` of the robots' costs
+        (paper preset: 0; efficient: 1).
+    quality_weight : float or None
+        Weight (>= 0) of a place point's quality cost ``-quality_scale * log Q_qual`` (the
+        distance to the target the object is planned for) in σ's ranking cost (paper: 0;
+        efficient: 1).
+    quality_scale : float
+        Length scale (m) decoding ``Q_qual`` into a distance (the label's ``qual_scale``).
+    carry_weight : float or None
+        Oracle only: :attr:`~maner_agents.maner.labels.LabelConfig.carry_weight` of the pick
+        label (``None``: the label default).
     """
 
     variant: str = "maner"
@@ -82,10 +114,32 @@ class ManerPolicyConfig:
     hold_parked: bool = True
     relocate_distance: float = 1.0
     num_threads: int | None = 1
+    labels: str = "efficient"
+    assignment: str | None = None
+    parking: str | None = None
+    makespan_weight: float | None = None
+    quality_weight: float | None = None
+    quality_scale: float = 1.0
+    carry_weight: float | None = None
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
+        if self.labels not in LABEL_PRESETS:
+            raise ValueError(f"labels must be one of {list(LABEL_PRESETS)}, got {self.labels!r}")
+        if self.assignment is not None and self.assignment not in ASSIGNMENTS:
+            raise ValueError(f"assignment must be None or one of {list(ASSIGNMENTS)}, "
+                             f"got {self.assignment!r}")
+        if self.parking is not None and self.parking not in PARKINGS:
+            raise ValueError(f"parking must be None or one of {list(PARKINGS)}, "
+                             f"got {self.parking!r}")
+        for name in ("makespan_weight", "quality_weight", "carry_weight"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                      and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be None or a finite float >= 0, got {v!r}")
+        if not (math.isfinite(self.quality_scale) and self.quality_scale > 0):
+            raise ValueError(f"quality_scale must be > 0 metres, got {self.quality_scale!r}")
         for name, lo in (("k", 1), ("kmeans_n_init", 1), ("max_plan_calls", 1),
                          ("stall_steps", 1), ("tabu_steps", 0)):
             v = getattr(self, name)
@@ -115,6 +169,39 @@ class ManerPolicyConfig:
             or self.num_threads < 1
         ):
             raise ValueError(f"num_threads must be None or an int >= 1, got {self.num_threads!r}")
+
+    @property
+    def paper(self) -> bool:
+        """Whether the paper preset is selected (``labels="paper"``)."""
+        return self.labels == "paper"
+
+    @property
+    def rule_assignment(self) -> str:
+        """Resolved :attr:`assignment`."""
+        if self.assignment is not None:
+            return self.assignment
+        return "greedy" if self.paper else "joint"
+
+    @property
+    def rule_parking(self) -> str:
+        """Resolved :attr:`parking`."""
+        if self.parking is not None:
+            return self.parking
+        return "blocking" if self.paper else "cycles"
+
+    @property
+    def rule_makespan_weight(self) -> float:
+        """Resolved :attr:`makespan_weight`."""
+        if self.makespan_weight is not None:
+            return float(self.makespan_weight)
+        return 0.0 if self.paper else 1.0
+
+    @property
+    def rule_quality_weight(self) -> float:
+        """Resolved :attr:`quality_weight`."""
+        if self.quality_weight is not None:
+            return float(self.quality_weight)
+        return 0.0 if self.paper else 1.0
 
     @property
     def effective_k(self) -> int:

@@ -41,6 +41,8 @@ class SigmaChoice:
             finite = np.flatnonzero(np.isfinite(rd.place_cost))
             opts.append([int(j) for j in finite])
         ranked = []
+        wq = float(self.config.rule_quality_weight)
+        wm = float(self.config.rule_makespan_weight)
         for combo in itertools.product(*opts):
             pts = np.array([rd.place_xy[j] for rd, j in zip(robots, combo, strict=True)])
             # The env accepts each place point only clear of the ones accepted before it.
@@ -48,7 +50,14 @@ class SigmaChoice:
                 continue
             hits = {int(rd.place_target[j]) for rd, j in zip(robots, combo, strict=True)
                     if rd.place_target[j] >= 0}
-            cost = float(sum(rd.place_cost[j] for rd, j in zip(robots, combo, strict=True)))
+            each = [float(rd.place_cost[j]) for rd, j in zip(robots, combo, strict=True)]
+            cost = float(sum(each))
+            if wq > 0:
+                cost += wq * float(sum(rd.place_quality[j] for rd, j in zip(robots, combo,
+                                                                             strict=True)
+                                       if len(rd.place_quality) > j))
+            if wm > 0 and each:
+                cost += wm * max(each)
             ranked.append((-len(hits), cost, combo))
         ranked.sort(key=lambda x: (x[0], x[1]))
         return [c for _, _, c in ranked]
@@ -71,6 +80,8 @@ class SigmaChoice:
         if not robots:
             return
         spec = ws.spec
+        if self.config.rule_quality_weight > 0 and decision.q_qual is not None:
+            self._place_quality(decision, robots)
         # Drop robots (costliest first) while their place points conflict in every combination.
         combos = self._combinations(robots, ws)
         while not combos and len(robots) > 1:
@@ -147,6 +158,16 @@ class SigmaChoice:
                 continue
             rd.chosen = int(j)
             rd.status = "pick-place"
+
+    def _place_quality(self, decision: Decision, robots: list[RobotDecision]) -> None:
+        """Fill each robot's ``place_quality``: ``-quality_scale * log Q_qual`` at the patch of
+        each place point (the label's ``exp(-d / qual_scale)`` read back as a distance)."""
+        scale = float(self.config.quality_scale)
+        for rd in robots:
+            q = np.asarray(decision.q_qual[rd.robot], dtype=np.float64)
+            ij = decision.geometry.patch_of_world(np.asarray(rd.place_xy).reshape(-1, 2))
+            val = np.clip(q[ij[:, 0], ij[:, 1]], 1e-6, None)
+            rd.place_quality = -scale * np.log(np.minimum(val, 1.0))
 
     @staticmethod
     def _legs(ws: Workspace, grid: Any, radii: np.ndarray, rd: RobotDecision,
