@@ -16,7 +16,8 @@ are pinned to one per process.
     (``n_steps`` 16 per worker); the workers' CPU seconds per step (from ``/proc``, so the
     figure does not depend on how loaded the machine is) and the load average beside them. In
     the same run, as the paired baseline, the patch-level view's MANER-initialised MaskablePPO
-    (:mod:`maner_agents.rl.maner_sb3`) with the same workers (``--no-baseline`` skips it).
+    (:mod:`maner_agents.rl.maner_sb3`) with the same workers and PPO settings
+    (``--no-baseline`` skips it).
 
 ``learn``
     Two arms with the same env-step budget ``--steps`` and seeds ``--seeds``:
@@ -220,7 +221,7 @@ def throughput(args: argparse.Namespace) -> dict[str, Any]:
         cvenv = make_central_vec_env(args.workers, seed=0, subproc=args.workers > 1, **ckw)
         cvenv.reset()
         cpids = [p.pid for p in cvenv.processes] if hasattr(cvenv, "processes") else []
-        base = build_model("maner_ppo", cvenv, n_steps=8, batch_size=8, n_epochs=1)
+        base = build_model("maner_ppo", cvenv, n_steps=16, batch_size=16, n_epochs=2)
         main0 = cpu_seconds()
         c0, w0 = proc_cpu(cpids), time.perf_counter()
         base.learn(args.baseline_steps)
@@ -455,7 +456,7 @@ def main(argv: list[str] | None = None) -> Any:
                     help="uncertified scenes (default: certified, as the harness's suites)")
     ap.add_argument("--no-baseline", action="store_true",
                     help="throughput: skip the paired patch-level MANER-initialised arm")
-    ap.add_argument("--baseline-steps", type=int, default=16)
+    ap.add_argument("--baseline-steps", type=int, default=32)
     ap.add_argument("--out", default="results/rl")
     args = ap.parse_args(argv)
     if args.quick:
