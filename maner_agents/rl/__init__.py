@@ -1,14 +1,29 @@
-"""Reinforcement-learning fine-tuning with stable-baselines3 on the centralized view.
+"""Reinforcement learning with stable-baselines3: two Gymnasium views.
 
-Route: ``gymnasium.make("maner_env/RearrangeCentral-v0", ...)`` (:mod:`maner_env.central`), one
-agent controlling every robot with a ``MultiDiscrete`` (pick patch, place patch) action per robot
-and sb3-contrib action masks. It works with ``make_vec_env`` / ``SubprocVecEnv``, ``PPO``
-(``"MultiInputPolicy"``) and ``MaskablePPO``; an ``obs_size=96`` observation is 55.3 kB (uint8),
-so a 2048-step x 8-env rollout buffer holds 0.91 GB of observations (+ 0.15 GB of masks for 2
-robots, float32; 0.30 GB for 4), under 2 GB.
+Fine-tuning MANER: ``gymnasium.make("maner_agents/RearrangeManer-v0", ...)``
+(:mod:`maner_agents.rl.decision_env`, registered on ``import maner_agents``): per robot, one of
+Algorithm 1's candidates (candidate 0 = Algorithm 1's own choice, so the all-zeros policy *is*
+``maner``), per-candidate features, action masks; :mod:`maner_agents.rl.decision_policy`'s
+``DecisionPolicy`` (PPO) and ``MaskableDecisionPolicy`` (MaskablePPO) start at MANER.
+
+From scratch: ``gymnasium.make("maner_env/RearrangeCentral-v0", ...)``
+(:mod:`maner_env.central`), the patch-level view: one agent controlling every robot with a
+``MultiDiscrete`` (pick patch, place patch) action per robot and sb3-contrib action masks. It
+works with ``make_vec_env`` / ``SubprocVecEnv``, ``PPO`` (``"MultiInputPolicy"``) and
+``MaskablePPO``; an ``obs_size=96`` observation is 55.3 kB (uint8), so a 2048-step x 8-env
+rollout buffer holds 0.91 GB of observations (+ 0.15 GB of masks for 2 robots, float32; 0.30 GB
+for 4), under 2 GB.
 
 Modules
 -------
+:mod:`maner_agents.rl.decision_env`
+    :class:`~maner_agents.rl.decision_env.RearrangeManerEnv`, the decision-level view.
+:mod:`maner_agents.rl.decision_policy`
+    SB3 policies over its candidates that start at MANER; :func:`build_decision_model`.
+:mod:`maner_agents.rl.decision_adapter`
+    Benchmark adapter of decision-view models (``SB3Policy`` hands them to it).
+:mod:`maner_agents.rl.train`
+    Vectorised envs of both views, model builders, callbacks.
 :mod:`maner_agents.rl.sb3_policy`
     :class:`~maner_agents.rl.sb3_policy.SB3Policy`, the benchmark adapter behind
     ``maner bench --policies sb3:PATH.zip``.
