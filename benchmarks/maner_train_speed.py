@@ -18,8 +18,10 @@ variants run interleaved (variant A, B, C, then A, B, C again ...) in one proces
 thread, so load changes hit them alike; figures are training samples per CPU-second (= per
 idle core) and per wall second, median over repeats, with the load average before and after.
 Variants: the plain model (contiguous NCHW, as before issue 13), channels-last, channels-last +
-``torch.compile``, and the streaming loader alone (:class:`ShardStream` decoding + augmenting
-batches, 0 workers) to show whether data loading is a bottleneck.
+``torch.compile``, fewer tokens (p = 8: 12 x 12 = 144 tokens instead of 24 x 24), the streaming
+loader alone (:class:`ShardStream` decoding + augmenting batches, 0 workers) and the input
+normalisation alone, to show whether data loading or input preparation is a bottleneck (if they
+are not, DataLoader workers and precomputed float inputs cannot pay).
 """
 
 from __future__ import annotations
@@ -36,7 +38,12 @@ import torch
 
 from maner_agents.maner.config import NET_CHANNELS, NetConfig, in_channels, preset
 from maner_agents.maner.dataset import ShardWriter
-from maner_agents.maner.networks import build_network, count_parameters, encode_map
+from maner_agents.maner.networks import (
+    build_network,
+    count_parameters,
+    encode_map,
+    normalize_input,
+)
 from maner_agents.maner.training import read_log, train
 
 
@@ -139,16 +146,16 @@ def variants(nets: list[str], repeats: int, batch: int = 32) -> None:
     print(f"torch {torch.__version__}, 1 thread, batch {batch}, median of {repeats} paired "
           f"rounds; load average before {tuple(round(x, 2) for x in os.getloadavg())}")
 
-    def make(net: str, channels_last: bool, compile_: bool):
-        model = build_network(net, cfg, seed=0)
+    def make(net: str, channels_last: bool, compile_: bool, net_cfg: NetConfig = cfg):
+        model = build_network(net, net_cfg, seed=0)
         if channels_last:
             model = model.to(memory_format=torch.channels_last)
         fwd = torch.compile(model) if compile_ else model
         opt = torch.optim.Adam(model.parameters(), lr=1e-4)
-        x = torch.rand(batch, in_channels(net), cfg.image_size, cfg.image_size)
+        x = torch.rand(batch, in_channels(net), net_cfg.image_size, net_cfg.image_size)
         if channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
-        y = torch.rand(batch, cfg.grid_size, cfg.grid_size)
+        y = torch.rand(batch, net_cfg.grid_size, net_cfg.grid_size)
 
         def step() -> None:
             model.train()
@@ -166,6 +173,9 @@ def variants(nets: list[str], repeats: int, batch: int = 32) -> None:
             steps[f"{net}: plain (NCHW)"] = make(net, False, False)
             steps[f"{net}: channels-last"] = make(net, True, False)
             steps[f"{net}: channels-last + compile"] = make(net, True, True)
+            # fewer tokens: p = 8 gives a 12 x 12 grid (144 tokens, 0.4 m patches)
+            steps[f"{net}: channels-last, 144 tokens (p=8)"] = make(
+                net, True, False, dataclasses.replace(cfg, patch_size=8, conv_widths=(16, 32, 32)))
             n_img, n_map = NET_CHANNELS[net]
             rng = np.random.default_rng(0)
             size, grid = cfg.image_size, cfg.grid_size
@@ -181,6 +191,13 @@ def variants(nets: list[str], repeats: int, batch: int = 32) -> None:
                     pass
 
             steps[f"{net}: loader only (ShardStream)"] = (load, stream.num_samples)
+            first = next(iter(stream))
+
+            def norm(batch: dict = first) -> None:
+                img = batch["img"] if batch["img"].shape[1] else None
+                normalize_input(img, batch["map"]).contiguous(memory_format=torch.channels_last)
+
+            steps[f"{net}: input normalisation only"] = (norm, first["y"].shape[0])
         rates: dict[str, list[tuple[float, float]]] = {k: [] for k in steps}
         for _ in range(repeats):
             for name, fn in steps.items():

@@ -226,3 +226,15 @@ def test_recipe_one_command_generate_train_quality_export(tmp_path: Path) -> Non
         assert side["training"]["steps"] == side["step"] >= 1
         assert side["quality"] == rec["quality"] and side["label_code"] == label_code()
     ManerPolicy.from_pretrained(tmp_path / "weights")  # loads (checksums, cpu NetConfig)
+    assert rec["init_from"] is None
+    # a fine-tuning recipe records what it started from (sha256 + that run's recipe)
+    code = main_recipe(["--seed", "3", "--out", str(tmp_path / "ft"), "--envs", "1",
+                        "--configs", "3", "--epochs", "1", "--workers", "1", "--sequential",
+                        "--no-progress", "--init-from", str(tmp_path / "weights")])
+    assert code == 0
+    init = json.loads((tmp_path / "ft" / "weights" / "qual.json").read_text())["recipe"][
+        "init_from"]
+    from maner_agents.maner.checkpoint import file_sha256
+
+    assert init["qual"]["sha256"] == file_sha256(tmp_path / "weights" / "qual.safetensors")
+    assert init["qual"]["recipe"]["seed"] == 3

@@ -256,6 +256,7 @@ def recipe(
     progress: bool = True,
     max_shards: int | None = None,
     command: list[str] | None = None,
+    init_from: str | Path | None = None,
 ) -> dict[str, Any]:
     """The weights recipe from one seed: generate -> train -> quality -> export (resumable).
 
@@ -291,6 +292,10 @@ def recipe(
         run that must stop early; the record says how many states were used).
     command : list of str, optional
         The command line to record.
+    init_from : path, optional
+        Warm start (fine-tune) every network from a folder of checkpoints (e.g. the shipped
+        weights); the record keeps the sha256 of each file and its sidecar's ``recipe`` (so a
+        chain of recipes stays traceable). ``None``: from scratch, a function of the seed alone.
 
     Returns
     -------
@@ -314,7 +319,8 @@ def recipe(
     data, run = out / "data", out / "run"
     weights = Path(export) if export is not None else out / "weights"
     record: dict[str, Any] = {"seed": seed, "preset": preset_name, "command": command,
-                              "git": git_commit(), "torch": torch.__version__, "phases": {}}
+                              "git": git_commit(), "torch": torch.__version__, "phases": {},
+                              "init_from": _init_record(init_from)}
 
     def phase(name: str, t0: float) -> None:
         record["phases"][name] = {"wall_seconds": round(time.perf_counter() - t0, 1),
@@ -337,7 +343,7 @@ def recipe(
     }
     t1 = time.perf_counter()
     train_all(data, run, preset_name, NET_NAMES, epochs, threads, None, parallel, progress,
-              seed=seed)
+              init_from=init_from, seed=seed)
     phase("train", t1)
     tcfg = _config(preset_name, epochs, threads, None, None, seed).train
     record["train_config"] = tcfg.to_dict()
@@ -359,7 +365,7 @@ def recipe(
     record["quality_table"] = quality_table(figures)
     record["wall_seconds_total"] = round(time.perf_counter() - t0, 1)
     common = {"recipe": {k: record[k] for k in ("seed", "preset", "command", "git", "torch",
-                                                "wall_seconds_total", "phases")},
+                                                "wall_seconds_total", "phases", "init_from")},
               "train_config": record["train_config"],
               "data_fingerprint": record["data"]["fingerprint"],
               "data_states": record["data"]["states"],
@@ -372,6 +378,31 @@ def recipe(
     record["weights"] = str(weights)
     (out / "recipe.json").write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
     return record
+
+
+def _init_record(init_from: str | Path | None) -> dict[str, Any] | None:
+    """sha256 (and the sidecar's ``recipe``, if any) of each checkpoint a warm start uses."""
+    import json
+
+    from .checkpoint import file_sha256, find_checkpoint, sidecar_path
+
+    if init_from is None:
+        return None
+    folder = Path(init_from)
+    out: dict[str, Any] = {"path": str(folder)}
+    for net in NET_NAMES:
+        found = find_checkpoint(folder, net) if folder.is_dir() else None
+        if found is None:
+            raise ValueError(f"init_from folder {folder} has no checkpoint for {net}")
+        entry: dict[str, Any] = {"file": found.name, "sha256": file_sha256(found)}
+        side = sidecar_path(found)
+        if side.is_file():
+            try:
+                entry["recipe"] = json.loads(side.read_text()).get("recipe")
+            except (OSError, json.JSONDecodeError):
+                entry["recipe"] = None
+        out[net] = entry
+    return out
 
 
 def main_recipe(argv: list[str] | None = None) -> int:
@@ -399,6 +430,9 @@ def main_recipe(argv: list[str] | None = None) -> int:
     parser.add_argument("--quality-limit", type=int, metavar="N")
     parser.add_argument("--max-shards", type=int, metavar="N",
                         help="generate at most N new shards in this call")
+    parser.add_argument("--init-from", metavar="DIR",
+                        help="fine-tune from these checkpoints (e.g. maner_agents/weights); "
+                             "their sha256 go into the record")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     try:
@@ -406,7 +440,8 @@ def main_recipe(argv: list[str] | None = None) -> int:
                      args.workers, args.threads, not args.sequential, args.export,
                      args.quality_limit, not args.no_progress, args.max_shards,
                      command=["python", "-m", "maner_agents.maner.commands", "recipe",
-                              *(sys.argv[2:] if argv is None else argv)])
+                              *(sys.argv[2:] if argv is None else argv)],
+                     init_from=args.init_from)
     except ValueError as exc:
         print(f"recipe: error: {exc}")
         return 2
