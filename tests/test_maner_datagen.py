@@ -83,6 +83,15 @@ def test_manifest_records_label_code_shard_meta_and_rate(tiny: Path) -> None:
     assert len(label_code()["source_sha256"]) == 64
 
 
+def test_time_budget_stops_after_the_shard_in_hand_and_resumes(tmp_path: Path,
+                                                               tiny: Path) -> None:
+    generate_dataset(tmp_path, TINY, workers=2, progress=False, max_seconds=1e-6)
+    assert len(read_manifest(tmp_path / "pick")["shards"]) == 1
+    assert read_summary(tmp_path)["runs"][-1]["stopped"].startswith("time budget")
+    generate_dataset(tmp_path, TINY, workers=1, progress=False)
+    assert _shard_hashes(tmp_path / "pick") == _shard_hashes(tiny / "pick")
+
+
 def test_resume_with_other_label_code_is_refused(tmp_path: Path, monkeypatch) -> None:
     from maner_agents.maner import datagen
 

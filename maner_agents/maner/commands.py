@@ -257,6 +257,7 @@ def recipe(
     max_shards: int | None = None,
     command: list[str] | None = None,
     init_from: str | Path | None = None,
+    datagen_minutes: float | None = None,
 ) -> dict[str, Any]:
     """The weights recipe from one seed: generate -> train -> quality -> export (resumable).
 
@@ -296,6 +297,9 @@ def recipe(
         Warm start (fine-tune) every network from a folder of checkpoints (e.g. the shipped
         weights); the record keeps the sha256 of each file and its sidecar's ``recipe`` (so a
         chain of recipes stays traceable). ``None``: from scratch, a function of the seed alone.
+    datagen_minutes : float, optional
+        Stop generating new shards after this many minutes in this call (then train on what
+        exists; the record says how many states were used).
 
     Returns
     -------
@@ -331,7 +335,8 @@ def recipe(
     over = {k: v for k, v in (("n_envs", n_envs), ("configs_per_env", configs_per_env))
             if v is not None}
     dcfg = datagen_preset(preset_name, seed=seed, **over)
-    generate_dataset(data, dcfg, workers=workers, progress=progress, max_shards=max_shards)
+    generate_dataset(data, dcfg, workers=workers, progress=progress, max_shards=max_shards,
+                     max_seconds=None if datagen_minutes is None else 60.0 * datagen_minutes)
     phase("datagen", t0)
     summary = read_summary(data)
     record["data"] = {
@@ -430,6 +435,8 @@ def main_recipe(argv: list[str] | None = None) -> int:
     parser.add_argument("--quality-limit", type=int, metavar="N")
     parser.add_argument("--max-shards", type=int, metavar="N",
                         help="generate at most N new shards in this call")
+    parser.add_argument("--datagen-minutes", type=float, metavar="M",
+                        help="generate new shards for at most M minutes, then train on them")
     parser.add_argument("--init-from", metavar="DIR",
                         help="fine-tune from these checkpoints (e.g. maner_agents/weights); "
                              "their sha256 go into the record")
@@ -441,7 +448,7 @@ def main_recipe(argv: list[str] | None = None) -> int:
                      args.quality_limit, not args.no_progress, args.max_shards,
                      command=["python", "-m", "maner_agents.maner.commands", "recipe",
                               *(sys.argv[2:] if argv is None else argv)],
-                     init_from=args.init_from)
+                     init_from=args.init_from, datagen_minutes=args.datagen_minutes)
     except ValueError as exc:
         print(f"recipe: error: {exc}")
         return 2

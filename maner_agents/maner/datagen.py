@@ -542,12 +542,16 @@ def _local_results(jobs: list[tuple[dict[str, Any], int, int]], workers: int
             pending.append(pool.submit(_shard_job, job))
             if len(pending) >= 2 * workers:
                 break
-        while pending:
-            result = pending.pop(0).result()
-            nxt = next(it, None)
-            if nxt is not None:
-                pending.append(pool.submit(_shard_job, nxt))
-            yield result
+        try:
+            while pending:
+                result = pending.pop(0).result()
+                nxt = next(it, None)
+                if nxt is not None:
+                    pending.append(pool.submit(_shard_job, nxt))
+                yield result
+        finally:  # the caller stopped early (time budget, error): drop queued shards
+            for fut in pending:
+                fut.cancel()
 
 
 def _ray_results(jobs: list[tuple[dict[str, Any], int, int]], address: str | None
@@ -570,6 +574,7 @@ def generate_dataset(
     ray_address: str | None = None,
     progress: bool = True,
     max_shards: int | None = None,
+    max_seconds: float | None = None,
 ) -> dict[str, Path]:
     """Generate (or continue) a dataset: ``OUT/pick``, ``OUT/feas``, ``OUT/qual`` shard dirs.
 
@@ -589,6 +594,9 @@ def generate_dataset(
         tqdm progress bar over shards.
     max_shards : int, optional
         Stop after this many new shards in this call (resumable).
+    max_seconds : float, optional
+        Write no new shard once this many wall seconds have passed in this call (shards
+        being computed then are dropped; resumable): "generate as much as fits".
 
     Returns
     -------
@@ -610,6 +618,8 @@ def generate_dataset(
         raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
     if max_shards is not None and not (isinstance(max_shards, int) and max_shards >= 1):
         raise ValueError(f"max_shards must be an int >= 1 or None, got {max_shards!r}")
+    if max_seconds is not None and not max_seconds > 0:
+        raise ValueError(f"max_seconds must be > 0 or None, got {max_seconds!r}")
     out = Path(out_dir)
     writers = _writers(out, config)
     start = min(w.num_shards for w in writers.values())
@@ -654,6 +664,13 @@ def generate_dataset(
         bar.update(n_states)
         bar.set_postfix(states_per_s=f"{run['states_per_s']:.2f}",
                         pick_samples=writers["pick"].num_samples)
+        if max_seconds is not None and wall >= max_seconds and index + 1 < stop:
+            run["stopped"] = f"time budget {max_seconds:g} s"
+            _write_summary(out, config, writers, [*previous, run])
+            close = getattr(results, "close", None)
+            if close is not None:
+                close()
+            break
     bar.close()
     if not (out / SUMMARY_NAME).is_file():
         _write_summary(out, config, writers, previous)
@@ -704,6 +721,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ray-address", metavar="ADDR")
     parser.add_argument("--max-shards", type=int, metavar="N",
                         help="stop after N new shards (resumable)")
+    parser.add_argument("--max-minutes", type=float, metavar="M",
+                        help="write no new shard after M minutes (resumable)")
     parser.add_argument("--no-progress", action="store_true")
     parser.set_defaults(run=_run)
 
@@ -716,7 +735,9 @@ def _run(args: argparse.Namespace) -> int:
         config = datagen_preset(args.preset, **overrides)
         dirs = generate_dataset(args.out, config, workers=args.workers, backend=args.backend,
                                 ray_address=args.ray_address, progress=not args.no_progress,
-                                max_shards=args.max_shards)
+                                max_shards=args.max_shards,
+                                max_seconds=None if args.max_minutes is None
+                                else 60.0 * args.max_minutes)
     except ValueError as exc:
         print(f"maner datagen: error: {exc}")
         return 2
