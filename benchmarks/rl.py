@@ -4,6 +4,7 @@
     python benchmarks/rl.py learn [--steps 2048] [--seeds 0 1 2] [--eval-every 512]
     python benchmarks/rl.py harness [--episodes 50]       # after learn: maner bench on the models
     python benchmarks/rl.py all --quick                   # tiny end to end (a few minutes)
+    python benchmarks/rl.py plot --out results/rl         # redraw curves.png from curves.csv
 
 Config: 2 robots x 8 objects, the env's defaults (480 px images, ``max_cycles`` 32, mixed
 tasks) on certified scenes (as the harness's suites; ``--uncertified`` to switch off). Threads
@@ -343,7 +344,8 @@ def plot_curves(rows: list[dict[str, Any]], path: Path, title: str) -> None:
             y = np.array([x[k] for x in r], dtype=float)
             lo = np.array([x[f"{k}_lo"] for x in r], dtype=float)
             hi = np.array([x[f"{k}_hi"] for x in r], dtype=float)
-            line, = ax.plot(t, y, marker="o", label=arm)
+            label = "finetune (step 0 = pretrained MANER)" if arm == "finetune" else arm
+            line, = ax.plot(t, y, marker="o", label=label)
             ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.2)
     for ax, k in zip(axes, METRICS, strict=True):
         ax.set(xlabel="env steps", title=labels[k])
@@ -404,6 +406,21 @@ def learn(args: argparse.Namespace) -> dict[str, Any]:
     return summary
 
 
+def replot(args: argparse.Namespace) -> int:
+    """Redraw ``curves.png`` from ``curves.csv`` and ``learn.json`` in ``--out``."""
+    out = Path(args.out)
+    with open(out / "curves.csv", newline="") as f:
+        rows = [{k: (v if k == "arm" else float(v) if v not in ("", "nan") else math.nan)
+                 for k, v in r.items()} for r in csv.DictReader(f)]
+    meta = json.loads((out / "learn.json").read_text())
+    title = (f"2 robots x {meta['env']['n_objects']} objects, {meta['steps_per_run']} env steps "
+             f"per run, seeds {meta['seeds']}, {meta['eval_episodes']} eval scenes; "
+             f"{meta['cpu_min_total']:.0f} CPU-min in all")
+    plot_curves(rows, out / "curves.png", title)
+    print(f"wrote {out}/curves.png")
+    return 0
+
+
 # ============================================================================ harness
 def harness(args: argparse.Namespace) -> int:
     """``maner bench`` on pretrained MANER and the fine-tuned models."""
@@ -431,7 +448,7 @@ def harness(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> Any:
     """Parse the arguments and run the chosen part."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("part", choices=("throughput", "learn", "harness", "all"))
+    ap.add_argument("part", choices=("throughput", "learn", "harness", "all", "plot"))
     ap.add_argument("--quick", action="store_true",
                     help="tiny end-to-end run (240 px images, max_cycles 8, few steps)")
     ap.add_argument("--steps", type=int, default=2048, help="env steps per run")
@@ -471,6 +488,8 @@ def main(argv: list[str] | None = None) -> Any:
     if args.part == "throughput":
         args.steps = 16 if args.quick else (args.steps if args.steps != 2048 else 48)
         return throughput(args)
+    if args.part == "plot":
+        return replot(args)
     if args.part in ("learn", "all"):
         learn(args)
     if args.part in ("harness", "all"):
