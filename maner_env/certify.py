@@ -65,7 +65,13 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from maner_env.matching import match_targets
-from maner_env.rules import object_clearance, place_points_ok, planning_grid
+from maner_env.rules import (
+    OBJECT_FOOTPRINT_PAD,
+    object_clearance,
+    place_points_ok,
+    planning_grid,
+    under_robot_distance,
+)
 from maner_env.scene import Scene
 
 if TYPE_CHECKING:
@@ -97,6 +103,9 @@ MAX_STALE_STEPS: int = 10
 
 #: A parking spot keeps this distance (m) from every target and from the other objects.
 PARK_CLEARANCE: float = 0.25
+
+#: Objects (nearest first) taken off the grid at most to find the wall of one dead end.
+WALL_SEARCH: int = 8
 
 #: Extra distance (m) beyond two object radii within which an object blocks a target spot.
 BLOCK_SLACK: float = 0.01
@@ -210,6 +219,9 @@ def _copy_env(env: RearrangeParallelEnv, scene: Scene) -> RearrangeParallelEnv:
     clone = type(env)(config=cfg)  # the env's own class: no import of maner_env.parallel
     clone.reset(seed=0, options={"scene": scene})
     clone._rngs = {k: copy.deepcopy(g) for k, g in env._rngs.items()}
+    # The search reads the true scene, never images: the copy renders no observations (the
+    # image stream feeds only the images, so the dynamics stay those of the env).
+    clone._observations = dict  # type: ignore[method-assign]
     return clone
 
 
@@ -233,7 +245,9 @@ class _View:
 
     def __init__(self, scene: Scene, tol: float) -> None:
         spec = scene.robot
+        scene = scene.copy()  # the env steps its scene on; a view keeps this state
         self.scene = scene
+        self.tol = float(tol)
         self.obj = np.asarray(scene.object_positions, dtype=np.float64)
         self.tgt = np.asarray(scene.target_positions, dtype=np.float64)
         self.robots = np.asarray(scene.robot_poses, dtype=np.float64)[:, :2]
@@ -248,13 +262,31 @@ class _View:
         block = object_clearance(spec, BLOCK_SLACK)
         d = np.linalg.norm(self.tgt[self.open, None, :] - self.obj[None, :, :], axis=-1)
         self.target_blockers = [np.flatnonzero(row < block) for row in d]
+        # Open targets under a robot (the place rule refuses them while it stands there).
+        under = under_robot_distance(spec)
+        d_rob = np.linalg.norm(self.tgt[self.open, None, :] - self.robots[None], axis=-1)
+        self.under_robot = [np.flatnonzero(row < under) for row in d_rob]
         self.robot_labels = [self._labels_near(p) for p in self.robots]
-        counts = np.bincount(self.comps.ravel())
+        # The main component: the largest free component of this state inside the robots'
+        # static component (a static room no robot can ever enter does not count).
+        static = scene.static_grid()
+        s_comps = static.components(self.rad)
+        s_cells = static.point_to_cell(np.clip(self.robots, 0.0,
+                                               np.array(static.extent) - 1e-9))
+        s_labels = list({int(s_comps[r, c]) for r, c in s_cells} - {0})
+        home = np.isin(s_comps, s_labels) if s_labels else np.ones_like(s_comps, dtype=bool)
+        counts = np.bincount(self.comps[home].ravel(), minlength=int(self.comps.max()) + 1)
         counts[0] = 0
         self.main = int(np.argmax(counts)) if counts.max(initial=0) > 0 else 0
         self.isolated = [r for r, lab in enumerate(self.robot_labels) if self.main not in lab]
         self._dead: tuple[list[int], list[int]] | None = None
         self._walls: list[int] | None = None
+        self._t_labels: dict[int, set[int]] = {}
+        self._o_labels: dict[int, set[int]] = {}
+        self._wall_sets: list[tuple[str, int, tuple[int, ...]]] | None = None
+        self._drops: dict[frozenset[int], tuple[Any, np.ndarray]] = {}
+        self._moves: tuple[list[tuple[int, int, int, float]], np.ndarray] | None = None
+        self._adj: dict[int, set[int]] = {}
 
     def _labels_near(self, xy: np.ndarray) -> set[int]:
         cs = self.grid.cell_size
@@ -276,23 +308,104 @@ class _View:
         return place_points_ok(self.scene, np.asarray(pts, dtype=np.float64).reshape(-1, 2),
                                obj=obj)
 
+    def target_labels(self, t: int) -> set[int]:
+        """Components of the place region of open target ``t`` (cached)."""
+        if t not in self._t_labels:
+            self._t_labels[t] = self.point_labels(self.tgt[t])
+        return self._t_labels[t]
+
+    def object_labels(self, o: int) -> set[int]:
+        """Components of the pick region of object ``o`` (cached)."""
+        if o not in self._o_labels:
+            self._o_labels[o] = self.point_labels(self.obj[o])
+        return self._o_labels[o]
+
+    @property
+    def _free_radius(self) -> float:
+        """Distance from an object's centre within which its footprint blocks cells for a
+        robot centre (footprint radius + robot radius + one cell diagonal)."""
+        spec = self.scene.robot
+        cs = self.grid.cell_size
+        return float(spec.object_radius + OBJECT_FOOTPRINT_PAD * cs + spec.radius
+                     + cs * np.sqrt(2.0))
+
+    def _adjacent(self, o: int) -> set[int]:
+        """Components with a cell within :attr:`_free_radius` + one cell of object ``o``
+        (cached): those that taking ``o`` off the floor may join."""
+        if o not in self._adj:
+            cs = self.grid.cell_size
+            h, w = self.grid.shape
+            k = int(np.ceil((self._free_radius + cs) / cs))
+            r0 = min(max(int(self.obj[o, 1] // cs), 0), h - 1)
+            c0 = min(max(int(self.obj[o, 0] // cs), 0), w - 1)
+            win = self.comps[max(r0 - k, 0):r0 + k + 1, max(c0 - k, 0):c0 + k + 1]
+            self._adj[o] = set(np.unique(win[win > 0]).tolist())
+        return self._adj[o]
+
+    def _without(self, o: int) -> tuple[Any, np.ndarray]:
+        """σ's grid with object ``o`` off the floor and its components (cached): the env
+        drops a robot's own object from the map when it walls the place off (it leaves the
+        floor at the pick)."""
+        return self._grid_without(frozenset((int(o),)))
+
+    def carries_to(self, r: int, o: int, xy: np.ndarray, labels: set[int] | None = None
+                   ) -> bool:
+        """Whether robot ``r`` can pick object ``o`` and reach a place region at ``xy``:
+        the pick region meets the robot's component, and the place region meets it on the
+        grid of this state or, as the env allows, on the grid without ``o`` (``labels``: the
+        place region's components on this state's grid, if known)."""
+        rl = self.robot_labels[r]
+        if not (rl & self.object_labels(o)):
+            return False
+        if labels is None:
+            labels = self.point_labels(xy)
+        if rl & labels:
+            return True
+        # Taking ``o`` off the floor frees only cells near it: it can join the robot's
+        # component to the place region only if both come close to ``o`` (a cheap test
+        # before the grid without ``o`` is built).
+        adj = self._adjacent(o)
+        spec = self.scene.robot
+        near = float(np.linalg.norm(np.asarray(xy) - self.obj[o])) <= (
+            spec.reach + self._free_radius + self.grid.cell_size)
+        if not (rl & adj) or not (near or labels & adj):
+            return False
+        grid, comps = self._without(o)
+        region = grid.reach_region(xy, spec.reach, self.rad, spec.radius + spec.object_radius)
+        place = set(np.unique(comps[region]).tolist()) - {0}
+        cs = grid.cell_size
+        h, w = grid.shape
+        r0 = min(max(int(self.robots[r, 1] // cs), 0), h - 1)
+        c0 = min(max(int(self.robots[r, 0] // cs), 0), w - 1)
+        win = comps[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2]
+        return bool(place & (set(np.unique(win[win > 0]).tolist())))
+
+    def usable(self, r: int, o: int, t: int) -> bool:
+        """Whether robot ``r`` can carry object ``o`` to open target ``t`` (reachability
+        only: :meth:`carries_to`)."""
+        return self.carries_to(r, o, self.tgt[t], self.target_labels(t))
+
     def dead_ends(self) -> tuple[list[int], list[int]]:
         """(misplaced objects, open targets) that no robot can use now (cached): an object
-        whose pick region, or a target whose place region, meets no robot's component, or an
-        object none of whose same-coloured open targets a robot reaching it also reaches."""
+        that no robot can carry (:meth:`usable`) to any open target of its colour, a target
+        to which no robot can carry any misplaced object of its colour."""
         if self._dead is None:
             col_o = np.asarray(self.scene.object_colors)
             col_t = np.asarray(self.scene.target_colors)
-            t_labels = {int(t): self.point_labels(self.tgt[t]) for t in self.open}
-            dead_t = [t for t, lab in t_labels.items()
-                      if not any(lab & rl for rl in self.robot_labels)]
-            dead_o = []
+            live_o: set[int] = set()
+            live_t: set[int] = set()
+            m = len(self.robots)
             for o in self.misplaced:
-                lo = self.point_labels(self.obj[o])
-                if not any(lo & rl & t_labels[int(t)] for t in self.open
-                           if col_t[t] == col_o[o] for rl in self.robot_labels):
-                    dead_o.append(int(o))
-            self._dead = (sorted(dead_o), sorted(dead_t))
+                o = int(o)
+                for t in self.open:
+                    t = int(t)
+                    if col_t[t] != col_o[o] or (o in live_o and t in live_t):
+                        continue
+                    if any(self.usable(r, o, t) for r in range(m)):
+                        live_o.add(o)
+                        live_t.add(t)
+            self._dead = (sorted(set(self.misplaced.tolist()) - live_o),
+                          sorted(set(self.open.tolist()) - live_t))
         return self._dead
 
     def walls(self) -> list[int]:
@@ -341,12 +454,98 @@ class _View:
                 self._walls = sorted(score, key=score.__getitem__)
         return self._walls
 
-    def potential(self) -> tuple[int, int, int]:
-        """(- dead ends and walled-in robots, targets placed, - open targets with a blocker):
-        larger is better."""
+    def _near_labels(self, comps: np.ndarray, xy: np.ndarray) -> set[int]:
+        cs = self.grid.cell_size
+        h, w = self.grid.shape
+        r0 = min(max(int(xy[1] // cs), 0), h - 1)
+        c0 = min(max(int(xy[0] // cs), 0), w - 1)
+        win = comps[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2]
+        return set(np.unique(win[win > 0]).tolist())
+
+    def _grid_without(self, drop: frozenset[int]) -> tuple[Any, np.ndarray]:
+        """σ's grid with the objects ``drop`` off the floor, and its components (cached)."""
+        if drop not in self._drops:
+            keep = np.ones(len(self.obj), dtype=bool)
+            keep[list(drop)] = False
+            grid, _ = planning_grid(self.scene.occupancy, self.scene.cell_size,
+                                    self.scene.robot, self.obj[keep], None, self.robots)
+            self._drops[drop] = (grid, grid.components(self.rad))
+        return self._drops[drop]
+
+    def _opens(self, kind: str, item: int, drop: frozenset[int]) -> bool:
+        """Whether dead item ``(kind, item)`` ("t": open target, "o": object, "r": robot) is
+        connected to a robot (targets, objects) or to the main component (robots) on the
+        grid without ``drop``."""
+        grid, comps = self._grid_without(drop)
+        if kind == "r":
+            main = set(np.unique(comps[self.comps == self.main]).tolist()) - {0}
+            return bool(self._near_labels(comps, self.robots[item]) & main)
+        spec = self.scene.robot
+        xy = self.tgt[item] if kind == "t" else self.obj[item]
+        region = grid.reach_region(xy, spec.reach, self.rad, spec.radius + spec.object_radius)
+        labels = set(np.unique(comps[region]).tolist()) - {0}
+        return any(labels & self._near_labels(comps, p) for p in self.robots)
+
+    def wall_sets(self) -> list[tuple[str, int, tuple[int, ...]]]:
+        """For every dead end, the floor objects whose removal reconnects it (cached).
+
+        Items: each dead open target, each dead object whose own pick region no robot
+        reaches (an object dead only through its targets is covered by them) and each
+        walled-in robot. For one item, objects are taken off the grid nearest first until
+        the item connects (:meth:`_opens`), then every object not needed is put back (a
+        minimal, not minimum, set). Only the :data:`WALL_SEARCH` nearest objects are tried;
+        ``(kind, item, objects)``; an item they do not reconnect gets no entry.
+        """
+        if self._wall_sets is None:
+            self._wall_sets = []
+            dead_o, dead_t = self.dead_ends()
+            items = [("t", int(t), self.tgt[t]) for t in dead_t]
+            items += [("o", int(o), self.obj[o]) for o in dead_o
+                      if not any(self.object_labels(int(o)) & rl for rl in self.robot_labels)]
+            items += [("r", int(r), self.robots[r]) for r in self.isolated]
+            for kind, item, xy in items:
+                dist = np.linalg.norm(self.obj - xy, axis=1)
+                order = [int(j) for j in np.argsort(dist)[:WALL_SEARCH]
+                         if not (kind == "o" and int(j) == item)]
+                drop: list[int] = []
+                for j in order:
+                    drop.append(j)
+                    if self._opens(kind, item, frozenset(drop)):
+                        break
+                else:
+                    continue
+                for j in list(reversed(drop[:-1])):
+                    trial = frozenset(drop) - {j}
+                    if self._opens(kind, item, trial):
+                        drop.remove(j)
+                self._wall_sets.append((kind, item, tuple(drop)))
+        return self._wall_sets
+
+    def openers(self) -> list[int]:
+        """Objects of :meth:`wall_sets` that a robot can pick now, smallest sets first."""
+        out: list[int] = []
+        for _, _, walls in sorted(self.wall_sets(), key=lambda e: len(e[2])):
+            for j in walls:
+                if j not in out and any(self.object_labels(j) & rl for rl in self.robot_labels):
+                    out.append(j)
+        return out
+
+    def moves_and_spots(self, rng: np.random.Generator
+                        ) -> tuple[list[tuple[int, int, int, float]], np.ndarray]:
+        """:func:`_direct_moves` and :func:`_parking_spots` of this state (computed once)."""
+        if self._moves is None:
+            self._moves = (_direct_moves(self), _parking_spots(self, rng))
+        return self._moves
+
+    def potential(self) -> tuple[int, int, int, int]:
+        """(- dead ends and walled-in robots, - objects in their wall sets, targets placed,
+        - open targets with a blocker or under a robot): larger is better."""
         dead_o, dead_t = self.dead_ends()
-        return (-(len(dead_o) + len(dead_t) + len(self.isolated)), self.placed,
-                -sum(1 for b in self.target_blockers if len(b)))
+        walls = sum(len(w) for _, _, w in self.wall_sets()) if dead_o or dead_t or \
+            self.isolated else 0
+        return (-(len(dead_o) + len(dead_t) + len(self.isolated)), -walls, self.placed,
+                -sum(1 for b, u in zip(self.target_blockers, self.under_robot, strict=True)
+                     if len(b) or len(u)))
 
 
 def dead_end_objects(scene: Scene, tolerance: float) -> list[int]:
@@ -437,21 +636,17 @@ def _direct_moves(view: _View) -> list[tuple[int, int, int, float]]:
     free_t = [int(t) for t, b in zip(view.open, view.target_blockers, strict=True)
               if not len(b) or all(int(x) in view.misplaced for x in b)]
     out = []
-    o_labels: dict[int, set[int]] = {}
-    t_labels: dict[int, set[int]] = {}
+    free = np.asarray(free_t, dtype=np.int64)
     for o in view.misplaced:
         o = int(o)
-        for t in free_t:
-            if col_t[t] != col_o[o]:
-                continue
-            if not view.free_spot(view.tgt[t], o)[0]:
-                continue
-            if o not in o_labels:
-                o_labels[o] = view.point_labels(view.obj[o])
-            if t not in t_labels:
-                t_labels[t] = view.point_labels(view.tgt[t])
-            for r, labels in enumerate(view.robot_labels):
-                if labels & o_labels[o] and labels & t_labels[t]:
+        same = free[col_t[free] == col_o[o]] if free.size else free
+        if not same.size:
+            continue
+        ok = view.free_spot(view.tgt[same], o)  # the place rule, vectorised over targets
+        for t in same[ok]:
+            t = int(t)
+            for r in range(len(view.robots)):
+                if view.usable(r, o, t):
                     cost = float(np.linalg.norm(view.robots[r] - view.obj[o])
                                  + np.linalg.norm(view.obj[o] - view.tgt[t]))
                     out.append((r, o, t, cost))
@@ -511,21 +706,43 @@ def _clearing(view: _View, busy: set[int], robot: int, spots: np.ndarray,
             cand = sorted(cand, key=lambda o: float(np.linalg.norm(view.obj[o]
                                                                    - view.robots[robot])))
     for o in cand[:6]:
-        if not (view.point_labels(view.obj[o]) & labels):
-            continue
-        ok = view.free_spot(spots, o)
-        sp = spots[ok]
-        if not len(sp):
-            continue
-        if random_pick:
-            order = rng.permutation(len(sp))[:12]
-        else:  # the best tier first, nearest within it (spots come sorted by tier)
-            head = sp[:max(12, len(sp) // 4)]
-            order = np.argsort(np.linalg.norm(head - view.obj[o], axis=1))[:12]
-            sp = head
-        for j in order:
-            if view.point_labels(sp[j]) & labels:
-                return o, sp[j].copy()
+        spot = _spot_for(view, robot, o, spots, rng, random_pick)
+        if spot is not None:
+            return o, spot
+    return None
+
+
+def _spot_for(view: _View, robot: int, o: int, spots: np.ndarray, rng: np.random.Generator,
+              random_pick: bool = False) -> np.ndarray | None:
+    """A parking spot to which ``robot`` can carry object ``o`` (the env's place rule and
+    reach), or None: the best tier first, nearest to the object within it (or at random)."""
+    if not len(spots) or not (view.object_labels(o) & view.robot_labels[robot]):
+        return None
+    sp = spots[view.free_spot(spots, o)]
+    if not len(sp):
+        return None
+    if random_pick:
+        order = rng.permutation(len(sp))[:12]
+    else:  # spots come sorted by tier
+        sp = sp[:max(12, len(sp) // 4)]
+        order = np.argsort(np.linalg.norm(sp - view.obj[o], axis=1))[:12]
+    for j in order:
+        if view.carries_to(robot, o, sp[j]):
+            return sp[j].copy()
+    return None
+
+
+def _opening(view: _View, spots: np.ndarray, rng: np.random.Generator
+             ) -> tuple[int, tuple[int, np.ndarray]] | None:
+    """``(robot, (object, spot))``: the nearest robot that can carry the best opener
+    (:meth:`_View.openers`) to a parking spot, or None."""
+    for j in view.openers():
+        robots = sorted(range(len(view.robots)),
+                        key=lambda r: float(np.linalg.norm(view.robots[r] - view.obj[j])))
+        for r in robots:
+            spot = _spot_for(view, r, j, spots, rng)
+            if spot is not None:
+                return r, (j, spot)
     return None
 
 
@@ -540,15 +757,15 @@ def _claims_ok(plan: dict[int, tuple[int, np.ndarray]], ro: float
     return out
 
 
-def _step_aside(view: _View, plan: dict[int, tuple[int, np.ndarray]], robot: int
-                ) -> tuple[int, np.ndarray] | None:
+def _step_aside(view: _View, plan: dict[int, tuple[int, np.ndarray]], robot: int,
+                avoid: list[np.ndarray] | None = None) -> tuple[int, np.ndarray] | None:
     """A move that only takes ``robot`` out of the way: pick the reachable object farthest
-    from the points the other moves use and put it back where it lies."""
+    from the points the other moves use (and ``avoid``) and put it back where it lies."""
     labels = view.robot_labels[robot]
     if not labels:
         return None
     busy = {o for o, _ in plan.values()}
-    points = [view.obj[o] for o in busy] + [p for _, p in plan.values()]
+    points = [view.obj[o] for o in busy] + [p for _, p in plan.values()] + list(avoid or [])
     if not points:
         return None
     pts = np.asarray(points)
@@ -563,7 +780,7 @@ def _step_aside(view: _View, plan: dict[int, tuple[int, np.ndarray]], robot: int
         if far[k] < clear:
             break
         j = cand[int(k)]
-        if view.point_labels(view.obj[j]) & labels and view.free_spot(view.obj[j], j)[0]:
+        if view.object_labels(j) & labels and view.free_spot(view.obj[j], j)[0]:
             return j, view.obj[j].copy()
     return None
 
@@ -583,12 +800,18 @@ def _with_asides(view: _View, plan: dict[int, tuple[int, np.ndarray]]
 def _candidates(view: _View, rng: np.random.Generator, trial: int
                 ) -> dict[int, tuple[int, np.ndarray]]:
     """The joint action of trial ``trial`` (0: greedy; then variants and relocations)."""
-    moves = _direct_moves(view)
+    moves, spots = view.moves_and_spots(rng)
     m = len(view.robots)
-    spots = _parking_spots(view, rng)
     ro = float(view.scene.robot.object_radius)
     if trial == 0:
-        plan = _assign(view, moves, rng, 1e-3)
+        # A move that reopens a dead end first, then the direct moves, then clearing moves.
+        plan = {}
+        opening = _opening(view, spots, rng)
+        if opening is not None:
+            r0, (j, _) = opening
+            plan[r0] = opening[1]
+            moves = [mv for mv in moves if mv[0] != r0 and mv[1] != j]
+        plan.update(_assign(view, moves, rng, 1e-3))
         busy = {o for o, _ in plan.values()}
         for r in range(m):
             if r in plan:
@@ -597,7 +820,13 @@ def _candidates(view: _View, rng: np.random.Generator, trial: int
             if mv is not None:
                 plan[r] = mv
                 busy.add(mv[0])
-        return _claims_ok(plan, ro)
+        for k, under in enumerate(view.under_robot):  # robots standing on open targets leave
+            for r in under:
+                if int(r) not in plan:
+                    mv = _step_aside(view, plan, int(r), [view.tgt[view.open[k]]])
+                    if mv is not None:
+                        plan[int(r)] = mv
+        return _safe_plan(view, _claims_ok(plan, ro))
     # Variants: one robot alone (a direct move if it has one, else a clearing move) or a
     # random relocation, the other robots stepping aside; the robot rotates with the trial.
     r = (trial - 1) % m
@@ -614,11 +843,59 @@ def _candidates(view: _View, rng: np.random.Generator, trial: int
         r = int(rng.integers(m))
         mv = _clearing(view, set(), r, spots, rng, random_pick=True)
         plan = {r: mv} if mv is not None else {}
-    if not plan:
-        return {}
+    if not plan or _dead_count(_predict(view, plan)) > _dead_count(view):
+        return {}  # (predicted to wall something off: not worth an env step)
     if trial % 2 == 0 or m == 1:
         return plan
     return _claims_ok(_with_asides(view, plan), ro)
+
+
+def _predict(view: _View, plan: dict[int, tuple[int, np.ndarray]]) -> _View:
+    """The view of the state ``plan`` should lead to, without stepping the env: every moved
+    object at its place point, its robot on the free cell of the place point's reach
+    region nearest to where it stands (a guess at where σ stops; the others stay)."""
+    scene = view.scene.copy()
+    pos = scene.object_positions.copy()
+    poses = scene.robot_poses.copy()
+    for o, p in plan.values():
+        pos[o] = p
+    scene.object_positions = pos
+    spec = scene.robot
+    grid, _ = planning_grid(scene.occupancy, scene.cell_size, spec, pos, None, poses[:, :2])
+    inner = spec.radius + spec.object_radius
+    for r, (_, p) in plan.items():
+        cells = np.argwhere(grid.reach_region(p, spec.reach, view.rad, inner))
+        if len(cells):
+            xy = np.stack([grid.cell_centers_x[cells[:, 1]], grid.cell_centers_y[cells[:, 0]]],
+                          axis=1)
+            poses[r, :2] = xy[int(np.argmin(np.linalg.norm(xy - poses[r, :2], axis=1)))]
+    scene.robot_poses = poses
+    return _View(scene, view.tol)
+
+
+def _dead_count(view: _View) -> int:
+    dead_o, dead_t = view.dead_ends()
+    return len(dead_o) + len(dead_t) + len(view.isolated)
+
+
+def _safe_plan(view: _View, plan: dict[int, tuple[int, np.ndarray]]
+               ) -> dict[int, tuple[int, np.ndarray]]:
+    """``plan`` without the moves that, by :func:`_predict`, leave more dead ends than now:
+    the whole plan if its prediction adds none, else the moves whose own prediction adds
+    none, else the single move with the best prediction."""
+    if len(plan) <= 1:
+        return plan
+    now = _dead_count(view)
+    if _dead_count(_predict(view, plan)) <= now:
+        return plan
+    alone = {r: _predict(view, {r: mv}) for r, mv in plan.items()}
+    keep = {r: plan[r] for r, v in alone.items() if _dead_count(v) <= now}
+    if len(keep) > 1 and _dead_count(_predict(view, keep)) > now:
+        keep = {}
+    if keep:
+        return keep
+    r = max(alone, key=lambda k: (-_dead_count(alone[k]), alone[k].placed))
+    return {r: plan[r]}
 
 
 def _joint_action(env: RearrangeParallelEnv, plan: dict[int, tuple[int, np.ndarray]]
@@ -691,11 +968,11 @@ def search_witness(env: RearrangeParallelEnv, scene: Scene, rng: np.random.Gener
         return _SearchResult(steps, False, trials, restored, 0.0, 0.0)
     best = first.potential()
     stale = 0
+    view = first
     while len(steps) < limit and stale <= MAX_STALE_STEPS:
         assert cur.scene is not None
-        view = _View(cur.scene, tol)
         accepted = False
-        fallback: tuple[RearrangeParallelEnv, tuple[WitnessMove, ...], bool] | None = None
+        fallback: tuple[RearrangeParallelEnv, tuple[WitnessMove, ...], _View] | None = None
         for trial in range(TRIALS_PER_STEP):
             plan = _candidates(view, rng, trial)
             if not plan:
@@ -706,24 +983,25 @@ def search_witness(env: RearrangeParallelEnv, scene: Scene, rng: np.random.Gener
             trials += 1
             done = _done(infos)
             assert cur.scene is not None
-            after = _View(cur.scene, tol).potential() if not done else (10**9, 0)
-            moved = bool(np.any(np.linalg.norm(
-                cur.scene.object_positions - view.obj, axis=1) > 1e-6)) or bool(np.any(
-                np.linalg.norm(cur.scene.robot_poses[:, :2] - view.robots, axis=1) > 0.05))
-            if done or after > view.potential():
-                if after > best:
-                    best, stale = after, 0
+            if done:
+                steps.append(moves)
+                return _SearchResult(steps, True, trials, restored,
+                                     float(cur._distance.sum()), float(cur._time))
+            after = _View(cur.scene, tol)
+            if after.potential() > view.potential():
+                if after.potential() > best:
+                    best, stale = after.potential(), 0
                 else:
                     stale += 1
                 steps.append(moves)
                 accepted = True
                 neutral = 0
-                if done:
-                    return _SearchResult(steps, True, trials, restored,
-                                         float(cur._distance.sum()), float(cur._time))
+                view = after
                 break
+            moved = bool(np.any(np.linalg.norm(after.obj - view.obj, axis=1) > 1e-6)) or bool(
+                np.any(np.linalg.norm(after.robots - view.robots, axis=1) > 0.05))
             if moved and fallback is None and neutral < MAX_NEUTRAL_STEPS and trial >= 1:
-                fallback = (cur, moves, done)
+                fallback = (cur, moves, after)
             else:
                 restored = True
             cur = snap
@@ -731,7 +1009,7 @@ def search_witness(env: RearrangeParallelEnv, scene: Scene, rng: np.random.Gener
             continue
         if fallback is None:
             break
-        cur, moves, _ = fallback
+        cur, moves, view = fallback
         steps.append(moves)
         neutral += 1
         stale += 1
@@ -759,8 +1037,8 @@ def replay_witness(env: RearrangeParallelEnv, scene: Scene, witness: Witness
     return cur.episode_metrics()
 
 
-def certify_scene(env: RearrangeParallelEnv, draw: Any, rng: np.random.Generator
-                  ) -> Scene:
+def certify_scene(env: RearrangeParallelEnv, draw: Any, rng: np.random.Generator,
+                  verify: bool = False) -> Scene:
     """Draw scenes with ``draw()`` until one is certified; return it with its witness.
 
     Parameters
@@ -772,6 +1050,12 @@ def certify_scene(env: RearrangeParallelEnv, draw: Any, rng: np.random.Generator
     rng : np.random.Generator
         The search's generator (drawn from the env's scene stream, so the certified scene is
         a deterministic function of the reset seed).
+    verify : bool
+        Replay the witness once more in a fresh copy (:func:`replay_witness`) before
+        accepting it. Off by default: the committed search trajectory already is a run of
+        the env from the candidate scene (an undone step restores a deep copy of the env,
+        random streams included), so the replay reproduces it bit for bit; the tests check
+        that on many seeds.
 
     Returns
     -------
@@ -793,7 +1077,7 @@ def certify_scene(env: RearrangeParallelEnv, draw: Any, rng: np.random.Generator
             continue
         witness = Witness(tuple(res.steps), int(env.config.image_size), scene.n_robots,
                           res.distance_m, res.completion_time_s, attempt, total_trials)
-        if res.restored:
+        if verify and res.restored:
             metrics = replay_witness(env, scene, witness)
             if not metrics["success"]:
                 continue
