@@ -426,6 +426,24 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path) -> None:
         torch.testing.assert_close(pa, pb, rtol=1e-5, atol=1e-6)
 
 
+def test_epochs_capped_at_max_batches(tmp_path) -> None:
+    from maner_agents.maner.dataset import ShardStream
+
+    data = tmp_path / "data"
+    _write(data, 40, shard_size=8)
+    st = ShardStream(data, 4, "train", seed=1, max_batches=3)
+    assert len(st) == 3 and len(list(st)) == 3
+    subsets = [set(st.order(e)[:12, 1].tolist()) for e in (0, 1)]
+    assert subsets[0] != subsets[1]  # another random subset each epoch
+    cfg = _cfg(2)
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(
+        cfg.train, max_batches_per_epoch=2, val_max_batches=1))
+    train("pick", data, tmp_path / "o", cfg, progress=False)
+    log = read_log(tmp_path / "o", "pick")
+    assert [r["step"] for r in log] == [2, 4]
+    assert log[0]["train_samples"] == 2 * cfg.train.batch_size
+
+
 def test_train_rejects_mismatched_shapes(tmp_path) -> None:
     _write(tmp_path / "d", 16, shard_size=8)
     cfg = ManerConfig(net=NetConfig(image_size=32, patch_size=4, d_model=16, depth=1, heads=2),

@@ -72,11 +72,16 @@ def configure_train(parser: argparse.ArgumentParser) -> None:
 
 def _config(preset_name: str, epochs: int | None, threads: int | None,
             device: str | None, label_weight: float | None = None,
-            seed: int | None = None) -> Any:
+            seed: int | None = None, max_batches: int | None = None,
+            val_batches: int | None = None) -> Any:
     from .config import preset
 
     cfg = preset(preset_name)
     over: dict[str, Any] = {}
+    if max_batches is not None:
+        over["max_batches_per_epoch"] = max_batches
+    if val_batches is not None:
+        over["val_max_batches"] = val_batches
     if seed is not None:
         over["seed"] = seed
     if epochs is not None:
@@ -110,11 +115,14 @@ def train_all(
     label_weight: float | None = None,
     init_from: str | Path | None = None,
     seed: int | None = None,
+    max_batches: int | None = None,
+    val_batches: int | None = None,
 ) -> dict[str, Path]:
     """Train several networks on ``data_dir/{net}``; returns net -> best checkpoint path.
 
-    ``label_weight`` and ``seed`` (init, shuffle, augmentation and split) override the
-    preset's; ``init_from`` warm-starts every network (see :func:`.training.train`).
+    ``label_weight``, ``seed`` (init, shuffle, augmentation and split), ``max_batches``
+    (per epoch) and ``val_batches`` override the preset's; ``init_from`` warm-starts every
+    network (see :func:`.training.train`).
 
     Raises
     ------
@@ -128,7 +136,8 @@ def train_all(
     for n in nets:
         if not (Path(data_dir) / n).is_dir():
             raise ValueError(f"dataset {Path(data_dir) / n} not found (run `maner datagen`)")
-    cfg = _config(preset_name, epochs, threads, device, label_weight, seed)
+    cfg = _config(preset_name, epochs, threads, device, label_weight, seed, max_batches,
+                  val_batches)
     init = None if init_from is None else str(init_from)
     jobs = [(n, str(data_dir), str(out_dir), cfg, progress and not parallel, init) for n in nets]
     if parallel and len(jobs) > 1:
@@ -258,6 +267,8 @@ def recipe(
     command: list[str] | None = None,
     init_from: str | Path | None = None,
     datagen_minutes: float | None = None,
+    max_batches: int | None = None,
+    val_batches: int | None = None,
 ) -> dict[str, Any]:
     """The weights recipe from one seed: generate -> train -> quality -> export (resumable).
 
@@ -300,6 +311,9 @@ def recipe(
     datagen_minutes : float, optional
         Stop generating new shards after this many minutes in this call (then train on what
         exists; the record says how many states were used).
+    max_batches, val_batches : int, optional
+        ``TrainConfig.max_batches_per_epoch`` / ``val_max_batches`` overrides (epochs of at
+        most this many training batches; validation on the first this-many batches).
 
     Returns
     -------
@@ -348,9 +362,11 @@ def recipe(
     }
     t1 = time.perf_counter()
     train_all(data, run, preset_name, NET_NAMES, epochs, threads, None, parallel, progress,
-              init_from=init_from, seed=seed)
+              init_from=init_from, seed=seed, max_batches=max_batches,
+              val_batches=val_batches)
     phase("train", t1)
-    tcfg = _config(preset_name, epochs, threads, None, None, seed).train
+    tcfg = _config(preset_name, epochs, threads, None, None, seed, max_batches,
+                   val_batches).train
     record["train_config"] = tcfg.to_dict()
     record["net_config"] = get_preset(preset_name).net.to_dict()
     record["training"] = {}
@@ -435,6 +451,10 @@ def main_recipe(argv: list[str] | None = None) -> int:
     parser.add_argument("--quality-limit", type=int, metavar="N")
     parser.add_argument("--max-shards", type=int, metavar="N",
                         help="generate at most N new shards in this call")
+    parser.add_argument("--max-batches", type=int, metavar="B",
+                        help="at most B training batches per epoch (checkpoint cadence)")
+    parser.add_argument("--val-batches", type=int, metavar="B",
+                        help="validate on the first B validation batches")
     parser.add_argument("--datagen-minutes", type=float, metavar="M",
                         help="generate new shards for at most M minutes, then train on them")
     parser.add_argument("--init-from", metavar="DIR",
@@ -448,7 +468,8 @@ def main_recipe(argv: list[str] | None = None) -> int:
                      args.quality_limit, not args.no_progress, args.max_shards,
                      command=["python", "-m", "maner_agents.maner.commands", "recipe",
                               *(sys.argv[2:] if argv is None else argv)],
-                     init_from=args.init_from, datagen_minutes=args.datagen_minutes)
+                     init_from=args.init_from, datagen_minutes=args.datagen_minutes,
+                     max_batches=args.max_batches, val_batches=args.val_batches)
     except ValueError as exc:
         print(f"recipe: error: {exc}")
         return 2

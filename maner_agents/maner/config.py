@@ -240,6 +240,13 @@ class TrainConfig:
     stream_window : int
         Shards whose samples are shuffled together per window of the training stream (the
         shard order is shuffled too); a batch mixes up to this many shards.
+    max_batches_per_epoch : int, optional
+        Cap an epoch at this many training batches (a different random subset of the stream
+        each epoch; ``None`` = a full pass). With large datasets this sets how often a
+        checkpoint is written and validated.
+    val_max_batches : int, optional
+        Validate on the first this-many batches of the validation split (a fixed subset;
+        ``None`` = all of it).
     channels_last : bool
         Run the FCN encoder in channels-last memory format (+25 % training samples/s on CPU,
         ``benchmarks/maner_train_speed.py --variants``; same numbers up to float rounding).
@@ -268,6 +275,8 @@ class TrainConfig:
     max_cached_shards: int = 0
     label_weight: float = 0.0
     stream_window: int = 8
+    max_batches_per_epoch: int | None = None
+    val_max_batches: int | None = None
     channels_last: bool = True
 
     def __post_init__(self) -> None:
@@ -322,6 +331,10 @@ class TrainConfig:
             raise ValueError(
                 f"TrainConfig.stream_window must be an int >= 1, got {self.stream_window!r}"
             )
+        for name in ("max_batches_per_epoch", "val_max_batches"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not (isinstance(v, int) and v >= 1)):
+                raise ValueError(f"TrainConfig.{name} must be an int >= 1 or None, got {v!r}")
         if not isinstance(self.channels_last, bool):
             raise ValueError(
                 f"TrainConfig.channels_last must be a bool, got {self.channels_last!r}"

@@ -684,6 +684,9 @@ class ShardStream(IterableDataset):
         Drop a final partial batch (only when there is more than one batch).
     verify : bool
         Check every shard's sha256 against the manifest on construction.
+    max_batches : int, optional
+        Yield only the first ``max_batches`` batches of each epoch's sequence (with shuffling: a
+        different random subset per epoch; without: a fixed prefix).
 
     Notes
     -----
@@ -710,8 +713,12 @@ class ShardStream(IterableDataset):
         aug_seed: int = 0,
         drop_last: bool = False,
         verify: bool = True,
+        max_batches: int | None = None,
     ) -> None:
         super().__init__()
+        if max_batches is not None and (isinstance(max_batches, bool) or not (
+                isinstance(max_batches, int) and max_batches >= 1)):
+            raise ValueError(f"max_batches must be an int >= 1 or None, got {max_batches!r}")
         for name, value in (("batch_size", batch_size), ("window", window)):
             if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"{name} must be an int >= 1, got {value!r}")
@@ -735,6 +742,7 @@ class ShardStream(IterableDataset):
         self.augment = augment
         self.aug_seed = aug_seed
         self.drop_last = drop_last
+        self.max_batches = max_batches
         self.epoch = 0
 
     @property
@@ -745,7 +753,8 @@ class ShardStream(IterableDataset):
     def __len__(self) -> int:
         """Batches per epoch."""
         n, b = self.num_samples, self.batch_size
-        return n // b if self.drop_last and n > b else -(-n // b)
+        full = n // b if self.drop_last and n > b else -(-n // b)
+        return full if self.max_batches is None else min(full, self.max_batches)
 
     def set_epoch(self, epoch: int) -> None:
         """Select the epoch whose shuffle and augmentation draws are used."""
@@ -777,7 +786,8 @@ class ShardStream(IterableDataset):
         rows = self.order(epoch)
         n, b = len(rows), self.batch_size
         stop = (n // b) * b if self.drop_last and n > b else n
-        return [rows[lo : min(lo + b, stop)] for lo in range(0, stop, b)]
+        batches = [rows[lo : min(lo + b, stop)] for lo in range(0, stop, b)]
+        return batches if self.max_batches is None else batches[: self.max_batches]
 
     def __iter__(self) -> Iterator[dict[str, torch.Tensor]]:
         info = get_worker_info()

@@ -294,8 +294,10 @@ def _train(
         split_seed=tcfg.seed, window=tcfg.stream_window,
     )
     train_ds = ShardStream(data_dir, split="train", shuffle=True, seed=tcfg.seed,
-                           augment=tcfg.augment, aug_seed=tcfg.seed, drop_last=True, **common)
-    val_ds = ShardStream(data_dir, split="val", shuffle=False, verify=False, **common)
+                           augment=tcfg.augment, aug_seed=tcfg.seed, drop_last=True,
+                           max_batches=tcfg.max_batches_per_epoch, **common)
+    val_ds = ShardStream(data_dir, split="val", shuffle=False, verify=False,
+                         max_batches=tcfg.val_max_batches, **common)
     if train_ds.net_name != net_name:
         raise ValueError(
             f"dataset {data_dir} is for network {train_ds.net_name!r}, not {net_name!r}"
