@@ -39,6 +39,22 @@ from .workspace import Workspace
 __all__ = ["RegionProposal"]
 
 
+def _min_dist(pts: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """``(K,)`` distance from each point to the nearest row of ``others`` (``inf`` if none).
+
+    The values of ``np.linalg.norm(pts[:, None] - others[None], axis=-1).min(axis=1)``
+    (``sqrt(dx * dx + dy * dy)``; the square root commutes with the minimum), without the
+    ``(K, N, 2)`` array."""
+    pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    others = np.asarray(others, dtype=np.float64).reshape(-1, 2)
+    d2 = np.full(len(pts), np.inf)
+    for o in others:
+        dx = pts[:, 0] - o[0]
+        dy = pts[:, 1] - o[1]
+        np.minimum(d2, dx * dx + dy * dy, out=d2)
+    return np.sqrt(d2)
+
+
 class RegionProposal:
     """Lines 12-24 of Algorithm 1 (module docstring); a mixin of ``ManerPolicy``."""
 
@@ -47,27 +63,54 @@ class RegionProposal:
 
     def _regions(self, rd: RobotDecision, q_place: np.ndarray | None, ctx: Context,
                  ws: Workspace, timings: dict[str, float]) -> None:
-        """Lines 17-24: filter, k-means, snap to place points (or random points: no-place)."""
+        """Lines 17-24: filter, k-means, snap to place points (or random points: no-place).
+
+        The place points (thousands of cell centres) are only built when they are used (a
+        parking move, or no target to propose); otherwise it is enough to know whether one
+        survives the filters, which the first chunk of candidates usually shows
+        (:meth:`Workspace.candidate_chunks`; the verdicts are those of the full list).
+        """
         obj = int(rd.object_index)  # type: ignore[arg-type]
-        cand = ws.candidates(rd.robot, obj)
-        if not len(cand):
-            rd.status = "wait: no valid place point"
-            return
-        # A place point within one object diameter of the object itself is a no-op move.
-        here = ctx.estimate.object_positions[obj]
-        cand = cand[np.linalg.norm(cand - here, axis=1) >= object_clearance(ws.spec, ws.margin)]
+        here = np.asarray(ctx.estimate.object_positions[obj], dtype=np.float64)
+        sep = object_clearance(ws.spec, ws.margin)
         targets = self._suitable_targets(ctx, obj)
         all_t = np.asarray(ctx.target_estimate.object_positions, dtype=np.float64).reshape(-1, 2)
         tpos = all_t[targets] if targets.size else np.zeros((0, 2))
-        if self.config.avoid_targets and len(all_t) and len(cand):
-            # Keep intermediate place points off the targets this object cannot fill.
-            others = np.delete(all_t, targets, axis=0)
-            if len(others):
-                d = np.linalg.norm(cand[:, None] - others[None], axis=-1).min(axis=1)
-                cand = cand[d >= object_clearance(ws.spec, ws.margin)]
-            if not len(cand):
-                rd.status = "wait: no valid place point"
-                return
+        avoid = bool(self.config.avoid_targets and len(all_t))
+        # Intermediate place points stay off the targets this object cannot fill.
+        others = np.delete(all_t, targets, axis=0) if avoid else np.zeros((0, 2))
+
+        def off_self(pts: np.ndarray) -> np.ndarray:
+            # A place point within one object diameter of the object itself is a no-op move.
+            return pts[_min_dist(pts, here[None]) >= sep]
+
+        def off_others(pts: np.ndarray) -> np.ndarray:
+            return pts[_min_dist(pts, others) >= sep] if len(others) else pts
+
+        # Which filter stages leave a point (the waits below depend only on these).
+        any_valid = any_kept = any_clear = False
+        for chunk in ws.candidate_chunks(rd.robot, obj):
+            any_valid |= bool(len(chunk))
+            kept = off_self(chunk)
+            any_kept |= bool(len(kept))
+            if len(off_others(kept)):
+                any_valid = any_kept = any_clear = True
+                break
+        if not any_valid:
+            rd.status = "wait: no valid place point"
+            return
+        if avoid and any_kept and len(others) and not any_clear:
+            rd.status = "wait: no valid place point"
+            return
+        filter_others = avoid and any_kept
+        cache: list[np.ndarray] = []
+
+        def candidates() -> np.ndarray:
+            if not cache:
+                pts = off_self(ws.candidates(rd.robot, obj))
+                cache.append(off_others(pts) if filter_others else pts)
+            return cache[0]
+
         tvalid = ws.valid_points(tpos, rd.robot, obj) if len(tpos) else np.zeros(0, bool)
         if len(tpos):  # a target under the object itself would be a no-op move
             tvalid &= np.linalg.norm(tpos - here, axis=1) >= object_clearance(ws.spec)
@@ -83,13 +126,14 @@ class RegionProposal:
                 return
             # No target fits in one macro-step (σ keeps the place footprint blocked all along,
             # so a target in the robot's own corridor walls it off): park it first.
+        cand = candidates()
         if self._open_needed is not None and len(self._open_needed) and len(cand):
             # A parking move: keep the robot from ending it where it would stand on a target
             # still to fill (the env refuses place points under a robot).
             from maner_env.rules import under_robot_distance
 
             far = ws.spec.reach + under_robot_distance(ws.spec)
-            d = np.linalg.norm(cand[:, None] - self._open_needed[None], axis=-1).min(axis=1)
+            d = _min_dist(cand, self._open_needed)
             if (d >= far).any():
                 cand = cand[d >= far]
         if not self._propose(rd, obj, q_place, ctx, ws, timings, cand, targets, tpos):

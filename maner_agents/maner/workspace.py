@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from maner_env.planning import GridMap
+
 __all__ = ["Workspace", "goals_for", "sigma_grid"]
 
 
@@ -101,10 +103,9 @@ class Workspace:
                 if region.any():
                     self.pick_cost[r, o] = float(self.dmaps[r][region].min())
         self._from_object: dict[tuple[int, float], np.ndarray] = {}
-        # Candidate place points: every cell centre the place rule's static part accepts.
-        rows, cols = np.nonzero(self.rule.static_cells)
-        self.cand_rc = (rows, cols)
-        self.cand = np.column_stack([(cols + 0.5) * self.cell, (rows + 0.5) * self.cell])
+        # Candidate place points: every cell centre the place rule's static part accepts (it
+        # depends on the static map only, fixed for an episode: kept across decisions).
+        self.cand_rc, self.cand = _static_candidates(self.rule, occ)
         self.cand_clear = self.rule.robots(self.cand)
         self._cand_reach: dict[int, np.ndarray] = {}
         # Per-decision memos (the scene is fixed for the Workspace's lifetime): the place rule
@@ -113,6 +114,8 @@ class Workspace:
         self._comp: dict[int, np.ndarray] = {}
         self._ok_memo: dict[tuple[bytes, int, bool], np.ndarray] = {}
         self._reach_memo: dict[tuple[bytes, int], np.ndarray] = {}
+        self._route_memo: dict[tuple[int, int, bytes], bool] = {}
+        self._grid_memo: dict[bytes, tuple[Any, np.ndarray]] = {}
         self._access: tuple[np.ndarray, Any, np.ndarray, np.ndarray] | None = None
         self._lifted_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
@@ -130,11 +133,13 @@ class Workspace:
         """Per key point: a free cell of some robot's component in its reach annulus."""
         import scipy.ndimage as ndi
 
-        labels, _ = ndi.label(free, structure=np.ones((3, 3), dtype=bool))
+        labels, count = ndi.label(free, structure=np.ones((3, 3), dtype=bool))
         ids = {int(labels.flat[c]) for links in self.robot_links for c in links} - {0}
         if not ids or not len(rr):
             return np.zeros(len(rr), dtype=bool)
-        return np.any(ring & np.isin(labels[rr, cc], list(ids)), axis=1)
+        good = np.zeros(count + 1, dtype=bool)  # a lookup table: np.isin, without the sort
+        good[sorted(ids)] = True
+        return np.any(ring & good[labels[rr, cc]], axis=1)
 
     @property
     def key_reach(self) -> np.ndarray:
@@ -193,13 +198,17 @@ class Workspace:
         disc = np.hypot(cols[None, :] - p[0], rows[:, None] - p[1]) < inner
         if not (free[rs, cs_] & disc).any():
             return False
+        # Only key points reachable now and not ignored can be lost: test just those.
+        at_risk = before.copy()
+        if ignore is not None:
+            at_risk &= ~np.asarray(ignore, dtype=bool)
+        idx = np.flatnonzero(at_risk)
+        if not len(idx):
+            return False
         after_free = free.copy()
         after_free[rs, cs_] &= ~disc
-        after = self._key_reach(after_free, rr, cc, ring)
-        lost = before & ~after
-        if ignore is not None:
-            lost &= ~np.asarray(ignore, dtype=bool)
-        return bool(lost.any())
+        after = self._key_reach(after_free, rr[idx], cc[idx], ring[idx])
+        return bool((~after).any())
 
     def opens_access(self, obj: int) -> int:
         """How many unreachable key points become reachable once object ``obj`` is lifted."""
@@ -308,6 +317,19 @@ class Workspace:
         ok[ok] = self.rule.objects(self.cand[ok], obj)
         return self.cand[ok]
 
+    def candidate_chunks(self, robot: int, obj: int, size: int = 256) -> Any:
+        """:meth:`candidates` in order, in chunks of at most ``size`` points (a generator), so
+        a caller that only needs to know whether a point passes its own filters can stop at
+        the first chunk that holds one. The concatenated chunks equal :meth:`candidates`
+        (the place rule's verdict on a point does not depend on the points it is tested
+        with)."""
+        if not self.robot_comps[robot]:
+            return
+        pool = self.cand[self.cand_clear & self._cand_reachable(robot)]
+        for i in range(0, len(pool), size):
+            chunk = pool[i:i + size]
+            yield chunk[self.rule.objects(chunk, obj)]
+
     def valid_points(self, pts: np.ndarray, robot: int, obj: int,
                      check_robots: bool = True) -> np.ndarray:
         """The same test at arbitrary points ``(K, 2)`` (e.g. targets): ``(K,)`` bool
@@ -327,9 +349,50 @@ class Workspace:
     def keeps_route(self, robot: int, obj: int, place: np.ndarray) -> bool:
         """Whether, with ``place`` accepted, σ's goals of this pick-place stay connected to the
         robot's start (:mod:`maner_env.rules`: σ blocks the place footprint for the whole
-        plan, so a place point in the robot's own corridor walls it off)."""
-        return goals_for(self.scene, np.asarray(place, dtype=np.float64).reshape(1, 2), robot,
-                      obj, np.asarray(place, dtype=np.float64)) is not None
+        plan, so a place point in the robot's own corridor walls it off).
+
+        :func:`goals_for` on σ's grid of the place point (:meth:`place_grid`); memoised per
+        (robot, object, place point)."""
+        p = np.ascontiguousarray(place, dtype=np.float64).reshape(2)
+        key = (int(robot), int(obj), p.tobytes())
+        if key not in self._route_memo:
+            grid, radii = self.place_grid(p)
+            self._route_memo[key] = goals_for(self.scene, p.reshape(1, 2), robot, obj, p,
+                                              grid, radii.copy()) is not None
+        return self._route_memo[key]
+
+    def place_grid(self, place: np.ndarray) -> tuple[Any, np.ndarray]:
+        """σ's grid and radii with one accepted place point: the values of
+        :func:`sigma_grid` ``(scene, robot starts, place)`` (tested), cheaper.
+
+        The blocked cells and radii are the env's (:func:`maner_env.rules.
+        scene_planning_blocked`, :func:`~maner_env.rules.planning_radii`); the place footprint
+        only adds blocked cells, so the grid's free masks are the base grid's except near the
+        footprint, where they are recomputed on a window (:class:`_SplicedGrid`) instead of
+        one distance transform of the whole grid per point. Memoised per point."""
+        from maner_env.rules import planning_radii, scene_planning_blocked
+
+        p = np.ascontiguousarray(place, dtype=np.float64).reshape(1, 2)
+        key = p.tobytes()
+        if key in self._grid_memo:
+            return self._grid_memo[key]
+        starts = np.asarray(self.scene.robot_poses[:, :2], dtype=np.float64)
+        if len(self.starts_found) != len(starts):  # the base grid was built without them
+            out = sigma_grid(self.scene, starts, p)
+        else:
+            blocked = scene_planning_blocked(self.scene, p, (), starts)
+            radii = planning_radii(blocked, self.cell, self.spec, starts)
+            added = blocked & ~self.base.blocked
+            if not added.any():
+                out = (self.base, radii)
+            elif (self.base.blocked & ~blocked).any():  # not a superset: build it plainly
+                out = (GridMap(blocked, self.cell), radii)
+            else:
+                rows, cols = np.nonzero(added)
+                box = (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1)
+                out = (_SplicedGrid(blocked, self.cell, self.base, box), radii)
+        self._grid_memo[key] = out
+        return out
 
     def place_cost(self, robot: int, obj: int, pts: np.ndarray) -> np.ndarray:
         """Driving distance from the pick region of ``obj`` to the nearest free cell within reach
@@ -346,6 +409,86 @@ class Workspace:
             return np.zeros(0)
         rr, cc, ring = self._window(pts)
         return np.where(ring, dmap[rr, cc], np.inf).min(axis=1)
+
+
+#: Static candidate cells per (occupancy, cell size, object radius, margin); a few entries.
+_STATIC_MEMO: dict[tuple[Any, ...], tuple[tuple[np.ndarray, np.ndarray], np.ndarray]] = {}
+_STATIC_MEMO_SIZE = 8
+
+
+def _static_candidates(rule: Any, occ: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray],
+                                                            np.ndarray]:
+    """``((rows, cols), centres)`` of the cells :attr:`PlaceRule.static_cells` accepts,
+    memoised per static map (the rule's static part reads only the occupancy, the cell size,
+    the object radius and the margin)."""
+    scene = rule.scene
+    key = (occ.shape, occ.tobytes(), float(scene.cell_size), float(scene.robot.object_radius),
+           float(rule.margin))
+    hit = _STATIC_MEMO.get(key)
+    if hit is None:
+        rows, cols = np.nonzero(rule.static_cells)
+        cs = float(scene.cell_size)
+        centres = np.column_stack([(cols + 0.5) * cs, (rows + 0.5) * cs])
+        for a in (rows, cols, centres):
+            a.setflags(write=False)
+        hit = ((rows, cols), centres)
+        if len(_STATIC_MEMO) >= _STATIC_MEMO_SIZE:
+            _STATIC_MEMO.pop(next(iter(_STATIC_MEMO)))
+        _STATIC_MEMO[key] = hit
+    return hit
+
+
+class _SplicedGrid(GridMap):
+    """A :class:`~maner_env.planning.GridMap` of ``base.blocked`` plus blocked cells inside
+    ``box`` ``(r0, r1, c0, c1)``, whose free masks are ``base``'s except near the box.
+
+    A cell's free status at radius ``r`` depends only on the blocked squares within ``r`` of
+    its centre, so only cells within ``ceil(r / cell) + 1`` cells of the box can change; they
+    are recomputed by the grid's own inflation on a window padded by more than ``r`` (its
+    border then cannot matter). Everything that reads free space (components, reach regions,
+    graphs, distance maps) goes through :meth:`free_mask`.
+    """
+
+    def __init__(self, blocked: np.ndarray, cell_size: float, base: GridMap,
+                 box: tuple[int, int, int, int]) -> None:
+        super().__init__(blocked, cell_size)
+        self._base_grid = base
+        self._box = box
+
+    def free_mask(self, radius: float) -> np.ndarray:
+        """The base grid's free mask at ``radius``, recomputed near the box (cached)."""
+        r = float(radius)
+        if not (math.isfinite(r) and r > 0):
+            return super().free_mask(radius)  # the grid's own error
+        return self.cached("maner_agents.workspace.spliced_free", r, self._splice)
+
+    def inflated(self, radius: float) -> np.ndarray:
+        """``~free_mask(radius)`` (cached)."""
+        r = float(radius)
+        if not (math.isfinite(r) and r > 0):
+            return super().inflated(radius)
+        return self.cached("maner_agents.workspace.spliced_inflated", r,
+                           lambda q: _readonly(~self.free_mask(q)))
+
+    def _splice(self, r: float) -> np.ndarray:
+        h, w = self.shape
+        cs = self.cell_size
+        a0, a1, b0, b1 = self._box
+        span = int(math.ceil(r / cs)) + 1
+        pad = int(math.ceil(r / cs)) + 2
+        ra0, ra1 = max(a0 - span, 0), min(a1 + span, h)
+        rb0, rb1 = max(b0 - span, 0), min(b1 + span, w)
+        wa0, wa1 = max(ra0 - pad, 0), min(ra1 + pad, h)
+        wb0, wb1 = max(rb0 - pad, 0), min(rb1 + pad, w)
+        local = GridMap(self.blocked[wa0:wa1, wb0:wb1], cs).free_mask(r)
+        out = np.array(self._base_grid.free_mask(r), copy=True)
+        out[ra0:ra1, rb0:rb1] = local[ra0 - wa0:ra1 - wa0, rb0 - wb0:rb1 - wb0]
+        return _readonly(out)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def sigma_grid(scene: Any, starts: np.ndarray, places: np.ndarray) -> tuple[Any, np.ndarray]:
