@@ -287,6 +287,8 @@ class _View:
         self._drops: dict[frozenset[int], tuple[Any, np.ndarray]] = {}
         self._moves: tuple[list[tuple[int, int, int, float]], np.ndarray] | None = None
         self._adj: dict[int, set[int]] = {}
+        self.raw: dict[int, tuple[int, np.ndarray]] = {}
+        self.greedy_safe: dict[int, tuple[int, np.ndarray]] = {}
 
     def _labels_near(self, xy: np.ndarray) -> set[int]:
         cs = self.grid.cell_size
@@ -473,13 +475,9 @@ class _View:
         return self._drops[drop]
 
     def _opens(self, kind: str, item: int, drop: frozenset[int]) -> bool:
-        """Whether dead item ``(kind, item)`` ("t": open target, "o": object, "r": robot) is
-        connected to a robot (targets, objects) or to the main component (robots) on the
-        grid without ``drop``."""
+        """Whether dead item ``(kind, item)`` ("t": open target, "o": object) is connected to
+        a robot on the grid without ``drop``."""
         grid, comps = self._grid_without(drop)
-        if kind == "r":
-            main = set(np.unique(comps[self.comps == self.main]).tolist()) - {0}
-            return bool(self._near_labels(comps, self.robots[item]) & main)
         spec = self.scene.robot
         xy = self.tgt[item] if kind == "t" else self.obj[item]
         region = grid.reach_region(xy, spec.reach, self.rad, spec.radius + spec.object_radius)
@@ -490,9 +488,9 @@ class _View:
         """For every dead end, the floor objects whose removal reconnects it (cached).
 
         Items: each dead open target, each dead object whose own pick region no robot
-        reaches (an object dead only through its targets is covered by them) and each
-        walled-in robot. For one item, objects are taken off the grid nearest first until
-        the item connects (:meth:`_opens`), then every object not needed is put back (a
+        reaches (an object dead only through its targets is covered by them). For one item,
+        objects are taken off the grid nearest first until the item connects (:meth:`_opens`),
+        then every object not needed is put back (a
         minimal, not minimum, set). Only the :data:`WALL_SEARCH` nearest objects are tried;
         ``(kind, item, objects)``; an item they do not reconnect gets no entry.
         """
@@ -502,7 +500,6 @@ class _View:
             items = [("t", int(t), self.tgt[t]) for t in dead_t]
             items += [("o", int(o), self.obj[o]) for o in dead_o
                       if not any(self.object_labels(int(o)) & rl for rl in self.robot_labels)]
-            items += [("r", int(r), self.robots[r]) for r in self.isolated]
             for kind, item, xy in items:
                 dist = np.linalg.norm(self.obj - xy, axis=1)
                 order = [int(j) for j in np.argsort(dist)[:WALL_SEARCH]
@@ -537,15 +534,16 @@ class _View:
             self._moves = (_direct_moves(self), _parking_spots(self, rng))
         return self._moves
 
-    def potential(self) -> tuple[int, int, int, int]:
-        """(- dead ends and walled-in robots, - objects in their wall sets, targets placed,
-        - open targets with a blocker or under a robot): larger is better."""
+    def potential(self) -> tuple[int, int, int, int, int]:
+        """(- dead ends, - objects in their wall sets, targets placed, - open targets with a
+        blocker or under a robot, - walled-in robots): larger is better. A walled-in robot
+        only breaks ties: while every object and target stays usable by some robot, the
+        others can finish."""
         dead_o, dead_t = self.dead_ends()
-        walls = sum(len(w) for _, _, w in self.wall_sets()) if dead_o or dead_t or \
-            self.isolated else 0
-        return (-(len(dead_o) + len(dead_t) + len(self.isolated)), -walls, self.placed,
+        walls = sum(len(w) for _, _, w in self.wall_sets()) if dead_o or dead_t else 0
+        return (-(len(dead_o) + len(dead_t)), -walls, self.placed,
                 -sum(1 for b, u in zip(self.target_blockers, self.under_robot, strict=True)
-                     if len(b) or len(u)))
+                     if len(b) or len(u)), -len(self.isolated))
 
 
 def dead_end_objects(scene: Scene, tolerance: float) -> list[int]:
@@ -826,7 +824,9 @@ def _candidates(view: _View, rng: np.random.Generator, trial: int
                     mv = _step_aside(view, plan, int(r), [view.tgt[view.open[k]]])
                     if mv is not None:
                         plan[int(r)] = mv
-        return _safe_plan(view, _claims_ok(plan, ro))
+        view.raw = _claims_ok(plan, ro)
+        view.greedy_safe = _safe_plan(view, view.raw)
+        return view.greedy_safe
     # Variants: one robot alone (a direct move if it has one, else a clearing move) or a
     # random relocation, the other robots stepping aside; the robot rotates with the trial.
     r = (trial - 1) % m
@@ -875,27 +875,30 @@ def _predict(view: _View, plan: dict[int, tuple[int, np.ndarray]]) -> _View:
 
 def _dead_count(view: _View) -> int:
     dead_o, dead_t = view.dead_ends()
-    return len(dead_o) + len(dead_t) + len(view.isolated)
+    return len(dead_o) + len(dead_t)
 
 
 def _safe_plan(view: _View, plan: dict[int, tuple[int, np.ndarray]]
                ) -> dict[int, tuple[int, np.ndarray]]:
     """``plan`` without the moves that, by :func:`_predict`, leave more dead ends than now:
-    the whole plan if its prediction adds none, else the moves whose own prediction adds
-    none, else the single move with the best prediction."""
+    the whole plan if its prediction adds none, else the move with the best prediction
+    plus, best first, every further move that keeps the prediction of the subset from
+    adding one."""
     if len(plan) <= 1:
         return plan
     now = _dead_count(view)
     if _dead_count(_predict(view, plan)) <= now:
         return plan
     alone = {r: _predict(view, {r: mv}) for r, mv in plan.items()}
-    keep = {r: plan[r] for r, v in alone.items() if _dead_count(v) <= now}
-    if len(keep) > 1 and _dead_count(_predict(view, keep)) > now:
-        keep = {}
-    if keep:
-        return keep
-    r = max(alone, key=lambda k: (-_dead_count(alone[k]), alone[k].placed))
-    return {r: plan[r]}
+    order = sorted(alone, key=lambda k: (_dead_count(alone[k]), -alone[k].placed))
+    keep = {order[0]: plan[order[0]]}
+    for r in order[1:]:  # grow the subset while its prediction adds no dead end
+        if _dead_count(alone[r]) > now:
+            break
+        trial = {**keep, r: plan[r]}
+        if _dead_count(_predict(view, trial)) <= now:
+            keep = trial
+    return keep
 
 
 def _joint_action(env: RearrangeParallelEnv, plan: dict[int, tuple[int, np.ndarray]]
@@ -930,6 +933,7 @@ class _SearchResult:
     restored: bool
     distance_m: float
     completion_time_s: float
+    reason: str = ""
 
 
 def search_witness(env: RearrangeParallelEnv, scene: Scene, rng: np.random.Generator,
@@ -965,10 +969,11 @@ def search_witness(env: RearrangeParallelEnv, scene: Scene, rng: np.random.Gener
     if (first is None or len(first.misplaced) > limit * scene.n_robots
             or not _statically_possible(scene)):
         # (a macro-step moves at most one object per robot)
-        return _SearchResult(steps, False, trials, restored, 0.0, 0.0)
+        return _SearchResult(steps, False, trials, restored, 0.0, 0.0, "static")
     best = first.potential()
     stale = 0
     view = first
+    reason = "max_steps"
     while len(steps) < limit and stale <= MAX_STALE_STEPS:
         assert cur.scene is not None
         accepted = False
@@ -1007,7 +1012,27 @@ def search_witness(env: RearrangeParallelEnv, scene: Scene, rng: np.random.Gener
             cur = snap
         if accepted:
             continue
+        if fallback is None and neutral < MAX_NEUTRAL_STEPS and len(view.raw) > len(
+                view.greedy_safe):
+            # Last resort: the greedy plan with the moves the prediction dropped (it is a
+            # guess; the env decides). Kept as a neutral step if it moves anything.
+            snap = _snapshot(cur)
+            actions, moves = _joint_action(cur, view.raw)
+            _, _, _, _, infos = cur.step(actions)
+            trials += 1
+            assert cur.scene is not None
+            if _done(infos):
+                steps.append(moves)
+                return _SearchResult(steps, True, trials, restored,
+                                     float(cur._distance.sum()), float(cur._time))
+            after = _View(cur.scene, tol)
+            if bool(np.any(np.linalg.norm(after.obj - view.obj, axis=1) > 1e-6)):
+                fallback = (cur, moves, after)
+            else:
+                restored = True
+                cur = snap
         if fallback is None:
+            reason = "stuck"  # no trial improved or moved anything
             break
         cur, moves, view = fallback
         steps.append(moves)
@@ -1015,8 +1040,10 @@ def search_witness(env: RearrangeParallelEnv, scene: Scene, rng: np.random.Gener
         stale += 1
         if not cur.agents:
             break
+    else:
+        reason = "max_steps" if len(steps) >= limit else "stale"
     return _SearchResult(steps, False, trials, restored, float(cur._distance.sum()),
-                         float(cur._time))
+                         float(cur._time), reason)
 
 
 def replay_witness(env: RearrangeParallelEnv, scene: Scene, witness: Witness
