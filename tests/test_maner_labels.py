@@ -38,7 +38,7 @@ def geometry() -> E.NetGeometry:
 # ================================================================================ pick
 def test_pick_nearest_reachable_object_scores_highest(geometry: E.NetGeometry, make_scene) -> None:
     sc = make_scene([(1.2, 1.0), (2.8, 1.0), (1.0, 3.0)], [0, 1, 2], [(0.5, 1.0)])
-    lab = L.pick_label(sc, 0, geometry)
+    lab = L.pick_label(sc, 0, geometry, L.PAPER_LABELS)
     ij = geometry.patch_of_world(sc.object_positions)
     vals = lab[ij[:, 0], ij[:, 1]]
     assert vals[0] > vals[2] > vals[1] > 0
@@ -51,8 +51,8 @@ def test_pick_placed_object_scaled_by_tenth(geometry: E.NetGeometry, make_scene)
     objs = [(1.2, 1.0), (2.8, 1.0)]
     away = make_scene(objs, [0, 1], [(0.5, 1.0)])
     placed = make_scene(objs, [0, 1], [(0.5, 1.0)], targets=[(1.2, 1.0), (3.6, 3.6)])
-    s_away = L.pick_scores(away, 0)
-    s_placed = L.pick_scores(placed, 0)
+    s_away = L.pick_scores(away, 0, L.PAPER_LABELS)
+    s_placed = L.pick_scores(placed, 0, L.PAPER_LABELS)
     assert s_placed[0] == pytest.approx(0.1 * s_away[0])
     assert s_placed[1] == pytest.approx(s_away[1])
     assert s_placed[1] > s_placed[0]  # the misplaced object is now preferred
@@ -64,13 +64,14 @@ def test_pick_object_behind_wall_is_farther_than_euclid(geometry: E.NetGeometry,
     robot = (0.6, 1.0)
     behind, open_ = (2.2, 1.0), (0.6, 2.9)  # Euclidean 1.6 m vs 1.9 m
     sc = make_scene([behind, open_], [0, 1], [robot], walls=(wall,))
-    s = L.pick_scores(sc, 0)
-    cfg = L.LabelConfig()
+    s = L.pick_scores(sc, 0, L.PAPER_LABELS)
+    cfg = L.PAPER_LABELS
     d_behind = -cfg.pick_scale * np.log(s[0])
     assert s[1] > s[0]
     assert d_behind > np.hypot(2.2 - 0.6, 0) + 2.0  # the detour over the wall's end
     no_wall = make_scene([behind, open_], [0, 1], [robot])
-    assert L.pick_scores(no_wall, 0)[0] > L.pick_scores(no_wall, 0)[1]
+    assert (L.pick_scores(no_wall, 0, L.PAPER_LABELS)[0]
+            > L.pick_scores(no_wall, 0, L.PAPER_LABELS)[1])
 
 
 def test_pick_unreachable_object_scores_zero(geometry: E.NetGeometry, make_scene, box) -> None:
@@ -145,10 +146,131 @@ def test_qual_skips_targets_already_filled(geometry: E.NetGeometry, make_scene) 
     # two red targets: the near one is already filled by the other red object
     sc = make_scene([(1.0, 1.0), (1.5, 1.0)], [0, 0], [(0.5, 3.5)],
                     targets=[(1.5, 1.0), (3.55, 3.55)], target_colors=[0, 0])
+    assert L.qual_target(sc, 0, L.PAPER_LABELS) == 1
     assert L.qual_target(sc, 0) == 1
     lab = L.qual_label(sc, 0, geometry)
     assert tuple(np.unravel_index(np.argmax(lab), lab.shape)) == tuple(
         geometry.patch_of_world(np.array([3.55, 3.55])))
+
+
+# ================================================================================ modes
+def _reference_scene(make_scene, box):
+    """Six objects (three colours, one already at its target), two robots, one wall."""
+    return make_scene([(1.0, 1.0), (2.0, 1.2), (3.0, 3.0), (1.2, 3.2), (2.6, 2.0), (0.6, 2.2)],
+                      [0, 1, 0, 2, 1, 2], [(0.4, 0.4), (3.6, 3.6)],
+                      targets=[(3.0, 3.0), (3.5, 0.6), (0.6, 3.5), (2.0, 3.6), (1.4, 2.0),
+                               (3.4, 1.8)],
+                      target_colors=[0, 1, 0, 2, 1, 2], walls=(box(1.6, 2.4, 2.4, 2.6),))
+
+
+def test_paper_mode_reproduces_the_old_labels(geometry: E.NetGeometry, make_scene, box) -> None:
+    """Values computed with the code before the efficient labels existed (same scene)."""
+    sc = _reference_scene(make_scene, box)
+    P = L.PAPER_LABELS
+    np.testing.assert_allclose(L.pick_scores(sc, 0, P), [
+        0.8088578935, 0.4796879898, 0.0136945424, 0.2632583505, 0.2839709098, 0.4914695281],
+        rtol=0, atol=1e-9)
+    np.testing.assert_allclose(L.pick_scores(sc, 1, P), [
+        0.1401629656, 0.2408627193, 0.0780760079, 0.3371821351, 0.4423360353, 0.2021939007],
+        rtol=0, atol=1e-9)
+    assert [L.qual_target(sc, o, P) for o in range(6)] == [2, 4, 0, 3, 4, 3]
+    f0 = L.feas_label(sc, 0, [3], geometry, P)
+    f4 = L.feas_label(sc, 4, [], geometry, P)
+    assert (float(f0.sum()), int(np.count_nonzero(f0)), int(np.argmax(f0))) == pytest.approx(
+        (365.14617919921875, 558, 28))
+    assert (float(f4.sum()), int(np.count_nonzero(f4)), int(np.argmax(f4))) == pytest.approx(
+        (413.722900390625, 560, 182))
+    q = L.qual_label(sc, 1, geometry, P)
+    assert (float(q.sum()), int(np.argmax(q))) == pytest.approx((142.71902465820312, 272))
+    lab = L.pick_label(sc, 0, geometry, P)
+    assert (float(lab.sum()), int(np.count_nonzero(lab))) == pytest.approx(
+        (2.3409390449523926, 6))
+
+
+def test_feas_label_is_the_same_in_both_modes(geometry: E.NetGeometry, make_scene, box) -> None:
+    sc = _reference_scene(make_scene, box)
+    np.testing.assert_array_equal(L.feas_label(sc, 0, [3], geometry, L.PAPER_LABELS),
+                                  L.feas_label(sc, 0, [3], geometry))
+
+
+def test_efficient_qual_target_is_the_matching_not_the_nearest(make_scene) -> None:
+    # A's nearest red target is T0, but B sits right next to T0: the matching sends A to T1.
+    sc = make_scene([(1.0, 1.0), (2.0, 1.0)], [0, 0], [(0.5, 3.5)],
+                    targets=[(2.0, 1.3), (1.0, 3.0)], target_colors=[0, 0])
+    assert L.qual_target(sc, 0, L.PAPER_LABELS) == 0
+    assert L.qual_target(sc, 0) == 1 and L.qual_target(sc, 1) == 0
+    plan = L.target_plan(sc)
+    np.testing.assert_array_equal(plan.target, [1, 0])
+    assert plan.ready.all() and not plan.placed.any()
+    assert plan.carry[1] < plan.carry[0]
+
+
+def test_target_plan_finds_chains_and_cycles(make_scene) -> None:
+    # Cycle: objects 0 and 1 lie on each other's targets.
+    cyc = make_scene([(1.0, 1.0), (3.0, 1.0)], [0, 1], [(0.4, 2.0)],
+                     targets=[(3.0, 1.0), (1.0, 1.0)], target_colors=[0, 1])
+    plan = L.target_plan(cyc)
+    np.testing.assert_array_equal(plan.target, [0, 1])
+    assert plan.blockers == ((1,), (0,))
+    assert plan.cycle[0] == plan.cycle[1] >= 0
+    assert not plan.ready.any() and not plan.waiting.any()
+    # Chain: object 0 lies on object 1's target, its own target is free: 0 is ready, 1 waits.
+    chain = make_scene([(1.0, 3.0), (3.0, 3.0)], [0, 1], [(0.4, 2.0)],
+                       targets=[(2.0, 2.0), (1.0, 3.0)], target_colors=[0, 1])
+    plan = L.target_plan(chain)
+    assert plan.blockers == ((), (0,))
+    assert (plan.cycle < 0).all()
+    np.testing.assert_array_equal(plan.ready, [True, False])
+    np.testing.assert_array_equal(plan.waiting, [False, True])
+    cfg = L.LabelConfig(route_factor=1.0)
+    for sc, factor in ((cyc, [cfg.park_factor] * 2), (chain, [1.0, cfg.wait_factor])):
+        eff = L.pick_scores(sc, 0, cfg)
+        paper = L.pick_scores(sc, 0, L.PAPER_LABELS)
+        np.testing.assert_allclose(eff, np.asarray(factor) * paper)
+
+
+def test_efficient_pick_counts_the_carry_to_the_planned_target(make_scene) -> None:
+    # Object 0 is nearer the robot but its target is far; object 1 is a little farther and its
+    # target is next to it: with the carry counted, object 1 costs less in total.
+    sc = make_scene([(1.0, 1.0), (1.6, 1.0)], [0, 1], [(0.4, 1.0)],
+                    targets=[(3.6, 3.6), (1.6, 1.5)], target_colors=[0, 1])
+    paper = L.pick_scores(sc, 0, L.PAPER_LABELS)
+    carry = L.pick_scores(sc, 0, L.LabelConfig(carry_weight=1.0, route_factor=1.0))
+    assert paper[0] > paper[1]
+    assert carry[1] > carry[0]
+
+
+def test_route_plan_keeps_every_robot_busy_and_beats_greedy_rounds() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        m, n = 3, 10
+        first = rng.uniform(0.5, 5.0, (m, n))
+        carry = rng.uniform(0.2, 4.0, n)
+        trans = rng.uniform(0.5, 5.0, (n, n))
+        greedy = L._route_search(first, carry, trans, 1.0, 0, np.random.default_rng(0))
+        best = L._route_search(first, carry, trans, 1.0, 60, np.random.default_rng(0))
+        assert (best[:, 0] >= 0).all()
+        assert sorted(best[best >= 0].tolist()) == list(range(n))
+        assert (L._route_cost(best, first, carry, trans, 1.0)
+                <= L._route_cost(greedy, first, carry, trans, 1.0))
+
+
+def test_route_plan_gives_distinct_ready_objects(make_scene) -> None:
+    sc = make_scene([(1.0, 1.0), (1.4, 1.0), (3.0, 3.0), (3.0, 1.0)], [0, 1, 2, 0],
+                    [(0.5, 0.5), (3.5, 3.5)],
+                    targets=[(2.0, 2.0), (1.0, 2.0), (3.0, 2.0), (2.0, 1.0)],
+                    target_colors=[0, 1, 2, 0])
+    plan = L.target_plan(sc)
+    first = L.route_plan(sc, plan)
+    assert (first >= 0).all() and len(set(first.tolist())) == 2
+    assert plan.ready[first].all()
+    # The route factor: the objects the plan does not give robot 0 now are scaled down.
+    cfg = L.LabelConfig()
+    eff = L.pick_scores(sc, 0, cfg)
+    flat = L.pick_scores(sc, 0, L.LabelConfig(route_factor=1.0))
+    other = [o for o in range(4) if o != first[0]]
+    np.testing.assert_allclose(eff[other], cfg.route_factor * flat[other])
+    assert eff[first[0]] == pytest.approx(flat[first[0]])
 
 
 def test_label_config_validation() -> None:
@@ -156,6 +278,12 @@ def test_label_config_validation() -> None:
         L.LabelConfig(pick_scale=0.0)
     with pytest.raises(ValueError, match="dense_factor"):
         L.LabelConfig(dense_factor=1.5)
+    with pytest.raises(ValueError, match="mode"):
+        L.LabelConfig(mode="fast")
+    with pytest.raises(ValueError, match="route_factor"):
+        L.LabelConfig(route_factor=2.0)
+    with pytest.raises(ValueError, match="route_iters"):
+        L.LabelConfig(route_iters=-1)
 
 
 # ================================================================================ encodings

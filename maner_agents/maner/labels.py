@@ -62,6 +62,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.ndimage as ndi
@@ -90,6 +91,7 @@ __all__ = [
     "planning_grid",
     "qual_label",
     "qual_target",
+    "route_plan",
     "target_plan",
 ]
 
@@ -130,6 +132,14 @@ class LabelConfig:
     unreachable_penalty : float
         Metres (>= 0) added to the Euclidean distance of an object-target pair whose carry cannot
         be driven now (efficient matching).
+    route_factor : float
+        Efficient pick: multiplier of ready objects the route plan (:func:`route_plan`) does not
+        give robot ``r`` in this macro-step (1 disables the route plan).
+    route_weight : float
+        Route plan objective ``sum(legs) + route_weight * sum over macro-steps of max(legs)``
+        (metres; the second term is the completion time times the speed, dwell aside).
+    route_iters : int
+        Local-search moves of the route plan per ready object (>= 0; 0: the greedy start).
     """
 
     pick_scale: float = 2.0
@@ -145,6 +155,9 @@ class LabelConfig:
     park_factor: float = 0.5
     wait_factor: float = 0.1
     unreachable_penalty: float = 5.0
+    route_factor: float = 0.25
+    route_weight: float = 1.0
+    route_iters: int = 60
 
     def __post_init__(self) -> None:
         if self.mode not in LABEL_MODES:
@@ -154,11 +167,17 @@ class LabelConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"LabelConfig.{name} must be a finite float > 0, got {v!r}")
-        for name in ("carry_weight", "unreachable_penalty"):
+        if not (isinstance(self.route_iters, int) and not isinstance(self.route_iters, bool)
+                and self.route_iters >= 0):
+            raise ValueError(
+                f"LabelConfig.route_iters must be an int >= 0, got {self.route_iters!r}"
+            )
+        for name in ("carry_weight", "unreachable_penalty", "route_weight"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"LabelConfig.{name} must be a finite float >= 0, got {v!r}")
-        for name in ("placed_factor", "dense_factor", "park_factor", "wait_factor"):
+        for name in ("placed_factor", "dense_factor", "park_factor", "wait_factor",
+                     "route_factor"):
             v = getattr(self, name)
             if not (0.0 <= v <= 1.0):
                 raise ValueError(f"LabelConfig.{name} must be in [0, 1], got {v!r}")
@@ -407,6 +426,136 @@ def target_plan(
     return TargetPlan(target, cost, placed, tuple(blockers), ready, cycle)
 
 
+# ============================================================================ route plan
+def _robot_distances(scene: Scene, robot_index: int, grid: GridMap) -> np.ndarray:
+    """``(N,)`` driving distance of a robot to each object's pick region (``inf``: none)."""
+    radius = _plan_radius(scene)
+    dist = grid.distance_map(_snap_source(grid, scene.robot_poses[robot_index, :2], radius),
+                             radius)
+    return np.array([
+        np.min(dist[reach_region(grid, scene.robot, p, radius)], initial=np.inf)
+        for p in scene.object_positions
+    ])
+
+
+def _route_cost(slots: np.ndarray, first: np.ndarray, carry: np.ndarray, trans: np.ndarray,
+                weight: float) -> float:
+    m, k = slots.shape
+    legs = np.zeros((m, k))
+    for r in range(m):
+        prev = -1
+        for c in range(k):
+            j = slots[r, c]
+            if j < 0:
+                continue
+            legs[r, c] = (first[r, j] if prev < 0 else trans[prev, j]) + carry[j]
+            prev = j
+    # A robot idle in the first macro-step while others work is not a plan to follow (the
+    # decision gives it a job anyway): idle slots go to the later macro-steps.
+    busy = int((slots[:, 0] >= 0).sum())
+    idle_now = min(m, int((slots >= 0).sum())) - busy
+    return float(legs.sum() + weight * legs.max(axis=0).sum() + 1e3 * idle_now)
+
+
+def _route_search(first: np.ndarray, carry: np.ndarray, trans: np.ndarray, weight: float,
+                  iters: int, rng: np.random.Generator) -> np.ndarray:
+    """Macro-step slots ``(m, K)`` (job index, -1 idle): greedy rounds (Hungarian on the next
+    leg), then swaps of two slots kept when they lower :func:`_route_cost`."""
+    from scipy.optimize import linear_sum_assignment
+
+    m, n = first.shape
+    k = -(-n // m)
+    slots = np.full((m, k), -1, dtype=np.int64)
+    left = list(range(n))
+    prev = np.full(m, -1)
+    for c in range(k):
+        if not left:
+            break
+        cost = np.array([[(first[r, j] if prev[r] < 0 else trans[prev[r], j]) + carry[j]
+                          for j in left] for r in range(m)])
+        rows, cols = linear_sum_assignment(cost)
+        taken = []
+        for r, b in zip(rows, cols, strict=True):
+            slots[r, c] = left[b]
+            prev[r] = left[b]
+            taken.append(left[b])
+        left = [j for j in left if j not in taken]
+    best = _route_cost(slots, first, carry, trans, weight)
+    cells = m * k
+    for _ in range(iters * n):
+        a, b = rng.integers(cells, size=2)
+        if a == b:
+            continue
+        ra, ca = divmod(int(a), k)
+        rb, cb = divmod(int(b), k)
+        if slots[ra, ca] < 0 and slots[rb, cb] < 0:
+            continue
+        slots[ra, ca], slots[rb, cb] = slots[rb, cb], slots[ra, ca]
+        v = _route_cost(slots, first, carry, trans, weight)
+        if v < best - 1e-9:
+            best = v
+        else:
+            slots[ra, ca], slots[rb, cb] = slots[rb, cb], slots[ra, ca]
+    return slots
+
+
+def route_plan(scene: Scene, plan: TargetPlan, config: LabelConfig = DEFAULT_LABELS,
+               grid: GridMap | None = None) -> np.ndarray:
+    """The object each robot moves in this macro-step by a route plan over the ready objects.
+
+    Every ready object of ``plan`` is a job (its pick region, then its planned target); each
+    macro-step every robot does at most one job, and a robot starts its next job where it
+    put the last one down. The plan minimises ``sum(legs) + route_weight * sum over
+    macro-steps of max(legs)`` (driving distance, and completion time times the speed) over
+    ``ceil(jobs / robots)`` macro-steps, every robot busy in the first one when there are
+    enough jobs: greedy rounds, then ``route_iters`` seeded local search moves per job (the
+    seed is the scene's content, so the labels are deterministic).
+
+    Parameters
+    ----------
+    scene : Scene
+    plan : TargetPlan
+        :func:`target_plan` of ``scene``.
+    config : LabelConfig
+    grid : GridMap, optional
+        :func:`planning_grid` of ``scene``.
+
+    Returns
+    -------
+    np.ndarray
+        ``(M,)`` int: object of each robot in the first macro-step, ``-1`` (idle) if none.
+    """
+    m = scene.n_robots
+    out = np.full(m, -1, dtype=np.int64)
+    jobs = np.flatnonzero(plan.ready & np.isfinite(plan.carry))
+    if not len(jobs) or m == 0:
+        return out
+    grid = planning_grid(scene) if grid is None else grid
+    radius = _plan_radius(scene)
+    big = 1e3
+    first = np.stack([_robot_distances(scene, r, grid)[jobs] for r in range(m)])
+    first = np.where(np.isfinite(first), first, big)
+    tpos = np.asarray(scene.target_positions, dtype=np.float64)
+    ends = [reach_region(grid, scene.robot, tpos[plan.target[j]], radius) for j in jobs]
+    trans = np.full((len(jobs), len(jobs)), big)
+    for b, j in enumerate(jobs):
+        src = reach_region(grid, scene.robot, scene.object_positions[j], radius)
+        if not src.any():
+            continue
+        dist = grid.distance_map(src, radius)
+        for a, end in enumerate(ends):
+            if end.any():
+                v = float(dist[end].min())
+                trans[a, b] = v if np.isfinite(v) else big
+    seed = int.from_bytes(_scene_key(scene, config)[:8], "little")
+    slots = _route_search(first, plan.carry[jobs], trans, config.route_weight,
+                          config.route_iters, np.random.default_rng(seed))
+    for r in range(m):
+        if slots[r, 0] >= 0:
+            out[r] = jobs[slots[r, 0]]
+    return out
+
+
 # ============================================================================ pick
 def pick_scores(
     scene: Scene,
@@ -445,10 +594,27 @@ def pick_scores(
     score[plan.placed] *= config.placed_factor
     score[plan.cycle >= 0] *= config.park_factor
     score[plan.waiting] *= config.wait_factor
+    if config.route_factor < 1.0:
+        routed = _cached_routes(scene, config, grid)
+        other = plan.ready.copy()
+        if routed[r] >= 0:
+            other[routed[r]] = False
+        score[other] *= config.route_factor
     return score
 
 
-_PLAN_CACHE: dict[str, tuple[bytes, TargetPlan]] = {}
+_PLAN_CACHE: dict[str, tuple[bytes, Any]] = {}
+
+
+def _cached_routes(scene: Scene, config: LabelConfig, grid: GridMap | None) -> np.ndarray:
+    """:func:`route_plan` of the ground truth (one-entry cache, like :func:`_cached_plan`)."""
+    key = _scene_key(scene, config)
+    hit = _PLAN_CACHE.get("routes")
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    routes = route_plan(scene, _cached_plan(scene, config, grid), config, grid)
+    _PLAN_CACHE["routes"] = (key, routes)
+    return routes
 
 
 def _scene_key(scene: Scene, config: LabelConfig) -> bytes:

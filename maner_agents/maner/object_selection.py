@@ -84,6 +84,7 @@ class ObjectSelection:
         ok &= ~tabu
         self._movable = ok & ~placed[None, :]
         self._plan = None
+        self._handover = {}
         self._recovery = False
         self._blocking_mask = None
         self._open_needed = None
@@ -102,7 +103,9 @@ class ObjectSelection:
             self._open_needed = np.asarray(tgt.object_positions[needed], dtype=np.float64)
         blocking = self._blocking(ctx, ws, needed, placed)
         self._blocking_mask = blocking
-        if self.config.rule_parking == "cycles":
+        # The plan's moves; after a decision in which no robot moved, the paper's rules (any
+        # blocking object may be parked, recovery) get this decision instead.
+        if self.config.rule_parking == "cycles" and getattr(self, "_idle_decisions", 0) < 1:
             planned = self._planned_moves(ctx, ws, ok, ready, blocking)
             if planned is not None:
                 return planned
@@ -153,10 +156,137 @@ class ObjectSelection:
         # suitable target (the paper rule's readiness).
         lost = plan.ready & ~planned_ok.any(axis=0)
         planned_ok[:, lost] = ready[:, lost]
+        direct = ok & planned_ok
+        # Handover: robots that reach the object cannot reach its target and the other way
+        # round; one of the first puts it where one of the second can pick it up.
+        self._handover = {}
+        for o in np.flatnonzero(plan.ready):
+            recv = np.flatnonzero(planned_ok[:, o])
+            if recv.size and not direct[:, o].any() and ok[:, o].any():
+                self._handover[int(o)] = recv
+        hand = np.zeros(n, dtype=bool)
+        hand[list(self._handover)] = True
         cyc = plan.cycle >= 0
         self._blocking_mask = cyc | (blocking & ~planned_ok.any(axis=0))
-        offer = ok & (planned_ok | cyc[None, :])
+        offer = direct | (ok & (cyc | hand)[None, :])
         return offer if offer.any() else None
+
+    def _revise_regions(self, rd: Any, ctx: Context, ws: Workspace) -> None:
+        """``parking="cycles"``: revise a robot's proposal after region proposal.
+
+        * A ready object whose planned target does not fit this macro-step because the place
+          footprint would wall the robot off its own route (``keeps_route``) is *staged*
+          (:meth:`_staging_regions`) -- once: an object lying where it was staged within the
+          last ``tabu_steps`` decisions is not staged again.
+        * After ``stall_steps`` decisions without a newly placed object, a parking move (no
+          proposed point fills a target) goes to *escape* points instead
+          (:meth:`_escape_regions`): nearby re-placements do not change what the robots can
+          reach.
+        """
+        if rd.object_index is None:
+            return
+        obj = int(rd.object_index)
+        here = ctx.estimate.object_positions[obj]
+        step = self._step
+        self._staged = [(xy, until) for xy, until in self._staged if until > step]
+        plan = self._plan
+        if rd.status == "wait: no target fits now" and plan is not None and plan.ready[obj]:
+            goal = ctx.target_estimate.object_positions[int(plan.target[obj])]
+            recent = any(np.linalg.norm(here - xy) < 0.02 for xy, _ in self._staged)
+            if not recent and not ws.keeps_route(rd.robot, obj, goal):
+                rd.status = "proposed"
+                self._staging_regions(rd, ctx, ws)
+                until = step + 1 + self.config.tabu_steps
+                self._staged.extend((p.copy(), until) for p in np.asarray(rd.place_xy))
+            return
+        if (self._since_progress >= self.config.stall_steps and len(rd.place_xy)
+                and (np.asarray(rd.place_target) < 0).all() and rd.status == "proposed"):
+            self._escape_regions(rd, ctx, ws)
+
+    def _escape_regions(self, rd: Any, ctx: Context, ws: Workspace, tries: int = 12) -> None:
+        """``k`` seeded random valid place points of this robot at least ``relocate_distance``
+        from the object, clear of every target, that keep the robot's route (kept as
+        proposed when there is none)."""
+        from maner_env.rules import object_clearance
+
+        r, obj = rd.robot, int(rd.object_index)
+        sep = object_clearance(ws.spec, ws.margin)
+        cand = ws.candidates(r, obj)
+        here = ctx.estimate.object_positions[obj]
+        all_t = np.asarray(ctx.target_estimate.object_positions, dtype=np.float64).reshape(-1, 2)
+        if len(cand):
+            cand = cand[np.linalg.norm(cand - here, axis=1) >= self.config.relocate_distance]
+        if len(cand) and len(all_t):
+            cand = cand[np.linalg.norm(cand[:, None] - all_t[None], axis=-1).min(axis=1) >= sep]
+        chosen: list[np.ndarray] = []
+        for idx in self._rng.permutation(len(cand))[:tries]:
+            p = cand[idx]
+            if any(np.linalg.norm(p - c) < 2 * sep for c in chosen):
+                continue
+            if ws.keeps_route(r, obj, p):
+                chosen.append(p)
+                if len(chosen) >= self.config.effective_k:
+                    break
+        if not chosen:
+            return
+        pts = np.array(chosen)
+        rd.region_centers, rd.place_xy = pts.copy(), pts
+        rd.place_target = np.full(len(pts), -1, dtype=np.int64)
+        rd.place_cost = ws.pick_cost[r, obj] + ws.place_cost(r, obj, pts)
+
+    def _staging_regions(self, rd: Any, ctx: Context, ws: Workspace,
+                         receivers: np.ndarray | None = None, tries: int = 8) -> None:
+        """Place points of a *staging* move: the object goes near its planned target, from
+        where it can be finished next decision. Used for a handover (:meth:`_planned_moves`;
+        ``receivers``: the robots that can reach the planned target, one of which must be able
+        to pick it up there) and for a ready object whose target does not fit in this
+        macro-step (σ keeps the place footprint blocked for the whole plan, so a target in the
+        robot's own corridor walls it off). Valid place points of this robot, clear of every
+        target, cheapest first by the robot's driving cost plus the distance left to the
+        planned target; up to ``k`` points at least two object diameters apart that keep the
+        robot's route (``keeps_route``)."""
+        from maner_env.rules import object_clearance
+
+        r, obj = rd.robot, int(rd.object_index)
+        sep = object_clearance(ws.spec, ws.margin)
+        cand = ws.candidates(r, obj)
+        here = ctx.estimate.object_positions[obj]
+        all_t = np.asarray(ctx.target_estimate.object_positions, dtype=np.float64).reshape(-1, 2)
+        if len(cand):
+            cand = cand[np.linalg.norm(cand - here, axis=1) >= sep]
+        if len(cand) and len(all_t):
+            cand = cand[np.linalg.norm(cand[:, None] - all_t[None], axis=-1).min(axis=1) >= sep]
+        if len(cand) and receivers is not None:
+            recv_ok = np.zeros(len(cand), dtype=bool)
+            for b in receivers:
+                recv_ok |= ws.valid_points(cand, int(b), obj, check_robots=False)
+            cand = cand[recv_ok]
+        if not len(cand):
+            rd.status = "wait: no staging point"
+            return
+        goal = all_t[int(self._plan.target[obj])] if self._plan is not None else here
+        cost = ws.place_cost(r, obj, cand) + np.linalg.norm(cand - goal, axis=1)
+        chosen: list[np.ndarray] = []
+        failed = 0
+        for idx in np.argsort(cost, kind="stable"):
+            p = cand[idx]
+            if not np.isfinite(cost[idx]) or failed >= tries:
+                break
+            if any(np.linalg.norm(p - c) < 2 * sep for c in chosen):
+                continue
+            if not ws.keeps_route(r, obj, p):
+                failed += 1
+                continue
+            chosen.append(p)
+            if len(chosen) >= self.config.effective_k:
+                break
+        if not chosen:
+            rd.status = "wait: no staging point"
+            return
+        pts = np.array(chosen)
+        rd.region_centers, rd.place_xy = pts.copy(), pts
+        rd.place_target = np.full(len(pts), -1, dtype=np.int64)
+        rd.place_cost = ws.pick_cost[r, obj] + ws.place_cost(r, obj, pts)
 
     def _blocking(self, ctx: Context, ws: Workspace, needed: np.ndarray,
                   placed: np.ndarray) -> np.ndarray:

@@ -229,6 +229,9 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         self._open_needed: np.ndarray | None = None
         self._movable: np.ndarray | None = None
         self._plan: Any = None
+        self._handover: dict[int, np.ndarray] = {}
+        self._idle_decisions = 0
+        self._staged: list[tuple[np.ndarray, int]] = []
         self._sigma_stuck = False
         self._recovery = False
         self._best_placed = -1
@@ -301,6 +304,8 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
                           and self.config.tabu_steps > 0)
         decision.actions = actions
         self._sigma_stuck = any(rd.status == "wait: σ found no path" for rd in decision.robots)
+        moved = any(rd.chosen is not None for rd in decision.robots)
+        self._idle_decisions = 0 if moved else self._idle_decisions + 1
         timings["total"] = time.perf_counter() - t_start
         decision.timings = timings
         self.last_decision = decision
@@ -377,7 +382,11 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
             decision.q_qual[active] = q_q
             q_place_all = cfg.w_feas * decision.q_feas + cfg.w_qual * decision.q_qual
             decision.q_place = q_place_all
+        handover = getattr(self, "_handover", {})
         for r in active:
+            if choice[r] in handover and r not in relocate:
+                self._staging_regions(robots[r], ctx, ws, handover[choice[r]])
+                continue
             if r in relocate:  # re-place a placed object where it lies: the robot just moves
                 rd = robots[r]
                 rd.place_xy = rd.object_xy.reshape(1, 2).copy()
@@ -387,6 +396,8 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
                 continue
             self._regions(robots[r], None if q_place_all is None else q_place_all[r], ctx, ws,
                           timings)
+            if cfg.rule_parking == "cycles":
+                self._revise_regions(robots[r], ctx, ws)
         t0 = time.perf_counter()
         self._choose(decision, ws)
         timings["sigma"] += time.perf_counter() - t0
