@@ -70,7 +70,8 @@ _TICK = os.sysconf("SC_CLK_TCK")
 
 # ============================================================================ helpers
 def cpu_seconds() -> float:
-    """CPU seconds of this process and its finished children."""
+    """CPU seconds of this process and its finished (waited-for) children; SubprocVecEnv
+    workers are children of multiprocessing's forkserver: count them with :func:`proc_cpu`."""
     own = resource.getrusage(resource.RUSAGE_SELF)
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
@@ -292,10 +293,12 @@ def train_run(arm: str, seed: int, args: argparse.Namespace, out: Path) -> dict[
         points.append({"step": float(model.num_timesteps), **eval_fn(model)})
     path = out / f"{arm}_seed{seed}.zip"
     model.save(path)
+    # SubprocVecEnv workers are forkserver children, not ours: read their CPU before closing.
+    workers = proc_cpu([p.pid for p in getattr(venv, "processes", [])])
     venv.close()
     eval_env.close()
     rec = {"arm": arm, "seed": seed, "model": str(path), "steps": int(model.num_timesteps),
-           "cpu_s": cpu_seconds() - cpu0, "wall_s": time.perf_counter() - wall0,
+           "cpu_s": cpu_seconds() - cpu0 + workers, "wall_s": time.perf_counter() - wall0,
            "load_end": load(), "points": points, "episodes": log.episodes}
     last = points[-1]
     print(f"[{arm} seed {seed}] {rec['steps']} steps, {rec['cpu_s'] / 60:.1f} CPU-min, "
@@ -360,7 +363,7 @@ def learn(args: argparse.Namespace) -> dict[str, Any]:
     """Both arms on every seed; curves and costs (see the module docstring)."""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cpu0, wall0, load0 = cpu_seconds(), time.perf_counter(), load()
+    wall0, load0 = time.perf_counter(), load()
     runs = [train_run(arm, seed, args, out) for seed in args.seeds for arm in args.arms]
     rows = summarise_curves(runs)
     with open(out / "curves_raw.csv", "w", newline="") as f:
@@ -384,7 +387,7 @@ def learn(args: argparse.Namespace) -> dict[str, Any]:
         for r in runs:
             for e in r["episodes"]:
                 w.writerow({"arm": r["arm"], "seed": r["seed"], **e})
-    cpu = cpu_seconds() - cpu0
+    cpu = sum(r["cpu_s"] for r in runs)
     title = (f"2 robots x {args.objects} objects, {args.steps} env steps per run, seeds "
              f"{args.seeds}, {args.eval_episodes} eval scenes; {cpu / 60:.0f} CPU-min in all")
     plot_curves(rows, out / "curves.png", title)
