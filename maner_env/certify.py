@@ -10,43 +10,73 @@ How the witness is checked
 --------------------------
 The copy is a :class:`~maner_env.parallel.RearrangeParallelEnv` with the same config, started
 from the candidate scene, whose random streams (planner seeds, physics noise) are copies of
-the real env's streams right after the scene draw. Every macro-step of the search is a real
-``env.step`` of that copy: σ plans, pymunk executes, the env's matching counts. A step that
-makes no progress is undone (the copy is restored from a deep copy taken before it) and the
-search tries another joint action. When the copy reports ``placed == n_targets`` the committed
-steps are replayed once more, from the candidate scene, in a fresh copy (skipped when no step
-was ever undone: the search trajectory is then that replay); the scene is certified only if
-the replay also ends with every target placed. Because the real env starts from the same scene
-with the same random streams, replaying the witness's actions in it (policy ``witness``,
-:mod:`maner_agents.witness`) reproduces the replay exactly: 100 % solved.
+the real env's streams right after the scene draw (it renders no observations: the search
+reads the true scene, and the image stream feeds only images). Every macro-step of the search
+is a real ``env.step`` of that copy: σ plans, pymunk executes, the env's matching counts. A step
+that makes no progress is undone (the copy is restored from a deep copy taken before it,
+random streams included) and the search tries another joint action. The committed steps are
+therefore one uninterrupted run of the env from the candidate scene, and the scene is
+certified when that run ends with ``placed == n_targets``. Because the real env starts from
+the same scene with the same random streams, replaying the witness's actions in it (policy
+``witness``, :mod:`maner_agents.witness`) reproduces that run exactly: 100 % solved.
+``certify_scene(..., verify=True)`` replays the witness once more in a fresh copy before
+accepting it (:func:`replay_witness`; the tests check on many seeds that the replay equals
+the search's run bit for bit, so it is off by default).
 
-The search (privileged, simple on purpose)
-------------------------------------------
+The search (privileged, greedy, cheap before it is expensive)
+------------------------------------------------------------
 Every candidate is first checked statically: each object and target must have an env reach
 region (free cells between ``radius + object_radius`` and ``reach``) in the robots' component
 of the static map (the generator's own check omits the inner distance). Then, each macro-step,
 on the true scene of the copy and σ's planning grid at the bare robot radius
-(:func:`maner_env.rules.planning_grid`):
+(:func:`maner_env.rules.planning_grid`; reachability as the env plans it: a robot's own object
+leaves the grid when it walls the place off):
 
-1. **Direct moves**: misplaced objects to open targets of their colour whose spot is free
-   (the env's place rule), for robots whose free component meets both reach regions;
-   Hungarian assignment on ``|robot - object| + |object - target|``.
-2. **Clearing moves** for the robots left: an object that walls off a dead end (a misplaced
-   object or open target no robot reaches, or a robot walled in), else a misplaced object on
-   an open target, goes to a parking spot (open floor, away from targets and objects, in the
-   main free component when possible).
-3. The joint action is stepped and kept when the potential ``(-(dead ends + walled-in
-   robots), targets placed, -blocked open targets)`` improves. Otherwise it is undone and
-   single-robot variants (the other robots stepping aside: each picks a nearby object far from
-   the active points and puts it back), then random relocations are tried, up to
-   :data:`TRIALS_PER_STEP` per step. A few neutral steps (something moved, no gain) are
-   accepted in a row; after :data:`MAX_STALE_STEPS` committed steps without a new best
-   potential, or ``max_cycles`` steps, the candidate is given up.
+1. **Dead ends and their walls**: an open target or misplaced object that no robot can use
+   (:meth:`_View.dead_ends`) gets a minimal *wall set*, the floor objects whose removal
+   reconnects it (taken off nearest first, then put back when not needed). A robot that can
+   pick one of them carries it to a parking spot first (open floor, away from targets and
+   objects, in the main free component when possible).
+2. **Direct moves**: misplaced objects to open targets of their colour whose spot is free
+   (the env's place rule, :func:`maner_env.rules.place_points_ok`), for robots that can carry
+   them there; Hungarian assignment on ``|robot - object| + |object - target|``.
+3. **Clearing moves** for the robots left (a misplaced object on an open target goes to a
+   parking spot); robots standing on an open target step aside.
+4. **Prediction before σ**: the plan is applied to a copy of the scene (objects at their place
+   points, robots next to them) and its dead ends counted on the grid: moves that would wall
+   something off are dropped (the largest subset that adds no dead end is kept) before the
+   plan costs a physics step.
+5. The joint action is stepped and kept when the potential ``(-dead ends, -objects in their
+   wall sets, targets placed, -blocked open targets, -walled-in robots)`` improves. Otherwise
+   it is undone and single-robot variants (the other robots stepping aside: each picks a
+   nearby object far from the active points and puts it back) and random relocations are
+   tried, up to :data:`TRIALS_PER_STEP` per step; as a last resort the greedy plan without the
+   prediction's pruning. A few neutral steps (something moved, no gain) are accepted in a row;
+   after :data:`MAX_STALE_STEPS` committed steps without a new best potential, or
+   ``max_cycles`` steps, the candidate is given up.
 
 Scenes the search cannot solve are redrawn (at most :data:`MAX_CERTIFY_ATTEMPTS` draws); the
 share of redrawn scenes and the IV-A statistics before and after are reported by
 ``benchmarks/scenes.py``. The witness is an *upper reference* (its distance and time are
 recorded), not an optimal plan.
+
+Cache (a paired benchmark certifies each scene once)
+----------------------------------------------------
+A certified scene is a deterministic function of the config, the reset's random streams and
+the env code, so :func:`certify_scene` caches it under the sha256 of those (config without
+``render_mode``; every stream's state; the sources of :mod:`maner_env` and the numpy/scipy/
+pymunk versions). In process: the last :data:`MEMORY_CACHE_SIZE` scenes. On disk, when the
+environment variable ``MANER_CERTIFY_CACHE`` names a directory (``maner bench`` uses the run's
+``certified-scenes/`` unless it is set; ``off`` disables it): one JSON file per scene (no
+pickle), written atomically, read only if it is at most :data:`MAX_CACHE_FILE_BYTES`, carries
+the right key and format and its sha256 checksum matches. The file does not supply the scene:
+the scene is regenerated from the stored state of the scene stream and must reproduce the
+stored digest; only the witness comes from the file, checked field by field
+(:meth:`Witness.from_dict`: robots, objects and pixels in range, at most ``max_cycles``
+steps). A file that fails any check is ignored and overwritten by a fresh certification.
+Parallel workers serialise on a per-scene lock file (POSIX ``flock``), so the first one
+certifies and the others read its result. A hit leaves the scene stream exactly where the
+certification leaves it, so the episode is the same with or without the cache.
 
 Failure diagnosis
 -----------------
@@ -57,8 +87,16 @@ unreachable) from a livelock or plan failures when a certified episode is not so
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import hashlib
+import json
+import math
+import os
+import tempfile
+from collections import OrderedDict
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -78,6 +116,7 @@ if TYPE_CHECKING:
     from maner_env.parallel import RearrangeParallelEnv
 
 __all__ = [
+    "CACHE_ENV",
     "MAX_CERTIFY_ATTEMPTS",
     "TRIALS_PER_STEP",
     "CertificationError",
@@ -210,6 +249,275 @@ class Witness:
                         "place_xy": list(m.place_xy), "pick_uv": list(m.pick_uv),
                         "place_uv": list(m.place_uv)} for m in step] for step in self.steps],
         }
+
+    @classmethod
+    def from_dict(cls, data: Any, n_agents: int, n_objects: int, image_size: int,
+                  max_steps: int) -> Witness:
+        """Rebuild a witness from :meth:`to_dict`, checking every field.
+
+        Parameters
+        ----------
+        data : dict
+            The JSON form.
+        n_agents, n_objects, image_size, max_steps : int
+            What the witness must fit (the env's config).
+
+        Returns
+        -------
+        Witness
+
+        Raises
+        ------
+        ValueError
+            A field is missing, of the wrong type or out of range.
+        """
+        def num(x: Any, lo: float, hi: float, what: str) -> float:
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not (
+                    math.isfinite(float(x)) and lo <= float(x) <= hi):
+                raise ValueError(f"witness {what} must be a number in [{lo}, {hi}], got {x!r}")
+            return float(x)
+
+        def idx(x: Any, hi: int, what: str) -> int:
+            if isinstance(x, bool) or not isinstance(x, int) or not (0 <= x < hi):
+                raise ValueError(f"witness {what} must be an int in [0, {hi}), got {x!r}")
+            return int(x)
+
+        def pair(x: Any, lo: float, hi: float, what: str) -> tuple[float, float]:
+            if not isinstance(x, list) or len(x) != 2:
+                raise ValueError(f"witness {what} must be a list of 2 numbers, got {x!r}")
+            return (num(x[0], lo, hi, what), num(x[1], lo, hi, what))
+
+        if not isinstance(data, dict):
+            raise ValueError("witness must be a dict")
+        if data.get("image_size") != image_size or data.get("n_agents") != n_agents:
+            raise ValueError("witness image_size / n_agents do not match the env")
+        raw = data.get("steps")
+        if not isinstance(raw, list) or not (1 <= len(raw) <= max_steps):
+            raise ValueError(f"witness steps must be a list of 1..{max_steps} steps")
+        steps = []
+        for step in raw:
+            if not isinstance(step, list) or len(step) > n_agents:
+                raise ValueError("witness step must be a list of at most n_agents moves")
+            moves = []
+            for mv in step:
+                if not isinstance(mv, dict):
+                    raise ValueError("witness move must be a dict")
+                moves.append(WitnessMove(
+                    idx(mv.get("robot"), n_agents, "robot"), idx(mv.get("obj"), n_objects, "obj"),
+                    pair(mv.get("pick_xy"), -1e3, 1e3, "pick_xy"),
+                    pair(mv.get("place_xy"), -1e3, 1e3, "place_xy"),
+                    pair(mv.get("pick_uv"), 0.0, float(image_size), "pick_uv"),
+                    pair(mv.get("place_uv"), 0.0, float(image_size), "place_uv")))
+            if len({m.robot for m in moves}) != len(moves):
+                raise ValueError("witness step moves a robot twice")
+            steps.append(tuple(moves))
+        drawn = data.get("scenes_drawn")
+        trials = data.get("trials")
+        return cls(tuple(steps), image_size, n_agents,
+                   num(data.get("distance_m"), 0.0, 1e9, "distance_m"),
+                   num(data.get("completion_time_s"), 0.0, 1e12, "completion_time_s"),
+                   idx(drawn, MAX_CERTIFY_ATTEMPTS + 1, "scenes_drawn") if drawn else 1,
+                   idx(trials, 10**9, "trials") if trials is not None else 0)
+
+
+# ------------------------------------------------------------------------------ cache
+#: Environment variable naming a directory for the on-disk cache of certified scenes
+#: (``off``/empty: in-process cache only). ``maner bench`` sets it to the run's
+#: ``certified-scenes/`` folder unless it is set already.
+CACHE_ENV: str = "MANER_CERTIFY_CACHE"
+
+#: Certified scenes kept in memory per process (least recently used dropped first).
+MEMORY_CACHE_SIZE: int = 64
+
+#: Largest cache file read (bytes); a larger one is ignored.
+MAX_CACHE_FILE_BYTES: int = 8 * 1024 * 1024
+
+_CACHE_FORMAT = 1
+_memory: OrderedDict[str, tuple[Scene, dict[str, Any]]] = OrderedDict()
+_code: str | None = None
+
+
+def _code_digest() -> str:
+    """sha256 of this package's sources and of the numeric/physics library versions (a
+    cached witness is valid only for the env code that checked it)."""
+    global _code
+    if _code is None:
+        import pymunk
+        import scipy
+
+        h = hashlib.sha256()
+        root = Path(__file__).resolve().parent
+        for path in sorted(root.rglob("*.py")):
+            h.update(str(path.relative_to(root)).encode())
+            h.update(path.read_bytes())
+        h.update(f"numpy {np.__version__} scipy {scipy.__version__} pymunk "
+                 f"{pymunk.version}".encode())
+        _code = h.hexdigest()
+    return _code
+
+
+def _cache_key(env: RearrangeParallelEnv, rng: np.random.Generator) -> str:
+    """sha256 of the config (without ``render_mode``), the state of every random stream of
+    the reset (the scene stream ``rng`` included) and :func:`_code_digest`."""
+    cfg = {k: v for k, v in env.config.to_dict().items() if k != "render_mode"}
+    streams = {k: g.bit_generator.state for k, g in sorted(env._rngs.items())}
+    streams["search"] = rng.bit_generator.state
+    blob = json.dumps({"config": cfg, "streams": streams, "code": _code_digest()},
+                      sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _scene_digest(scene: Scene) -> str:
+    """sha256 of a scene's arrays and scalars (what a regenerated scene must reproduce)."""
+    h = hashlib.sha256()
+    for arr in (scene.robot_poses, scene.object_positions, scene.object_colors,
+                scene.target_positions, scene.target_colors, scene.occupancy):
+        a = np.ascontiguousarray(arr)
+        h.update(f"{a.dtype}{a.shape}".encode())
+        h.update(a.tobytes())
+    h.update(repr((float(scene.arena_size), float(scene.cell_size), int(scene.floor_gray),
+                   str(scene.task), len(scene.obstacles))).encode())
+    return h.hexdigest()
+
+
+def _cache_dir() -> Path | None:
+    raw = os.environ.get(CACHE_ENV, "").strip()
+    if not raw or raw.lower() in ("off", "0", "none", "false"):
+        return None
+    return Path(raw).expanduser()
+
+
+@contextlib.contextmanager
+def _cache_lock(key: str) -> Any:
+    """An exclusive lock on ``{key}.lock`` in the cache directory (POSIX ``flock``), so that
+    parallel workers certify a scene once; a no-op without a cache directory or ``fcntl``."""
+    folder = _cache_dir()
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        fcntl = None  # type: ignore[assignment]
+    if folder is None or fcntl is None:
+        yield
+        return
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fh = open(folder / f"{key}.lock", "a+b")  # noqa: SIM115 - held across the yield
+    except OSError:
+        yield
+        return
+    try:
+        with contextlib.suppress(OSError):
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+        fh.close()
+
+
+def _cache_put(key: str, scene: Scene, draw_state: dict[str, Any],
+               after_state: dict[str, Any]) -> None:
+    """Remember a certified scene: in memory, and as ``{key}.json`` in the cache directory
+    (written to a temporary file, then renamed: readers never see half a file)."""
+    entry = {"format": _CACHE_FORMAT, "key": key, "draw_state": draw_state,
+             "after_state": after_state, "scene_sha256": _scene_digest(scene),
+             "witness": scene.witness.to_dict()}
+    _memory[key] = (scene.copy(), copy.deepcopy(entry))
+    _memory.move_to_end(key)
+    while len(_memory) > MEMORY_CACHE_SIZE:
+        _memory.popitem(last=False)
+    folder = _cache_dir()
+    if folder is None:
+        return
+    body = json.dumps(entry, sort_keys=True)
+    text = json.dumps({"sha256": hashlib.sha256(body.encode()).hexdigest(), "entry": entry},
+                      sort_keys=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{key}.", suffix=".tmp")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, folder / f"{key}.json")
+    except OSError:  # a cache that cannot be written is no cache, not an error
+        with contextlib.suppress(OSError, UnboundLocalError):
+            os.unlink(tmp)
+
+
+def _read_entry(key: str) -> dict[str, Any] | None:
+    """The validated on-disk entry of ``key`` (JSON only, size-capped, checksummed, the
+    right key and format), or None."""
+    folder = _cache_dir()
+    if folder is None:
+        return None
+    path = folder / f"{key}.json"
+    try:
+        if not path.is_file() or path.stat().st_size > MAX_CACHE_FILE_BYTES:
+            return None
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError, RecursionError):
+        return None
+    if not isinstance(doc, dict) or not isinstance(doc.get("entry"), dict):
+        return None
+    entry = doc["entry"]
+    body = json.dumps(entry, sort_keys=True)
+    if doc.get("sha256") != hashlib.sha256(body.encode()).hexdigest():
+        return None
+    if entry.get("format") != _CACHE_FORMAT or entry.get("key") != key:
+        return None
+    return entry
+
+
+def _set_state(rng: np.random.Generator, state: Any) -> bool:
+    try:
+        if not isinstance(state, dict) or state.get("bit_generator") != type(
+                rng.bit_generator).__name__:
+            return False
+        rng.bit_generator.state = copy.deepcopy(state)
+        return True
+    except (TypeError, ValueError, KeyError, OverflowError):
+        return False
+
+
+def _cache_get(key: str, env: RearrangeParallelEnv, draw: Any, rng: np.random.Generator
+               ) -> Scene | None:
+    """The cached certified scene of ``key`` with ``rng`` left as certification leaves it,
+    or None (``rng`` untouched).
+
+    In memory: the scene itself. On disk: the scene is *regenerated* by ``draw()`` from the
+    stored state of the scene stream and must reproduce the stored digest; only the witness
+    (checked field by field, :meth:`Witness.from_dict`) comes from the file. A file that
+    fails any check is ignored (and overwritten by the fresh certification)."""
+    hit = _memory.get(key)
+    if hit is not None:
+        scene, entry = hit
+        _memory.move_to_end(key)
+        rng.bit_generator.state = copy.deepcopy(entry["after_state"])
+        return scene.copy()
+    entry = _read_entry(key)
+    if entry is None:
+        return None
+    cfg = env.config
+    before = copy.deepcopy(rng.bit_generator.state)
+    try:
+        witness = Witness.from_dict(entry.get("witness"), cfg.n_agents, cfg.n_objects,
+                                    cfg.image_size, cfg.max_cycles)
+        if not _set_state(rng, entry.get("draw_state")):
+            raise ValueError("bad draw_state")
+        scene = draw()
+        if _scene_digest(scene) != entry.get("scene_sha256"):
+            raise ValueError("the regenerated scene differs")
+        if not _set_state(rng, entry.get("after_state")):
+            raise ValueError("bad after_state")
+    except (ValueError, TypeError, KeyError):
+        rng.bit_generator.state = before
+        return None
+    out = scene.copy()
+    out.witness = witness
+    _memory[key] = (out.copy(), copy.deepcopy(entry))
+    while len(_memory) > MEMORY_CACHE_SIZE:
+        _memory.popitem(last=False)
+    return out
 
 
 # ------------------------------------------------------------------------------ the copy
@@ -1095,8 +1403,23 @@ def certify_scene(env: RearrangeParallelEnv, draw: Any, rng: np.random.Generator
     CertificationError
         No candidate certified in :data:`MAX_CERTIFY_ATTEMPTS` draws.
     """
+    key = _cache_key(env, rng)
+    hit = _cache_get(key, env, draw, rng)
+    if hit is not None:
+        return hit
+    with _cache_lock(key):
+        hit = _cache_get(key, env, draw, rng)  # another process may have just written it
+        if hit is not None:
+            return hit
+        out = _certify(env, draw, rng, verify, key)
+    return out
+
+
+def _certify(env: RearrangeParallelEnv, draw: Any, rng: np.random.Generator, verify: bool,
+             key: str) -> Scene:
     total_trials = 0
     for attempt in range(1, MAX_CERTIFY_ATTEMPTS + 1):
+        draw_state = copy.deepcopy(rng.bit_generator.state)
         scene = draw()
         res = search_witness(env, scene, rng)
         total_trials += res.trials
@@ -1112,6 +1435,7 @@ def certify_scene(env: RearrangeParallelEnv, draw: Any, rng: np.random.Generator
                               completion_time_s=float(metrics["completion_time_s"]))
         out = scene.copy()
         out.witness = witness
+        _cache_put(key, out, draw_state, rng.bit_generator.state)
         return out
     cfg = env.config
     raise CertificationError(
