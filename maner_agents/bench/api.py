@@ -110,9 +110,19 @@ def run_benchmark(suite: Suite | RunSpec, out_dir: str | os.PathLike[str], *,
         if on_record is not None:
             on_record(record)
 
-    n_run = run_tasks(todo, save, backend=backend, workers=workers, ray_address=ray_address,
-                      progress=progress, desc=spec.suite.name,
-                      done_before=len(tasks) - len(todo))
+    # Paired policies share their certified scenes: each is certified once per run (the
+    # on-disk cache of maner_env.certify, in the results directory unless set already).
+    cache_var = "MANER_CERTIFY_CACHE"
+    set_cache = cache_var not in os.environ
+    if set_cache:
+        os.environ[cache_var] = str(Path(results.path) / "certified-scenes")
+    try:
+        n_run = run_tasks(todo, save, backend=backend, workers=workers,
+                          ray_address=ray_address, progress=progress, desc=spec.suite.name,
+                          done_before=len(tasks) - len(todo))
+    finally:
+        if set_cache:
+            os.environ.pop(cache_var, None)
     summary, files = report(results, spec, plots=plots, html=html, gifs=gifs)
     planned = {t.key for t in tasks}
     return BenchReport(results.path, len(tasks), len(planned & done), n_run, summary, files)
