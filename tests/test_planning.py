@@ -471,8 +471,9 @@ def _hard_task(k: int = 24, n: int = 48):
 
 
 def test_time_limit_is_honoured() -> None:
-    # Big enough that even an idle fast core cannot solve it within the limits below.
-    g, starts, goals = _hard_task(48, 64)
+    # Big enough that even an idle fast core cannot solve it within the limits below (the
+    # compiled search solves 48 agents on 64 x 64 in about 0.15-0.35 s; this one takes ~1-3 s).
+    g, starts, goals = _hard_task(128, 96)
     prepare(g, 0.5)
     for limit in (0.2, 0.4):
         t = time.perf_counter()
