@@ -49,16 +49,26 @@ def random_nets():
     return {n: build_network(n, cfg, seed=i).eval() for i, n in enumerate(("pick", "feas", "qual"))}
 
 
-@pytest.fixture(scope="module")
-def oracle_decision():
-    """First decision of the oracle on a 3-robot, 8-object scene, with its env."""
+def _first_decision(seed: int = 5, **kw):
     env = _env(3, 8)
-    obs, infos = env.reset(seed=5)
-    pol = ManerOraclePolicy()
-    pol.reset(infos, seed=5)
+    obs, infos = env.reset(seed=seed)
+    pol = ManerOraclePolicy(**kw)
+    pol.reset(infos, seed=seed)
     pol.set_scene(env.unwrapped.scene.copy())
     actions = pol.act(obs)
     return pol, env, obs, actions, pol.last_decision
+
+
+@pytest.fixture(scope="module")
+def oracle_decision():
+    """First decision of the (efficient) oracle on a 3-robot, 8-object scene, with its env."""
+    return _first_decision()
+
+
+@pytest.fixture(scope="module")
+def paper_decision():
+    """The same with the paper's labels and rules (``labels="paper"``)."""
+    return _first_decision(labels="paper")
 
 
 def test_oracle_solves_simple_scene():
@@ -81,8 +91,8 @@ def test_unique_objects_and_patches_per_robot(oracle_decision):
             np.testing.assert_allclose(actions[a]["pick"], rd.object_uv, atol=1e-3)
 
 
-def test_greedy_pick_serves_the_best_pair_first(oracle_decision):
-    _, _, _, _, d = oracle_decision
+def test_greedy_pick_serves_the_best_pair_first(paper_decision):
+    _, _, _, _, d = paper_decision
     ij = d.geometry.patch_of_pixel(d.estimate.object_pixels)
     score = np.where(d.offerable, d.q_pick[:, ij[:, 0], ij[:, 1]], -np.inf)
     r, o = np.unravel_index(np.argmax(score), score.shape)
@@ -381,10 +391,11 @@ def test_relocate_distance_validated():
         ManerPolicyConfig(relocate_distance=0.0)
 
 
-def test_first_decision_moves_are_purposeful(oracle_decision):
+@pytest.mark.parametrize("variant", ["efficient", "paper"])
+def test_first_decision_moves_are_purposeful(variant, oracle_decision, paper_decision):
     """Every offered object can fill a target now or must make room; a chosen move of an object
     that is not blocking a needed target goes to a target (no wasted parking at step 0)."""
-    pol, _, _, _, d = oracle_decision
+    pol, _, _, _, d = oracle_decision if variant == "efficient" else paper_decision
     assert pol._blocking_mask is not None
     chosen = [rd for rd in d.robots if rd.chosen is not None]
     assert chosen
@@ -394,12 +405,13 @@ def test_first_decision_moves_are_purposeful(oracle_decision):
             assert rd.place_target[rd.chosen] >= 0
 
 
-def test_shuffle_first_moves_only_make_room():
+@pytest.mark.parametrize("labels", ["efficient", "paper"])
+def test_shuffle_first_moves_only_make_room(labels):
     """Shuffle: every target starts under a wrong-coloured object, so nothing is ready and the
     first moves must be blocking objects parked off every target they cannot fill."""
     env = _env(3, 8, task="shuffle")
     obs, infos = env.reset(seed=2)
-    pol = ManerOraclePolicy()
+    pol = ManerOraclePolicy(labels=labels)
     pol.reset(infos, seed=2)
     pol.set_scene(env.unwrapped.scene.copy())
     pol.act(obs)
@@ -414,3 +426,100 @@ def test_shuffle_first_moves_only_make_room():
         p = rd.place_xy[rd.chosen]
         other = tcol != d.estimate.object_colors[o]
         assert np.linalg.norm(tpos[other] - p, axis=1).min() >= 2 * d.scene.robot.object_radius
+
+
+# ============================================================================ efficient rules
+def test_rule_presets_and_variant_names():
+    eff, paper = ManerPolicyConfig(), ManerPolicyConfig(labels="paper")
+    assert (eff.rule_assignment, eff.rule_parking) == ("joint", "cycles")
+    assert (paper.rule_assignment, paper.rule_parking) == ("greedy", "blocking")
+    assert paper.rule_makespan_weight == paper.rule_quality_weight == 0.0
+    assert ManerPolicyConfig(labels="paper", assignment="joint").rule_assignment == "joint"
+    pol = ManerOraclePolicy(labels="paper")
+    assert pol._source.label_config.mode == "paper"
+    assert ManerOraclePolicy()._source.label_config.mode == "efficient"
+    with pytest.raises(ValueError, match="labels"):
+        ManerPolicyConfig(labels="fast")
+    with pytest.raises(ValueError, match="makespan_weight"):
+        ManerPolicyConfig(makespan_weight=-1.0)
+    from maner_agents.registry import resolve
+
+    spec = resolve("maner-oracle[labels=paper]")
+    made = spec.make()
+    assert made.config.labels == "paper" and made.config.variant == "oracle"
+    assert made._source.label_config.mode == "paper"
+
+
+def test_joint_assignment_minimises_the_summed_cost():
+    """Greedy serves the best pair first (0.9) and leaves robot 1 with 0.1; the joint
+    assignment takes 0.8 + 0.85, the larger product of scores."""
+    from types import SimpleNamespace
+
+    pol = ManerOraclePolicy()
+    pol._plan = None
+    score = np.array([[0.9, 0.8], [0.85, 0.1]])
+    patches = np.array([[0, 0], [5, 5]])
+    ws = SimpleNamespace(pick_cost=np.ones((2, 2)))
+    assert pol._joint_assignment(score, patches, ws) == [1, 0]
+    # Both objects in one patch: only one of them may be chosen.
+    assert sum(c is not None for c in pol._joint_assignment(score, np.zeros((2, 2), int),
+                                                              ws)) == 1
+
+
+def _hand_env(make_scene, objects, colors, robots, targets, target_colors):
+    sc = make_scene(4.0, robots, objects, colors, targets, target_colors)
+    env = maner_env.parallel_env(n_agents=len(robots), n_objects=len(objects), image_size=240,
+                                 arena_size=4.0)
+    obs, infos = env.reset(seed=0, options={"scene": sc})
+    return env, obs, infos
+
+
+@pytest.mark.parametrize("labels", ["efficient", "paper"])
+def test_no_parking_while_the_planned_target_is_free(labels, make_scene):
+    """A robot next to an object whose target is free takes it there, in both variants; the
+    efficient one also takes the far object to its target instead of parking the near one."""
+    env, obs, infos = _hand_env(make_scene, [(1.0, 1.0), (3.0, 1.0)], [0, 1],
+                                [(0.5, 1.0), (3.5, 1.0)], [(1.0, 3.0), (3.0, 3.0)], [0, 1])
+    pol = ManerOraclePolicy(labels=labels)
+    pol.reset(infos, seed=0)
+    pol.set_scene(env.unwrapped.scene.copy())
+    pol.act(obs)
+    chosen = [rd for rd in pol.last_decision.robots if rd.chosen is not None]
+    assert len(chosen) == 2
+    for rd in chosen:
+        assert rd.place_target[rd.chosen] >= 0
+
+
+@pytest.mark.parametrize("labels, moves", [("efficient", 1), ("paper", 2)])
+def test_a_blocking_cycle_is_broken_by_one_parking_move(labels, moves, make_scene):
+    """Two objects lie on each other's targets: the efficient rules park one of them (the other
+    robot waits: parking both only costs distance), the paper's rules park both."""
+    env, obs, infos = _hand_env(make_scene, [(1.0, 2.0), (3.0, 2.0)], [0, 1],
+                                [(1.0, 1.0), (3.0, 1.0)], [(3.0, 2.0), (1.0, 2.0)], [0, 1])
+    pol = ManerOraclePolicy(labels=labels)
+    pol.reset(infos, seed=0)
+    pol.set_scene(env.unwrapped.scene.copy())
+    pol.act(obs)
+    d = pol.last_decision
+    chosen = [rd for rd in d.robots if rd.chosen is not None]
+    assert len(chosen) == moves
+    for rd in chosen:
+        assert rd.place_target[rd.chosen] < 0  # a parking move
+    if labels == "efficient":
+        assert pol._plan.cycle[0] == pol._plan.cycle[1] >= 0
+
+
+def test_efficient_oracle_solves_a_shuffle_with_few_parking_moves(make_scene):
+    """The two-object cycle takes three pick-places (one park, two to target)."""
+    env, obs, infos = _hand_env(make_scene, [(1.0, 2.0), (3.0, 2.0)], [0, 1],
+                                [(1.0, 1.0), (3.0, 1.0)], [(3.0, 2.0), (1.0, 2.0)], [0, 1])
+    pol = ManerOraclePolicy()
+    pol.reset(infos, seed=0)
+    info, steps = {}, 0
+    while env.agents and steps < 10:
+        pol.set_scene(env.unwrapped.scene.copy())
+        obs, _r, _te, _tr, info = env.step(pol.act(obs))
+        steps += 1
+    final = info[next(iter(info))]
+    assert final["success"] is True
+    assert final["team_moves_to_target"] == 2 and final["team_moves_elsewhere"] == 1

@@ -356,8 +356,9 @@ class ObjectSelection:
                           ws: Workspace) -> list[int | None]:
         """One (robot, object) assignment maximising ``sum log Q_pick`` (Hungarian on
         ``-log Q_pick``: the summed cost the pick label encodes), one object per robot, one
-        patch per object and, with a :class:`TargetPlan`, one member per blocking cycle;
-        conflicts drop the costlier pair and re-solve."""
+        patch per object and, with a :class:`TargetPlan`, one member per blocking cycle and no
+        two objects whose planned targets are closer than the place rule allows in one
+        macro-step (:meth:`_clashes`); a conflict drops the costlier pair and re-solves."""
         from scipy.optimize import linear_sum_assignment
 
         m, n = score.shape
@@ -368,7 +369,7 @@ class ObjectSelection:
         # Ties (several objects in one patch, equal scores): the nearer object first.
         tie = np.where(np.isfinite(ws.pick_cost), ws.pick_cost, 1e3) * 1e-6
         cost = np.where(cost < big, cost + tie, big)
-        cycle = self._plan.cycle if self._plan is not None else np.full(n, -1)
+        clash = self._clashes(patches, ws, n)
         banned = np.zeros((m, n), dtype=bool)
         choice: list[int | None] = [None] * m
         for _ in range(m * n + 1):
@@ -378,33 +379,41 @@ class ObjectSelection:
                                                                               strict=True)
                             if c[r, o] < big))
             choice = [None] * m
-            seen_patch: set[tuple[int, int]] = set()
-            seen_cycle: set[int] = set()
+            chosen: list[int] = []
             conflict = None
             for _c, r, o in pairs:
-                p = (int(patches[o, 0]), int(patches[o, 1]))
-                cyc = int(cycle[o]) if o < len(cycle) else -1
-                if p in seen_patch or (cyc >= 0 and cyc in seen_cycle):
+                if chosen and clash[o, chosen].any():
                     conflict = (r, o)
                     break
-                seen_patch.add(p)
-                if cyc >= 0:
-                    seen_cycle.add(cyc)
+                chosen.append(o)
                 choice[r] = o
             if conflict is None:
                 return choice
-            # The costlier pair of the conflict loses this object (other robots may take
-            # another object of the patch or cycle).
-            r, o = conflict
-            p = patches[o]
-            same = np.flatnonzero(((patches[:, 0] == p[0]) & (patches[:, 1] == p[1]))
-                                  | ((cycle >= 0) & (cycle == cycle[o])))
-            kept = [q for q in same if q in choice]
-            banned[r, same] = True
-            for q in kept:
-                banned[:, q] = True
-                banned[choice.index(q), q] = False
+            # The costlier pair of the conflict loses (its robot may take another object).
+            banned[conflict] = True
         return choice
+
+    def _clashes(self, patches: np.ndarray, ws: Workspace, n: int) -> np.ndarray:
+        """``(n, n)`` bool: objects that cannot both be chosen in one decision (same patch;
+        same blocking cycle; ready objects whose planned targets are closer than two object
+        radii plus margin, so the env would refuse the second place point)."""
+        from maner_env.rules import object_clearance
+
+        clash = (patches[:, None, 0] == patches[None, :, 0]) & (
+            patches[:, None, 1] == patches[None, :, 1])
+        plan = self._plan
+        if plan is not None and len(plan.cycle) == n:
+            cyc = plan.cycle
+            clash |= (cyc[:, None] >= 0) & (cyc[:, None] == cyc[None, :])
+            tpos = np.asarray(ws.scene.target_positions, dtype=np.float64).reshape(-1, 2)
+            ready = np.flatnonzero(plan.ready)
+            if len(ready) > 1 and len(tpos):
+                pts = tpos[plan.target[ready]]
+                near = np.linalg.norm(pts[:, None] - pts[None], axis=-1) < object_clearance(
+                    ws.spec, ws.margin)
+                clash[np.ix_(ready, ready)] |= near
+        np.fill_diagonal(clash, False)
+        return clash
 
     def _step_aside(self, choice: list[int | None], ctx: Context,
                     ws: Workspace) -> dict[int, int]:

@@ -85,6 +85,10 @@ __all__ = [
 
 _NETS: tuple[str, ...] = NET_NAMES
 
+#: Statuses after region proposal that let a robot choose another object (efficient rules).
+_RESELECT = frozenset({"wait: no target fits now", "wait: no valid place point",
+                       "wait: no staging point"})
+
 
 # ============================================================================ the policy
 class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
@@ -362,6 +366,77 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         choice = self._select_objects(q_pick, ok, ctx, ws)
         relocate = self._step_aside(choice, ctx, ws)
         active = [r for r in range(m) if choice[r] is not None]
+        if not active:
+            return decision
+        decision.q_feas = np.zeros((m, g, g))
+        decision.q_qual = np.zeros((m, g, g))
+        decision.q_place = np.zeros((m, g, g))
+        self._propose_regions(decision, choice, active, relocate, ctx, ws, timings)
+        if cfg.rule_parking == "cycles" and q_pick is not None:
+            # Robots whose object found no place point choose again among the objects nobody
+            # took (once): a target that cannot be filled yet must not idle its robot.
+            self._reselect(decision, choice, ok, q_pick, _RESELECT, ctx, ws, timings)
+        if cfg.variant == "no-place":
+            decision.q_feas = decision.q_qual = decision.q_place = None
+        t0 = time.perf_counter()
+        self._choose(decision, ws)
+        timings["sigma"] += time.perf_counter() - t0
+        if cfg.rule_parking == "cycles" and q_pick is not None:
+            # A robot dropped because its place points clash with the others' chooses another
+            # object, and σ plans the team again (once).
+            if self._reselect(decision, choice, ok, q_pick, {"wait: place points conflict"},
+                              ctx, ws, timings):
+                for rd in decision.robots:
+                    rd.chosen = None
+                    if rd.status in ("pick-place", "wait: σ found no path",
+                                     "wait: place points conflict"):
+                        rd.status = "proposed"
+                decision.plan, decision.plan_inputs = None, {}
+                calls, decision.plan_calls = decision.plan_calls, 0
+                t0 = time.perf_counter()
+                self._choose(decision, ws)
+                timings["sigma"] += time.perf_counter() - t0
+                decision.plan_calls += calls
+        return decision
+
+    def _reselect(self, decision: Decision, choice: list[int | None], ok: np.ndarray,
+                  q_pick: np.ndarray, statuses: Any, ctx: Context, ws: Workspace,
+                  timings: dict[str, float]) -> bool:
+        """Efficient rules: robots whose status is in ``statuses`` choose again among the
+        objects nobody took (and whose planned target no robot fills now), and propose their
+        regions; returns whether any robot got a new object."""
+        robots = decision.robots
+        m = len(robots)
+        failed = [rd.robot for rd in robots if rd.status in statuses]
+        if not failed:
+            return False
+        ok2 = ok.copy()
+        ok2[[r for r in range(m) if r not in failed]] = False
+        ok2[:, [c for c in choice if c is not None]] = False
+        if self._plan is not None:
+            filled = {int(rd.place_target[j]) for rd in robots if rd.robot not in failed
+                      for j in ([rd.chosen] if rd.chosen is not None
+                                else range(len(rd.place_target)))
+                      if len(rd.place_target) and rd.place_target[j] >= 0}
+            ok2[:, np.isin(self._plan.target, list(filled)) & ~self._plan.placed] = False
+        again = self._select_objects(q_pick, ok2, ctx, ws)
+        redo = [r for r in failed if again[r] is not None]
+        for r in redo:
+            robots[r] = RobotDecision(r, ctx.robot_positions[r].copy())
+            choice[r] = again[r]
+        if redo:
+            self._propose_regions(decision, choice, redo, {}, ctx, ws, timings)
+            if self.config.variant == "no-place":
+                decision.q_feas = decision.q_qual = decision.q_place = None
+        return bool(redo)
+
+    def _propose_regions(self, decision: Decision, choice: list[int | None], active: list[int],
+                         relocate: dict[int, int], ctx: Context, ws: Workspace,
+                         timings: dict[str, float]) -> None:
+        """Lines 12-24 for the robots ``active`` (their objects ``choice``): Φ_feas, Φ_qual,
+        ``Q_place`` (into ``decision``) and the region proposal of each robot."""
+        cfg = self.config
+        robots = decision.robots
         est = ctx.estimate
         for r in active:
             o = int(choice[r])  # type: ignore[arg-type]
@@ -369,19 +444,15 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
             robots[r].object_xy = est.object_positions[o].copy()
             robots[r].object_uv = est.object_pixels[o].copy()
             robots[r].status = "proposed"
-        if not active:
-            return decision
         q_place_all = None
         if cfg.variant != "no-place":
             t0 = time.perf_counter()
             q_f, q_q = self._source.place(ctx, [choice[r] for r in active])
             timings["networks"] += time.perf_counter() - t0
-            decision.q_feas = np.zeros((m, g, g))
-            decision.q_qual = np.zeros((m, g, g))
             decision.q_feas[active] = q_f
             decision.q_qual[active] = q_q
-            q_place_all = cfg.w_feas * decision.q_feas + cfg.w_qual * decision.q_qual
-            decision.q_place = q_place_all
+            decision.q_place[active] = cfg.w_feas * q_f + cfg.w_qual * q_q
+            q_place_all = decision.q_place
         handover = getattr(self, "_handover", {})
         for r in active:
             if choice[r] in handover and r not in relocate:
@@ -398,10 +469,6 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
                           timings)
             if cfg.rule_parking == "cycles":
                 self._revise_regions(robots[r], ctx, ws)
-        t0 = time.perf_counter()
-        self._choose(decision, ws)
-        timings["sigma"] += time.perf_counter() - t0
-        return decision
 
 
 class ManerOraclePolicy(ManerPolicy):
