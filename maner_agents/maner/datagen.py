@@ -30,9 +30,10 @@ parallel (local processes or Ray) and written in order by the main process; re-r
 command continues after the last complete shard of each network.
 
 Every manifest records the recipe (``generator_config``), the label code (:func:`label_code`:
-the label module's ``LABELS_VERSION`` if it has one and the sha256 of its source -- resuming
-with other label code is refused) and, per shard, its seed, environment range and state count
-(deterministic facts only: the same seed regenerates the same manifests).
+the label module's ``LABELS_VERSION`` if it has one and the sha256 of its source and of
+:mod:`.label_config` -- resuming with other label code is refused) and, per shard, its seed,
+environment range and state count (deterministic facts only: the same seed regenerates the same
+manifests).
 ``OUT/datagen.json`` (:data:`SUMMARY_NAME`) sums it up: config, label code,
 states and samples per network, each manifest's sha256 (:func:`dataset_fingerprint` hashes
 them into one identifier of the whole dataset) and the measured rate of every call (states per
@@ -42,16 +43,13 @@ wall second and per worker CPU second).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import hashlib
 import json
-import math
 import multiprocessing as mp
 import os
 import time
 from collections.abc import Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -63,17 +61,17 @@ from maner_env.generator import OBJECT_GAP, ROBOT_CLEARANCE, generate_scene
 from maner_env.render import SceneRenderer
 from maner_env.scene import Scene
 
-from .config import NET_NAMES, PRESET_NAMES, NetConfig, preset
-from .dataset import ShardWriter, _atomic_write_bytes, manifest_hash, read_manifest
+from .config import NET_NAMES, PRESET_NAMES
+from .datagen_config import DatagenConfig, datagen_preset
 from .encoding import NetGeometry, feas_input, pick_input, qual_input, scene_view
 from .labels import (
-    LabelConfig,
     feas_label,
     pick_label,
     pick_scores,
     planning_grid,
     qual_label,
 )
+from .shards import ShardWriter, _atomic_write_bytes, manifest_hash, read_manifest
 
 __all__ = [
     "DATAGEN_VERSION",
@@ -105,153 +103,18 @@ def label_code() -> dict[str, Any]:
     """Identity of the label code: ``{"module", "version", "source_sha256"}``.
 
     ``version`` is ``maner_agents.maner.labels.LABELS_VERSION`` when the module defines one
-    (else ``None``); ``source_sha256`` hashes the module's source file, so any edit of the
-    label functions gives a new identity (conservative: a docstring edit does too).
+    (else ``None``); ``source_sha256`` hashes the sources of the module and of
+    :mod:`.label_config`, so any edit of the label functions or their constants gives a new
+    identity (conservative: a docstring edit does too).
     """
-    from . import labels
+    from . import label_config, labels
 
-    src = Path(labels.__file__).read_bytes()
+    src = Path(labels.__file__).read_bytes() + Path(label_config.__file__).read_bytes()
     return {
         "module": labels.__name__,
         "version": getattr(labels, "LABELS_VERSION", None),
         "source_sha256": hashlib.sha256(src).hexdigest(),
     }
-
-
-@dataclass(frozen=True)
-class DatagenConfig:
-    """Sizes and knobs of one dataset (all networks share the states).
-
-    Attributes
-    ----------
-    n_envs : int
-        Number of environments (static arenas) ``N`` (paper: 600).
-    configs_per_env : int
-        Configurations per environment ``K`` (paper: 20).
-    envs_per_shard : int
-        Environments per shard (the unit of parallel work and of resume).
-    n_agents : tuple of int
-        Robot counts, one drawn per environment (paper training: 2, 3).
-    n_objects : tuple of int
-        Object counts, one drawn per configuration (paper: 8, 12, 16).
-    task : str
-        ``"mixed"`` (shuffle / sort / random 40 / 30 / 30) or one task.
-    image_size : int
-        Render resolution of ``Z_t`` / ``Z_T`` (the env's ``image_size``).
-    net_size, patch_size : int
-        Network input side and patch side (from the preset's :class:`NetConfig`).
-    intermediate_prob : float
-        Probability that a configuration becomes a mid-episode state.
-    max_placed_fraction : float
-        Largest fraction of objects already at targets in a mid-episode state.
-    displaced_prob : float
-        Probability that a misplaced object of a mid-episode state sits at a random spot.
-    argmax_pick_prob : float
-        Probability that a robot's pick for the feas/qual samples is its label's best object.
-    labels : LabelConfig
-        Distance -> score constants.
-    seed : int
-        Base seed of the shard seeds.
-    """
-
-    n_envs: int = 600
-    configs_per_env: int = 20
-    envs_per_shard: int = 2
-    n_agents: tuple[int, ...] = (2, 3)
-    n_objects: tuple[int, ...] = (8, 12, 16)
-    task: str = "mixed"
-    image_size: int = 480
-    net_size: int = 480
-    patch_size: int = 20
-    intermediate_prob: float = 0.7
-    max_placed_fraction: float = 0.9
-    displaced_prob: float = 0.2
-    argmax_pick_prob: float = 0.5
-    labels: LabelConfig = field(default_factory=LabelConfig)
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        for name in ("n_envs", "configs_per_env", "envs_per_shard"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"DatagenConfig.{name} must be an int >= 1, got {v!r}")
-        for name, lo, hi in (("n_agents", 1, 6), ("n_objects", 1, 32)):
-            v = tuple(getattr(self, name))
-            object.__setattr__(self, name, v)
-            if not v or any(isinstance(x, bool) or not isinstance(x, int) or not lo <= x <= hi
-                            for x in v):
-                raise ValueError(
-                    f"DatagenConfig.{name} must be a non-empty tuple of ints in [{lo}, {hi}], "
-                    f"got {v!r}"
-                )
-        if self.task not in ("mixed", *TASKS):
-            raise ValueError(f"DatagenConfig.task must be 'mixed' or one of {TASKS}, "
-                             f"got {self.task!r}")
-        EnvConfig(image_size=self.image_size)  # validates the range
-        NetConfig(image_size=self.net_size, patch_size=self.patch_size, d_model=8, heads=1)
-        for name in ("intermediate_prob", "max_placed_fraction", "displaced_prob",
-                     "argmax_pick_prob"):
-            v = getattr(self, name)
-            if not (0.0 <= v <= 1.0):
-                raise ValueError(f"DatagenConfig.{name} must be in [0, 1], got {v!r}")
-        if not isinstance(self.labels, LabelConfig):
-            raise ValueError(f"DatagenConfig.labels must be a LabelConfig, got {self.labels!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"DatagenConfig.seed must be an int >= 0, got {self.seed!r}")
-
-    @property
-    def n_shards(self) -> int:
-        """Number of shards per network."""
-        return math.ceil(self.n_envs / self.envs_per_shard)
-
-    @property
-    def grid_size(self) -> int:
-        """Label side ``H_l``."""
-        return self.net_size // self.patch_size
-
-    @property
-    def shard_capacity(self) -> int:
-        """Upper bound of samples per shard (the writers' ``shard_size``)."""
-        return self.envs_per_shard * self.configs_per_env * max(self.n_agents)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-safe form (stored in the manifests; inverse of :meth:`from_dict`)."""
-        out = dataclasses.asdict(self)
-        out["n_agents"] = list(self.n_agents)
-        out["n_objects"] = list(self.n_objects)
-        return out
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> DatagenConfig:
-        """Inverse of :meth:`to_dict` (ignores ``datagen_version``); unknown keys raise."""
-        data = {k: v for k, v in data.items() if k != "datagen_version"}
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - names
-        if unknown:
-            raise ValueError(f"unknown DatagenConfig keys {sorted(unknown)}")
-        kw = dict(data)
-        if isinstance(kw.get("labels"), dict):
-            kw["labels"] = LabelConfig(**kw["labels"])
-        for k in ("n_agents", "n_objects"):
-            if k in kw:
-                kw[k] = tuple(kw[k])
-        return cls(**kw)
-
-
-def datagen_preset(name: str, **overrides: Any) -> DatagenConfig:
-    """Dataset recipe matching a network preset.
-
-    ``"paper"``: 600 x 20 at 480 x 480 (p = 20). ``"cpu"``: 1,000 x 20 = 20,000 states at
-    96 x 96 (p = 4), about 50,000 Φ_pick and 40,000 Φ_feas / Φ_qual samples (issue 13: ten times
-    the 2,000 states the first shipped weights saw). ``overrides`` replace fields.
-    """
-    net = preset(name).net  # validates the name
-    if name == "paper":
-        base = DatagenConfig(net_size=net.image_size, patch_size=net.patch_size)
-    else:
-        base = DatagenConfig(n_envs=1000, configs_per_env=20, net_size=net.image_size,
-                             patch_size=net.patch_size)
-    return dataclasses.replace(base, **overrides)
 
 
 # ============================================================================ scenes
