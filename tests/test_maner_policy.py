@@ -523,3 +523,50 @@ def test_efficient_oracle_solves_a_shuffle_with_few_parking_moves(make_scene):
     final = info[next(iter(info))]
     assert final["success"] is True
     assert final["team_moves_to_target"] == 2 and final["team_moves_elsewhere"] == 1
+
+
+@pytest.mark.parametrize("release", [False, True])
+def test_reselect_offers_failed_objects_to_idle_robots_only_with_release(release):
+    """Robot 0's object 2 found no path, robot 1 keeps object 0, robot 2 is idle. Without
+    ``release`` only robot 0 chooses again, among the objects nobody took; with it robot 2
+    chooses too and may take object 2; robot 0 never takes object 2 again."""
+    from types import SimpleNamespace
+
+    from maner_agents.maner.decision import RobotDecision
+
+    pol = ManerOraclePolicy()
+    pol._plan = None
+    robots = [RobotDecision(r, np.zeros(2)) for r in range(3)]
+    robots[0].object_index, robots[0].status = 2, "wait: σ found no path"
+    robots[1].object_index, robots[1].status = 0, "pick-place"
+    decision = SimpleNamespace(robots=robots)
+    seen = {}
+
+    def select(q_pick, ok2, ctx, ws):
+        seen["ok"] = ok2.copy()
+        return [1, None, 2 if release else None]
+
+    pol._select_objects = select
+    pol._propose_regions = lambda d, choice, redo, *a: seen.setdefault("redo", list(redo))
+    ctx = SimpleNamespace(robot_positions=np.zeros((3, 2)))
+    choice = [2, 0, None]
+    assert pol._reselect(decision, choice, np.ones((3, 4), bool), np.zeros((3, 1, 1)),
+                         {"wait: σ found no path"}, ctx, None, {}, release=release)
+    ok2 = seen["ok"]
+    assert not ok2[1].any() and not ok2[:, 0].any()
+    assert ok2[0, 1] and ok2[0, 3]
+    assert not ok2[0, 2]  # the robot that failed with object 2 chooses another
+    assert ok2[2].any() == release and ok2[2, 2] == release
+    assert choice == ([1, 0, 2] if release else [1, 0, None])
+    assert seen["redo"] == ([0, 2] if release else [0])
+    assert isinstance(decision.robots[0], RobotDecision) and decision.robots[1] is robots[1]
+
+
+def test_reselect_unplanned_option():
+    assert ManerPolicyConfig().reselect_unplanned is True
+    with pytest.raises(ValueError, match="reselect_unplanned"):
+        ManerPolicyConfig(reselect_unplanned=1)
+    from maner_agents.registry import resolve
+
+    made = resolve("maner-oracle[reselect_unplanned=False]").make()
+    assert made.config.reselect_unplanned is False

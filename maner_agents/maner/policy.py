@@ -382,10 +382,14 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         self._choose(decision, ws)
         timings["sigma"] += time.perf_counter() - t0
         if cfg.rule_parking == "cycles" and q_pick is not None:
-            # A robot dropped because its place points clash with the others' chooses another
-            # object, and σ plans the team again (once).
-            if self._reselect(decision, choice, ok, q_pick, {"wait: place points conflict"},
-                              ctx, ws, timings):
+            # A robot dropped because its place points clash with the others', or that σ could
+            # not plan, chooses again (its object may go to an idle robot), and σ plans the
+            # team again (once).
+            statuses = {"wait: place points conflict"}
+            if cfg.reselect_unplanned:
+                statuses.add("wait: σ found no path")
+            if self._reselect(decision, choice, ok, q_pick, statuses, ctx, ws, timings,
+                              release=cfg.reselect_unplanned):
                 for rd in decision.robots:
                     rd.chosen = None
                     if rd.status in ("pick-place", "wait: σ found no path",
@@ -401,29 +405,40 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
 
     def _reselect(self, decision: Decision, choice: list[int | None], ok: np.ndarray,
                   q_pick: np.ndarray, statuses: Any, ctx: Context, ws: Workspace,
-                  timings: dict[str, float]) -> bool:
+                  timings: dict[str, float], release: bool = False) -> bool:
         """Efficient rules: robots whose status is in ``statuses`` choose again among the
         objects nobody took (and whose planned target no robot fills now), and propose their
-        regions; returns whether any robot got a new object."""
+        regions; returns whether any robot got a new object. With ``release`` their objects
+        are offered again too, to them and to the idle robots, but not to the robot that
+        failed with it."""
         robots = decision.robots
         m = len(robots)
         failed = [rd.robot for rd in robots if rd.status in statuses]
         if not failed:
             return False
+        movers = list(failed)
         ok2 = ok.copy()
-        ok2[[r for r in range(m) if r not in failed]] = False
-        ok2[:, [c for c in choice if c is not None]] = False
+        if release:
+            movers += [rd.robot for rd in robots if rd.object_index is None]
+            for r in failed:
+                ok2[r, choice[r]] = False
+            kept = [choice[r] for r in range(m) if r not in movers and choice[r] is not None]
+        else:
+            kept = [c for c in choice if c is not None]
+        ok2[[r for r in range(m) if r not in movers]] = False
+        ok2[:, kept] = False
         if self._plan is not None:
-            filled = {int(rd.place_target[j]) for rd in robots if rd.robot not in failed
+            filled = {int(rd.place_target[j]) for rd in robots if rd.robot not in movers
                       for j in ([rd.chosen] if rd.chosen is not None
                                 else range(len(rd.place_target)))
                       if len(rd.place_target) and rd.place_target[j] >= 0}
             ok2[:, np.isin(self._plan.target, list(filled)) & ~self._plan.placed] = False
         again = self._select_objects(q_pick, ok2, ctx, ws)
-        redo = [r for r in failed if again[r] is not None]
-        for r in redo:
-            robots[r] = RobotDecision(r, ctx.robot_positions[r].copy())
-            choice[r] = again[r]
+        redo = [r for r in movers if again[r] is not None]
+        for r in movers:
+            if r in redo or r in failed:
+                robots[r] = RobotDecision(r, ctx.robot_positions[r].copy())
+                choice[r] = again[r]
         if redo:
             self._propose_regions(decision, choice, redo, {}, ctx, ws, timings)
             if self.config.variant == "no-place":

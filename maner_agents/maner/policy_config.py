@@ -95,6 +95,10 @@ class ManerPolicyConfig:
     carry_weight : float or None
         Oracle only: :attr:`~maner_agents.maner.labels.LabelConfig.carry_weight` of the pick
         label (``None``: the label default).
+    reselect_unplanned : bool
+        Efficient rules (``parking="cycles"``) only: a robot σ could not plan a path for
+        chooses again, and its object is offered to the idle robots (not to it); ``False``:
+        only robots whose place points clash with the team's choose again.
     """
 
     variant: str = "maner"
@@ -121,6 +125,7 @@ class ManerPolicyConfig:
     quality_weight: float | None = None
     quality_scale: float = 1.0
     carry_weight: float | None = None
+    reselect_unplanned: bool = True
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -138,6 +143,8 @@ class ManerPolicyConfig:
             if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool)
                                       and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be None or a finite float >= 0, got {v!r}")
+        if not isinstance(self.reselect_unplanned, bool):
+            raise ValueError(f"reselect_unplanned must be a bool, got {self.reselect_unplanned!r}")
         if not (math.isfinite(self.quality_scale) and self.quality_scale > 0):
             raise ValueError(f"quality_scale must be > 0 metres, got {self.quality_scale!r}")
         for name, lo in (("k", 1), ("kmeans_n_init", 1), ("max_plan_calls", 1),
