@@ -11,6 +11,8 @@ Printed per configuration and overall:
 * generation cost per scene: process CPU time (``time.process_time``, robust to a shared
   machine; wall time beside it) of the certified reset, and the same for the uncertified one,
   with the ratio (target: certified reset <= 1 s at 3 x 16);
+* the witness's DT against both DT lower bounds (:mod:`maner_agents.bench.lower_bound`): no
+  witness may beat the tour bound;
 * IV-A statistics before / after: task shares (shuffle/sort/random), arena side, obstacles,
   occupancy (share of the arena covered by obstacles), free floor per object, mean object
   start -> target distance under the optimal same-colour assignment, mean nearest-neighbour
@@ -33,6 +35,7 @@ import os
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
              "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS"):
     os.environ[_var] = "1"
+os.environ.pop("MANER_CERTIFY_CACHE", None)  # time the certification, not the on-disk cache
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -94,6 +97,9 @@ def run_one(m: int, n: int, seed: int, image_size: int) -> dict[str, Any]:
     scene = env.unwrapped.scene
     witness = scene.witness
     after = scene_stats(scene, tol)
+    from maner_agents.bench.lower_bound import dt_tour_bound
+
+    bound = dt_tour_bound(scene, tol)
     k = 0
     info: dict[str, Any] = {}
     while env.agents:
@@ -109,6 +115,7 @@ def run_one(m: int, n: int, seed: int, image_size: int) -> dict[str, Any]:
         "witness_steps": len(witness), "witness_dt_m": witness.distance_m,
         "replay_success": bool(info.get("success")), "replay_placed": info.get("placed"),
         "replay_dt_m": info.get("distance_m"),
+        "carry_bound_m": bound.carry, "tour_bound_m": bound.value,
     }
 
 
@@ -155,6 +162,13 @@ def summarize(rows: list[dict[str, Any]]) -> None:
         same = sum(abs(a - b) < 1e-9 for a, b in dts)
         print(f"\nwitness DT recorded at generation == DT of the replay in the real env: "
               f"{same}/{len(dts)}")
+    bounded = [r for r in ok if r.get("tour_bound_m") and r.get("replay_dt_m") is not None]
+    if bounded:
+        holds = sum(r["replay_dt_m"] >= r["tour_bound_m"] for r in bounded)
+        ratio = _mean([r["replay_dt_m"] / r["tour_bound_m"] for r in bounded])
+        carry = _mean([r["replay_dt_m"] / r["carry_bound_m"] for r in bounded])
+        print(f"witness DT >= tour bound: {holds}/{len(bounded)}; witness DT / tour bound "
+              f"{ratio:.2f}, / carry bound {carry:.2f} (means)")
 
 
 def main() -> None:

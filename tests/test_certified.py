@@ -338,14 +338,14 @@ def test_tour_bound_holds_for_solved_episodes_and_exceeds_the_carry_bound() -> N
     cfg = {"n_agents": 2, "n_objects": 6, "certified": True, "image_size": 64,
            "n_obstacles": [3, 6]}
     solved = 0
-    for policy in ("witness", "oracle"):
+    for policy in ("witness", "oracle", "greedy", "random"):
         for seed in (1, 4):
             rec = run_episode(EpisodeTask(resolve(policy), cfg, seed=seed))
             assert rec["dt_lower_bound_tour"] >= rec["dt_lower_bound"] > 0
             if rec["success"]:
                 solved += 1
                 assert rec["distance_m"] >= rec["dt_lower_bound_tour"], (policy, seed)
-    assert solved >= 2
+    assert solved >= 6
 
 
 def test_tour_bound_of_one_robot_one_object_is_the_straight_tour() -> None:
