@@ -235,3 +235,19 @@ def test_network_heatmaps_share_the_image_channels():
     assert np.array_equal(src.images(ctx)[3:], downsample_image(ctx.target, cfg.image_size))
     with pytest.raises(ValueError, match="images must be"):
         pick_input(cur, tgt, pos[0], None, geom, images=np.zeros((3, 4, 4), np.uint8))
+
+
+def test_opens_access_with_every_key_point_reachable_is_zero():
+    """With every key point reachable, no lift can open one: the early exit returns the value
+    of the full computation (0) without lifting anything."""
+    scene = _scene(0, n_objects=10)
+    ws = Workspace(scene, 0.02)
+    ws.set_key_points(np.concatenate([scene.object_positions, scene.target_positions]))
+    reach = ws.key_reach
+    full = [int((ws._lifted(o)[1] & ~reach).sum()) for o in range(scene.n_objects)]
+    fresh = Workspace(scene, 0.02)
+    fresh.set_key_points(np.concatenate([scene.object_positions, scene.target_positions]))
+    got = [fresh.opens_access(o) for o in range(scene.n_objects)]
+    assert got == full
+    if reach.all():
+        assert not fresh._lifted_cache  # nothing was lifted

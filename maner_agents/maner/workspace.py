@@ -212,8 +212,8 @@ class Workspace:
 
     def opens_access(self, obj: int) -> int:
         """How many unreachable key points become reachable once object ``obj`` is lifted."""
-        if self._access is None or not len(self._access[0]):
-            return 0
+        if self._access is None or not len(self._access[0]) or self._access[3].all():
+            return 0  # every key point is reachable already: none can be opened
         return int((self._lifted(obj)[1] & ~self._access[3]).sum())
 
     # -- helpers ------------------------------------------------------------------------------
