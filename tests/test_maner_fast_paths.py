@@ -237,6 +237,51 @@ def test_network_heatmaps_share_the_image_channels():
         pick_input(cur, tgt, pos[0], None, geom, images=np.zeros((3, 4, 4), np.uint8))
 
 
+def _window_reference(ws: Workspace, pts: np.ndarray):
+    """The (P, S * S) window of each point on full offset grids (the plain computation)."""
+    import math
+
+    inner, outer = ws._ring()
+    span = int(math.ceil(outer / ws.cell)) + 1
+    off = np.arange(-span, span + 1)
+    dr, dc = (a.ravel() for a in np.meshgrid(off, off, indexing="ij"))
+    h, w = ws.occ.shape
+    rr = np.floor(pts[:, 1] / ws.cell).astype(np.int64)[:, None] + dr[None]
+    cc = np.floor(pts[:, 0] / ws.cell).astype(np.int64)[:, None] + dc[None]
+    inside = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+    d = np.hypot((cc + 0.5) * ws.cell - pts[:, :1], (rr + 0.5) * ws.cell - pts[:, 1:])
+    ring = inside & (d >= inner) & (d <= outer)
+    return np.clip(rr, 0, h - 1), np.clip(cc, 0, w - 1), ring
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_window_equals_full_offset_grid(seed):
+    """The separable window (rows and columns per axis, broadcast) gives the cells and the
+    reach annulus of the full offset grid, bitwise, also at and beyond the grid border."""
+    ws = Workspace(_scene(seed), 0.02)
+    rng = np.random.default_rng(seed)
+    side = ws.extent
+    pts = np.concatenate([_sample_points(ws, rng, 60), rng.uniform(-0.3, 0.3, (5, 2)),
+                          side - rng.uniform(-0.3, 0.3, (5, 2)), np.zeros((0, 2))])
+    for sub in (pts, pts[:1], pts[:0]):
+        got = ws._window(sub)
+        ref = _window_reference(ws, sub)
+        for a, b in zip(got, ref, strict=True):
+            assert a.shape == b.shape and a.dtype == b.dtype
+            assert np.array_equal(a, b)
+    # The readers of the unflattened window: reach and place cost at each point.
+    rr, cc, ring = _window_reference(ws, pts)
+    for robot in range(ws.scene.n_robots):
+        if ws.robot_comps[robot]:
+            ref = np.any(ring & ws._comp_mask(robot)[rr, cc], axis=1)
+            assert np.array_equal(ws._reachable(pts, robot), ref)
+        for obj in (0, 2):
+            ws.place_cost(robot, obj, pts[:1])  # builds the distance map
+            dmap = ws._from_object[(obj, round(float(ws.robot_radius[robot]), 9))]
+            ref = np.where(ring, dmap[rr, cc], np.inf).min(axis=1)
+            assert np.array_equal(ws.place_cost(robot, obj, pts), ref)
+
+
 def test_opens_access_with_every_key_point_reachable_is_zero():
     """With every key point reachable, no lift can open one: the early exit returns the value
     of the full computation (0) without lifting anything."""

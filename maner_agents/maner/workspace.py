@@ -250,20 +250,31 @@ class Workspace:
         return inner, float(self.spec.reach)
 
     def _window(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per point the window cells (clipped) and whether each is in the reach annulus."""
+        """Per point the window cells (clipped) and whether each is in the reach annulus:
+        ``(P, S * S)`` rows, columns and mask (row-major over the window)."""
+        rows, cols, ring = self._window_axes(pts)
+        p, s = rows.shape
+        rr = np.broadcast_to(rows[:, :, None], (p, s, s)).reshape(p, s * s)
+        cc = np.broadcast_to(cols[:, None, :], (p, s, s)).reshape(p, s * s)
+        return rr, cc, ring.reshape(p, s * s)
+
+    def _window_axes(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_window` unflattened: ``(P, S)`` clipped rows and columns and the ``(P, S,
+        S)`` annulus mask (``[p, i, j]``: row ``i``, column ``j``). Row and column offsets are
+        separable, so the per-axis values are computed on ``(P, S)`` and only combined by
+        broadcasting (the same values as on full ``(P, S * S)`` grids)."""
         inner, outer = self._ring()
         span = int(math.ceil(outer / self.cell)) + 1
         off = np.arange(-span, span + 1)
-        dr, dc = (a.ravel() for a in np.meshgrid(off, off, indexing="ij"))
         h, w = self.occ.shape
-        base_r = np.floor(pts[:, 1] / self.cell).astype(np.int64)
-        base_c = np.floor(pts[:, 0] / self.cell).astype(np.int64)
-        rr = base_r[:, None] + dr[None]
-        cc = base_c[:, None] + dc[None]
-        inside = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
-        d = np.hypot((cc + 0.5) * self.cell - pts[:, :1], (rr + 0.5) * self.cell - pts[:, 1:])
+        rows = np.floor(pts[:, 1] / self.cell).astype(np.int64)[:, None] + off[None]  # (P, S)
+        cols = np.floor(pts[:, 0] / self.cell).astype(np.int64)[:, None] + off[None]
+        dy = (rows + 0.5) * self.cell - pts[:, 1:]
+        dx = (cols + 0.5) * self.cell - pts[:, :1]
+        d = np.hypot(dx[:, None, :], dy[:, :, None])  # (P, S_rows, S_cols)
+        inside = ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
         ring = inside & (d >= inner) & (d <= outer)
-        return np.clip(rr, 0, h - 1), np.clip(cc, 0, w - 1), ring
+        return np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1), ring
 
     def _comp_mask(self, robot: int) -> np.ndarray:
         """``(H, W)`` bool: the free cells of the robot's components (cached, read-only)."""
@@ -283,8 +294,8 @@ class Workspace:
         out = self._reach_memo.get(key)
         if out is None:
             comp = self._comp_mask(robot)
-            rr, cc, ring = self._window(pts)
-            out = np.any(ring & comp[rr, cc], axis=1)
+            rows, cols, ring = self._window_axes(pts)
+            out = np.any(ring & comp[rows[:, :, None], cols[:, None, :]], axis=(1, 2))
             out.setflags(write=False)
             self._reach_memo[key] = out
         return out.copy()
@@ -407,8 +418,8 @@ class Workspace:
         dmap = self._from_object[key]
         if not len(pts):
             return np.zeros(0)
-        rr, cc, ring = self._window(pts)
-        return np.where(ring, dmap[rr, cc], np.inf).min(axis=1)
+        rows, cols, ring = self._window_axes(pts)
+        return np.where(ring, dmap[rows[:, :, None], cols[:, None, :]], np.inf).min(axis=(1, 2))
 
 
 #: Static candidate cells per (occupancy, cell size, object radius, margin); a few entries.
