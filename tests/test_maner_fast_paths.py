@@ -296,3 +296,30 @@ def test_opens_access_with_every_key_point_reachable_is_zero():
     assert got == full
     if reach.all():
         assert not fresh._lifted_cache  # nothing was lifted
+
+
+def test_static_verdicts_memo_across_decisions_equals_rule():
+    """The static part of the place rule is kept per static map across Workspaces (decisions):
+    with objects and robots moved, valid_points still equals the env's rule on the new scene."""
+    scene = _scene(2, n_objects=10)
+    pts = np.concatenate([np.asarray(scene.target_positions, dtype=np.float64),
+                          [[0.05, 0.05], [0.5 * scene.cell_size, 1.0]]])
+    first = Workspace(scene, 0.02)
+    ref0 = [first.rule.ok(pts, o) for o in range(scene.n_objects)]
+    assert all(np.array_equal(first.valid_points(pts, 0, o), ref0[o] & first._reachable(pts, 0))
+               for o in range(scene.n_objects))
+    moved = scene.copy()
+    rng = np.random.default_rng(3)
+    shift = rng.normal(0, 0.2, moved.object_positions.shape)
+    moved.object_positions = moved.object_positions + shift
+    later = Workspace(moved, 0.02)
+    assert later._static_pts is first._static_pts and len(later._static_pts)
+    for robot in range(moved.n_robots):
+        for o in range(moved.n_objects):
+            for check in (True, False):
+                ref = later.rule.ok(pts, o, check_robots=check) & later._reachable(pts, robot)
+                assert np.array_equal(later.valid_points(pts, robot, o, check_robots=check), ref)
+    got = later._static_ok(pts)
+    got[:] = ~got  # a caller's edit must not reach the memo
+    assert np.array_equal(later._static_ok(pts), later.rule.static(pts))
+

@@ -105,7 +105,7 @@ class Workspace:
         self._from_object: dict[tuple[int, float], np.ndarray] = {}
         # Candidate place points: every cell centre the place rule's static part accepts (it
         # depends on the static map only, fixed for an episode: kept across decisions).
-        self.cand_rc, self.cand = _static_candidates(self.rule, occ)
+        self.cand_rc, self.cand, self._static_pts = _static_memo(self.rule, occ)
         self.cand_clear = self.rule.robots(self.cand)
         self._cand_reach: dict[int, np.ndarray] = {}
         # Per-decision memos (the scene is fixed for the Workspace's lifetime): the place rule
@@ -352,10 +352,27 @@ class Workspace:
         key = (pts.tobytes(), int(obj), bool(check_robots))
         ok = self._ok_memo.get(key)
         if ok is None:
-            ok = self.rule.ok(pts, obj, check_robots=check_robots)
+            # PlaceRule.ok's conjunction, with its static part (the static map only: the same
+            # targets are asked every decision) memoised per static map.
+            ok = self._static_ok(pts) & self.rule.objects(pts, obj) & self.rule.claims(pts)
+            if check_robots:
+                ok &= self.rule.robots(pts)
             ok.setflags(write=False)
             self._ok_memo[key] = ok
         return ok & self._reachable(pts, robot)
+
+    def _static_ok(self, pts: np.ndarray) -> np.ndarray:
+        """:meth:`PlaceRule.static` of ``pts`` (contiguous ``(K, 2)``), memoised per static map
+        across decisions (a copy)."""
+        key = pts.tobytes()
+        out = self._static_pts.get(key)
+        if out is None:
+            out = self.rule.static(pts)
+            out.setflags(write=False)
+            if len(self._static_pts) >= _STATIC_POINTS_SIZE:
+                self._static_pts.clear()
+            self._static_pts[key] = out
+        return out.copy()
 
     def keeps_route(self, robot: int, obj: int, place: np.ndarray) -> bool:
         """Whether, with ``place`` accepted, σ's goals of this pick-place stay connected to the
@@ -423,15 +440,19 @@ class Workspace:
 
 
 #: Static candidate cells per (occupancy, cell size, object radius, margin); a few entries.
-_STATIC_MEMO: dict[tuple[Any, ...], tuple[tuple[np.ndarray, np.ndarray], np.ndarray]] = {}
+_STATIC_MEMO: dict[tuple[Any, ...], tuple[tuple[np.ndarray, np.ndarray], np.ndarray,
+                                          dict[bytes, np.ndarray]]] = {}
 _STATIC_MEMO_SIZE = 8
+#: Point sets whose :meth:`PlaceRule.static` verdict one static map keeps (then starts over).
+_STATIC_POINTS_SIZE = 4096
 
 
-def _static_candidates(rule: Any, occ: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray],
-                                                            np.ndarray]:
-    """``((rows, cols), centres)`` of the cells :attr:`PlaceRule.static_cells` accepts,
-    memoised per static map (the rule's static part reads only the occupancy, the cell size,
-    the object radius and the margin)."""
+def _static_memo(rule: Any, occ: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray,
+                                                      dict[bytes, np.ndarray]]:
+    """``((rows, cols), centres, static verdicts)`` of a static map: the cells
+    :attr:`PlaceRule.static_cells` accepts, their centres and a memo of
+    :meth:`PlaceRule.static` per point set, memoised per static map (the rule's static part
+    reads only the occupancy, the cell size, the object radius and the margin)."""
     scene = rule.scene
     key = (occ.shape, occ.tobytes(), float(scene.cell_size), float(scene.robot.object_radius),
            float(rule.margin))
@@ -442,11 +463,19 @@ def _static_candidates(rule: Any, occ: np.ndarray) -> tuple[tuple[np.ndarray, np
         centres = np.column_stack([(cols + 0.5) * cs, (rows + 0.5) * cs])
         for a in (rows, cols, centres):
             a.setflags(write=False)
-        hit = ((rows, cols), centres)
+        hit = ((rows, cols), centres, {})
         if len(_STATIC_MEMO) >= _STATIC_MEMO_SIZE:
             _STATIC_MEMO.pop(next(iter(_STATIC_MEMO)))
         _STATIC_MEMO[key] = hit
     return hit
+
+
+def _static_candidates(rule: Any, occ: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray],
+                                                            np.ndarray]:
+    """``((rows, cols), centres)`` of the cells :attr:`PlaceRule.static_cells` accepts
+    (:func:`_static_memo`)."""
+    rc, centres, _ = _static_memo(rule, occ)
+    return rc, centres
 
 
 class _SplicedGrid(GridMap):
