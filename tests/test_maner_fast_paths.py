@@ -323,3 +323,34 @@ def test_static_verdicts_memo_across_decisions_equals_rule():
     got[:] = ~got  # a caller's edit must not reach the memo
     assert np.array_equal(later._static_ok(pts), later.rule.static(pts))
 
+
+def test_unmatched_targets_of_one_colour_equal_the_full_matching():
+    """Suitable targets from the matching of the object's colour alone equal those of the
+    matching of every object and target (the matching is solved per colour)."""
+    from types import SimpleNamespace
+
+    from maner_agents.maner.object_selection import ObjectSelection
+    from maner_env.matching import match_targets
+
+    rng = np.random.default_rng(5)
+    sel = ObjectSelection()
+    sel._tol = 0.1
+    for seed in range(6):
+        scene = _scene(seed, n_objects=12)
+        obj_p = scene.object_positions.copy()
+        tgt_p, tgt_c = scene.target_positions, scene.target_colors
+        # Some objects on (or near) targets, a few within tolerance of two targets.
+        on = rng.choice(len(obj_p), size=6, replace=False)
+        obj_p[on] = tgt_p[rng.integers(len(tgt_p), size=6)] + rng.normal(0, 0.05, (6, 2))
+        est = SimpleNamespace(object_positions=obj_p, object_colors=scene.object_colors,
+                              n_objects=len(obj_p))
+        ctx = SimpleNamespace(estimate=est, target_estimate=SimpleNamespace(
+            object_positions=tgt_p, object_colors=tgt_c))
+        for o in range(len(obj_p)):
+            same = np.flatnonzero(tgt_c == scene.object_colors[o])
+            keep = np.ones(len(obj_p), dtype=bool)
+            keep[o] = False
+            full = match_targets(obj_p[keep], scene.object_colors[keep], tgt_p, tgt_c,
+                                 tolerance=0.1)
+            ref = same[full.target_object[same] < 0]
+            assert np.array_equal(sel._unmatched_targets(ctx, o), ref), (seed, o)

@@ -498,8 +498,11 @@ class ObjectSelection:
         same = np.flatnonzero(tgt.object_colors == color)
         if not same.size:
             return same
-        keep = np.ones(est.n_objects, dtype=bool)
+        # The matching is solved per colour, on that colour's objects and targets in index
+        # order: matching only this colour's (the same block) gives its targets' matches.
+        keep = est.object_colors == color
         keep[obj] = False
         match = match_targets(est.object_positions[keep], est.object_colors[keep],
-                              tgt.object_positions, tgt.object_colors, tolerance=self._tol)
-        return same[match.target_object[same] < 0]
+                              tgt.object_positions[same], tgt.object_colors[same],
+                              tolerance=self._tol)
+        return same[match.target_object < 0]
