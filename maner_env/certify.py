@@ -742,6 +742,8 @@ class _View:
                 pockets += [self.robot_labels[r] for r in self.isolated]
                 for p in pockets:
                     if isinstance(p, set):  # a walled-in robot: its own component
+                        if not p:  # no free component of its own: no pocket to open
+                            continue
                         labels = p
                         d_ref = distance_transform_edt(self.comps != self.main) * cs
                     else:
