@@ -1,7 +1,7 @@
 """RL benchmark: PPO from scratch (patch-level view) vs fine-tuning from MANER (decision view).
 
     python benchmarks/rl.py throughput [--workers 2] [--steps 48]
-    python benchmarks/rl.py learn [--steps 2048] [--seeds 0 1 2] [--eval-every 512]
+    python benchmarks/rl.py learn [--steps 2048] [--seeds 0 1 2] [--eval-every 512] [--jobs 3]
     python benchmarks/rl.py harness [--episodes 50]       # after learn: maner bench on the models
     python benchmarks/rl.py all --quick                   # tiny end to end (a few minutes)
     python benchmarks/rl.py plot --out results/rl         # redraw curves.png from curves.csv
@@ -364,7 +364,16 @@ def learn(args: argparse.Namespace) -> dict[str, Any]:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     wall0, load0 = time.perf_counter(), load()
-    runs = [train_run(arm, seed, args, out) for seed in args.seeds for arm in args.arms]
+    todo = [(arm, seed) for seed in args.seeds for arm in args.arms]
+    if args.jobs > 1:  # (arm, seed) runs in parallel processes; results in the same order
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(args.jobs, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(train_run, arm, seed, args, out) for arm, seed in todo]
+            runs = [f.result() for f in futures]
+    else:
+        runs = [train_run(arm, seed, args, out) for arm, seed in todo]
     rows = summarise_curves(runs)
     with open(out / "curves_raw.csv", "w", newline="") as f:
         w = csv.DictWriter(f, ["arm", "seed", "step", *METRICS])
@@ -462,6 +471,8 @@ def main(argv: list[str] | None = None) -> Any:
     ap.add_argument("--distance-weight", type=float, default=0.05,
                     help="decision view reward: penalty per metre driven")
     ap.add_argument("--workers", type=int, default=2, help="SubprocVecEnv workers")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="learn: (arm, seed) runs in this many parallel processes")
     ap.add_argument("--n-steps", type=int, default=64, help="rollout length per worker")
     ap.add_argument("--batch-size", type=int, default=64)
     ap.add_argument("--lr", type=float, default=3e-4, help="PPO from scratch")
