@@ -354,3 +354,25 @@ def test_unmatched_targets_of_one_colour_equal_the_full_matching():
                                  tolerance=0.1)
             ref = same[full.target_object[same] < 0]
             assert np.array_equal(sel._unmatched_targets(ctx, o), ref), (seed, o)
+
+
+def test_annulus_equals_hypot_at_the_bounds():
+    """The squared-distance annulus test with its hypot band equals ``np.hypot`` compared with
+    both bounds, on offsets at, one ulp around and near the bounds and on cell-centre grids."""
+    from maner_agents.maner.workspace import _annulus
+
+    rng = np.random.default_rng(11)
+    for inner, outer in ((0.2707, 0.45), (0.25, 0.25), (0.3, 0.2), (0.05, 0.1)):
+        axis = []
+        for b in (inner, outer):
+            for v in (b, b * 0.6, b * 0.8, b / np.sqrt(2.0)):
+                axis += [v, -v, np.nextafter(v, 0.0), np.nextafter(v, 1.0)]
+        axis += list(np.arange(-10, 11) * 0.05 + 0.025) + list(rng.uniform(-0.5, 0.5, 40))
+        axis += [0.0, np.nan, np.inf]
+        a = np.array(axis)
+        dx = np.stack([a, rng.permutation(a), np.roll(a, 3)])
+        dy = np.stack([a, np.roll(a, 7), rng.permutation(a)])
+        d = np.hypot(dx[:, None, :], dy[:, :, None])
+        with np.errstate(invalid="ignore"):
+            got = _annulus(dx, dy, inner, outer)
+        assert np.array_equal(got, (d >= inner) & (d <= outer)), (inner, outer)

@@ -271,9 +271,8 @@ class Workspace:
         cols = np.floor(pts[:, 0] / self.cell).astype(np.int64)[:, None] + off[None]
         dy = (rows + 0.5) * self.cell - pts[:, 1:]
         dx = (cols + 0.5) * self.cell - pts[:, :1]
-        d = np.hypot(dx[:, None, :], dy[:, :, None])  # (P, S_rows, S_cols)
-        inside = ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
-        ring = inside & (d >= inner) & (d <= outer)
+        ring = _annulus(dx, dy, inner, outer)  # (P, S_rows, S_cols)
+        ring &= ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
         return np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1), ring
 
     def _comp_mask(self, robot: int) -> np.ndarray:
@@ -437,6 +436,28 @@ class Workspace:
             return np.zeros(0)
         rows, cols, ring = self._window_axes(pts)
         return np.where(ring, dmap[rows[:, :, None], cols[:, None, :]], np.inf).min(axis=(1, 2))
+
+
+#: Relative band around ``inner**2`` and ``outer**2`` in which :func:`_annulus` asks
+#: ``np.hypot`` (the squared distance's rounding error is ~1e-16 relative).
+_ANNULUS_BAND = 1e-9
+
+
+def _annulus(dx: np.ndarray, dy: np.ndarray, inner: float, outer: float) -> np.ndarray:
+    """``(P, S, S)`` bool ``inner <= hypot(dx[p, j], dy[p, i]) <= outer`` for ``(P, S)`` axis
+    offsets, bitwise: decided on the squared distance where it is more than
+    :data:`_ANNULUS_BAND` (relative) from either bound, and by ``np.hypot`` itself on the few
+    cells inside the band (``np.hypot`` on every cell costs ~7x more)."""
+    i2, o2 = inner * inner, outer * outer
+    lo, hi = 1.0 - _ANNULUS_BAND, 1.0 + _ANNULUS_BAND
+    d2 = (dx * dx)[:, None, :] + (dy * dy)[:, :, None]
+    ring = (d2 > i2 * hi) & (d2 < o2 * lo)
+    near = ((d2 >= i2 * lo) & (d2 <= i2 * hi)) | ((d2 >= o2 * lo) & (d2 <= o2 * hi))
+    if near.any():
+        p, i, j = np.nonzero(near)
+        d = np.hypot(dx[p, j], dy[p, i])
+        ring[p, i, j] = (d >= inner) & (d <= outer)
+    return ring
 
 
 #: Static candidate cells per (occupancy, cell size, object radius, margin); a few entries.
