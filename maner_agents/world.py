@@ -11,12 +11,17 @@ Rasterisation rule (:func:`static_occupancy`)
     The grid has ``floor(side / cell_size)`` cells a side (``side`` = the image side seen
     through the camera, as the generator sizes the arena). Cell ``(r, c)`` is blocked iff the
     perceived obstacle mask, bilinearly interpolated at the cell centre (pixel ``(c, r)``
-    centred at ``(c + .5, r + .5)``), is at least 1/2 -- the env's own rule ("blocked iff an
-    obstacle covers the cell centre", :func:`maner_env.generator.rasterize`) applied to the
-    perceived obstacles. Beyond the image the mask counts as set: a cell whose centre falls
-    outside the image is blocked (nothing is known there; the arena ends). On 10 generated
-    3 x 12 scenes this rule gets 26.2 cells per scene wrong against the true occupancy, the
-    nearest-pixel rule 30.1.
+    centred at ``(c + .5, r + .5)``), is at least :data:`OCCUPANCY_THRESHOLD` (0.65) -- the
+    env's own rule ("blocked iff an obstacle covers the cell centre",
+    :func:`maner_env.generator.rasterize`) applied to the perceived obstacles. The threshold
+    is calibrated, not 1/2: the perceived mask holds the anti-aliased edge pixels, so at 1/2
+    the grid is biased towards blocked (20 generated 3 x 16 scenes at 480 px: 458 cells
+    wrongly blocked, 60 wrongly free; at 0.65: 220 / 202, the fewest errors in all; at 240 px
+    863 / 150 -> 448 / 395). A wrongly blocked cell can close a gap the env's σ drives
+    through, and a policy then waits on a task the env would execute (the Greedy livelocks of
+    issue 12's 3 x 16 runs); a wrongly free cell only costs a failed plan. Beyond the image the
+    mask counts as set: a cell whose centre falls outside the image is blocked (nothing is
+    known there; the arena ends).
 
 Static map source
     The obstacle mask of the *target* image ``Z_T`` by default: static obstacles never move,
@@ -32,7 +37,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["perceived_scene", "static_occupancy"]
+__all__ = ["OCCUPANCY_THRESHOLD", "perceived_scene", "static_occupancy"]
+
+#: Interpolated mask value at a cell centre from which the cell is blocked (module docstring).
+OCCUPANCY_THRESHOLD = 0.65
 
 
 def _check_cell(cell_size: float) -> float:
@@ -85,7 +93,7 @@ def static_occupancy(obstacle_mask: np.ndarray, camera: Any, cell_size: float) -
                         borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
     outside = (uv[..., 0] < -0.5) | (uv[..., 0] > w - 0.5) | (uv[..., 1] < -0.5) | (
         uv[..., 1] > h - 0.5)
-    return (sampled >= 0.5) | outside
+    return (sampled >= OCCUPANCY_THRESHOLD) | outside
 
 
 def perceived_scene(estimate: Any, target_estimate: Any, camera: Any, robot: Any,
