@@ -4,7 +4,9 @@
 goal semantics (reach regions around the object and the place point, dwell = pick / place
 durations, the grid = static obstacles ∪ floor objects ∪ chosen place points inflated by the
 robot radius plus :data:`maner_env.rules.PLAN_MARGIN`) and a deterministic expansion budget;
-the grid, goals, dwell and pinned-start test are the env's own (:mod:`maner_env.rules`).
+the step's query -- grid, goals, dwell, pinned starts, an object walling off its own place
+point, robots walled off by the waiting ones -- is the env's own
+(:func:`maner_env.rules.step_goals`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 
 from baselines.world import Task, WorldState
 from maner_env.planning import plan
-from maner_env.rules import pick_place_goals, scene_planning_grid, start_pinned
+from maner_env.rules import step_goals
 
 __all__ = ["PlanCheck", "check_tasks"]
 
@@ -58,29 +60,14 @@ def check_tasks(state: WorldState, tasks: Mapping[int, Task], budget: int,
     m = state.robots.shape[0]
     starts = np.nan_to_num(state.robots.copy())
     starts = np.clip(starts, 1e-6, ctx.extent - 1e-6)
-    places = np.array([t.place for t in tasks.values()]).reshape(-1, 2)
-    grid, radii = scene_planning_grid(state.scene, places, starts=starts)
-    failed: set[int] = set()
-    reasons: dict[int, str] = {}
-    goals: list[list[np.ndarray]] = [[] for _ in range(m)]
+    query = step_goals(state.scene, starts, [(r, t.obj, t.place) for r, t in tasks.items()])
+    failed: set[int] = set(query.failed)
+    reasons: dict[int, str] = dict(query.failed)
+    goals = query.goals
     dwell = np.empty(m, dtype=object)  # ragged per-robot lists, one entry per goal
     for i in range(m):
-        dwell[i] = []
-    for r, t in tasks.items():
-        if start_pinned(spec, radii[r]):
-            failed.add(r)
-            reasons[r] = "start pinned against an obstacle"
-            continue
-        task = pick_place_goals(grid, spec, starts[r], state.objects[t.obj], t.place, radii[r])
-        radii[r] = task.radius
-        pick, place = task.regions
-        if not task.feasible:
-            failed.add(r)
-            reasons[r] = "no free cell within reach of the " + (
-                "object" if not pick.any() else "place point")
-            continue
-        goals[r] = [pick, place]
-        dwell[r] = list(task.dwell)
+        dwell[i] = query.dwell[i]
+    grid, radii = query.grid, query.radii
     if not any(goals):
         return PlanCheck(frozenset(failed), reasons, 0)
     try:

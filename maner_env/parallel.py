@@ -147,7 +147,6 @@ Arguments
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -185,6 +184,7 @@ from maner_env.rules import (  # noqa: F401  (re-exported: public names of this 
     select_pick_object,
     start_clearance,
     start_pinned,
+    step_goals,
     under_robot_distance,
 )
 from maner_env.scene import Scene, validate_scene
@@ -554,54 +554,13 @@ class RearrangeParallelEnv(ParallelEnv):
         if not claims:
             return None
         starts = scene.robot_poses[:, :2].copy()
-        places = np.array([c.place_xy for c in claims])
-        grid, radii = self._planning_grid(starts, places)
-        full_grid = grid
+        query = step_goals(scene, starts, [(c.robot, c.obj, c.place_xy) for c in claims])
+        for r, why in query.failed.items():
+            status[r] = "plan_failed"
+            reasons[r] = why
+        grid, radii, goals, dwell = query.grid, query.radii, query.goals, query.dwell
         m = scene.n_robots
-        goals: list[list[np.ndarray]] = [[] for _ in range(m)]
-        dwell: list[list[float]] = [[] for _ in range(m)]
-        planned: list[_Claim] = []
-        dropped: set[int] = set()
-        for c in claims:
-            r = c.robot
-            if start_pinned(spec, radii[r]):
-                status[r] = "plan_failed"
-                reasons[r] = "start pinned against an obstacle"
-                continue
-            obj_xy = scene.object_positions[c.obj]
-            # Reach regions at the planning radius; the margin must not wall off a goal that
-            # the robot itself can reach (then the bare robot radius is used).
-            task = pick_place_goals(grid, spec, starts[r], obj_xy, c.place_xy, radii[r])
-            radii[r] = task.radius
-            regions = task.regions
-            if (not connected(grid, radii[r], starts[r], regions)
-                    and connected(grid, radii[r], starts[r], regions[:1])):
-                # The pick is reachable but its own object walls the place off (e.g. it blocks
-                # the robot's corridor): that object leaves the floor at the pick, so σ may
-                # ignore it.
-                blocked = self._planning_blocked(starts, places, dropped | {c.obj})
-                if _roughly_connected(blocked, scene.cell_size, radii[r], starts[r],
-                                      c.place_xy, spec.reach, goal_min_distance(spec)):
-                    alt = GridMap(blocked, scene.cell_size)
-                    alt_regions = (reach_region(full_grid, spec, obj_xy, radii[r]),
-                                   reach_region(alt, spec, c.place_xy, radii[r]))
-                    if connected(alt, radii[r], starts[r], alt_regions):
-                        dropped.add(c.obj)
-                        grid = alt
-                        regions = alt_regions
-            if not regions[0].any() or not regions[1].any():
-                status[r] = "plan_failed"
-                which = "object" if not regions[0].any() else "place point"
-                reasons[r] = f"no free cell within reach of the {which}"
-                continue
-            goals[r] = list(regions)
-            dwell[r] = list(task.dwell)
-            planned.append(c)
-        if dropped:
-            # Goals computed on an earlier grid must still be free cells of the final one.
-            free = {r: grid.free_mask(radii[r]) for r in range(m) if goals[r]}
-            goals = [[g & free[r] for g in goals[r]] if goals[r] else [] for r in range(m)]
-        self._drop_walled_by_waiting(grid, starts, radii, goals, dwell, planned, status, reasons)
+        planned = [c for c in claims if c.robot not in query.failed]
         if not planned:
             return None
         from maner_env.planning import plan  # σ (imported on first use; keeps import light)
@@ -657,44 +616,6 @@ class RearrangeParallelEnv(ParallelEnv):
         for t in tasks:
             status[t.robot] = report.status.get(t.robot, "placed")
         return report
-
-    def _drop_walled_by_waiting(self, grid: GridMap, starts: np.ndarray, radii: np.ndarray,
-                                goals: list[list[np.ndarray]], dwell: list[list[float]],
-                                planned: list[_Claim], status: list[str],
-                                reasons: list[str]) -> None:
-        """Fail, without searching, the robots whose goals robots without goals wall off.
-
-        σ treats a robot without goals as an obstacle standing at its start forever, so if an
-        active robot's goals are disconnected from its start once those discs are added to
-        the map, σ cannot plan it (and would spend its budget proving it). The discs are
-        rasterised slightly *inside* the true disc (cells whose centre lies within
-        ``radius - cell * sqrt(2) / 2``), so this test never rejects a plannable robot. Robots
-        failed here wait too, so the test repeats until nothing changes.
-        """
-        cs = grid.cell_size
-        while planned:
-            waiting = [i for i in range(len(goals)) if not goals[i]]
-            if not waiting:
-                return
-            extra = np.zeros(grid.shape, dtype=bool)
-            for i in waiting:
-                rho = float(radii[i]) - cs * math.sqrt(2.0) / 2
-                if rho > 0:
-                    extra |= disc_centre_cells(starts[i:i + 1], rho, grid.shape, cs)
-            if not extra.any():
-                return
-            walled = GridMap(grid.blocked | extra, cs)
-            failed = [c for c in planned
-                      if not connected(walled, radii[c.robot], starts[c.robot],
-                                        tuple(goals[c.robot]))]
-            if not failed:
-                return
-            for c in failed:
-                status[c.robot] = "plan_failed"
-                reasons[c.robot] = "a robot that waits this step walls off the goals"
-                goals[c.robot] = []
-                dwell[c.robot] = []
-                planned.remove(c)
 
     def _planning_blocked(self, starts: np.ndarray, places: np.ndarray,
                           drop: set[int] | frozenset[int] = frozenset()) -> np.ndarray:
@@ -761,33 +682,6 @@ class RearrangeParallelEnv(ParallelEnv):
     def close(self) -> None:
         """Release the episode's resources."""
         self.renderer = None
-
-
-def _roughly_connected(blocked: np.ndarray, cell_size: float, radius: float, start: np.ndarray,
-                       point: np.ndarray, reach: float, inner: float) -> bool:
-    """Cheap pre-test of whether ``point``'s reach region meets the start's free component.
-
-    Cell-centre distance transform (``distance - cell/2`` approximates the distance to a blocked
-    square, slightly pessimistic on diagonals) and 4-connected labelling: about a quarter of
-    the cost of a :class:`GridMap`'s exact clearance. Only used to skip hopeless exact tests.
-    """
-    from scipy import ndimage
-
-    dist = ndimage.distance_transform_edt(~blocked) * cell_size - cell_size / 2
-    h, w = blocked.shape
-    ys = (np.arange(h) + 0.5) * cell_size
-    xs = (np.arange(w) + 0.5) * cell_size
-    border = np.minimum(np.minimum(ys, h * cell_size - ys)[:, None],
-                        np.minimum(xs, w * cell_size - xs)[None, :])
-    free = np.minimum(dist, border) >= radius - 1e-9
-    labels, _ = ndimage.label(free)
-    r0 = min(max(int(start[1] // cell_size), 0), h - 1)
-    c0 = min(max(int(start[0] // cell_size), 0), w - 1)
-    window = labels[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2]
-    mine = set(np.unique(window[window > 0]).tolist())
-    d2 = (ys[:, None] - point[1]) ** 2 + (xs[None, :] - point[0]) ** 2
-    region = (d2 <= reach * reach) & (d2 >= inner * inner) & free
-    return bool(mine & set(np.unique(labels[region]).tolist()))
 
 
 def _robot_reason(reason: str, robot: int) -> str:

@@ -46,6 +46,12 @@ Reach regions (:func:`reach_region`, :func:`goal_min_distance`)
     ``[reach region of the object, reach region of the place point]``, dwell ``[pick_duration,
     place_duration]``. When the margin walls a goal off from the robot's start
     (:func:`connected`), the radius drops to the bare robot radius.
+σ's query of one macro-step (:func:`step_goals`, :class:`StepGoals`)
+    The grid, radii, goals and dwell of every claimed pick-place of a step, and the robots
+    that cannot be planned, exactly as the env builds them: start pinned; an object whose own
+    disc walls its place point off leaves the grid (it leaves the floor at the pick); a
+    robot whose goals the waiting robots wall off fails without a search. The env executes
+    this query and the classical baselines check their tasks with it.
 
 Disc rasterisation helpers: :func:`disc_cells` (cell squares a disc overlaps),
 :func:`disc_centre_cells` (cell centres inside a disc), :func:`discs_hit_blocked`,
@@ -73,6 +79,7 @@ __all__ = [
     "START_SHRINK_MAX",
     "PickPlaceGoals",
     "PlaceRule",
+    "StepGoals",
     "connected",
     "disc_cells",
     "disc_centre_cells",
@@ -92,6 +99,7 @@ __all__ = [
     "select_pick_object",
     "start_clearance",
     "start_pinned",
+    "step_goals",
     "under_robot_distance",
 ]
 
@@ -538,6 +546,169 @@ def scene_planning_grid(scene: Any, place_points: np.ndarray | None = None, drop
     return planning_grid(scene.occupancy, scene.cell_size, scene.robot,
                          _scene_objects(scene, drop), place_points,
                          _scene_starts(scene, starts))
+
+
+# ---------------------------------------------------------------------------- a step's query
+@dataclass(frozen=True)
+class StepGoals:
+    """σ's query for one macro-step (:func:`step_goals`).
+
+    Attributes
+    ----------
+    grid : GridMap
+        The grid σ plans on (objects in ``dropped`` left out).
+    radii : np.ndarray
+        ``(M,)`` planning radius per robot (after the margin fallback).
+    goals : list of list of np.ndarray
+        Per robot ``[pick region, place region]``, ``[]`` for robots that wait or failed.
+    dwell : list of list of float
+        Per robot dwell per goal (``[]`` like ``goals``).
+    failed : dict
+        Robot -> reason, for the claimed robots that cannot be planned (in claim order).
+    dropped : frozenset of int
+        Objects left out of the grid because their own disc walls their place point off.
+    """
+
+    grid: GridMap
+    radii: np.ndarray
+    goals: list[list[np.ndarray]]
+    dwell: list[list[float]]
+    failed: dict[int, str]
+    dropped: frozenset[int]
+
+
+def step_goals(scene: Any, starts: np.ndarray,
+               claims: Sequence[tuple[int, int, np.ndarray]]) -> StepGoals:
+    """σ's grid, radii, goals and dwell for the claimed pick-places of one macro-step.
+
+    Parameters
+    ----------
+    scene : Scene
+        The scene (true, or perceived: :func:`maner_agents.world.perceived_scene`).
+    starts : np.ndarray
+        ``(M, 2)`` robot centres (m).
+    claims : sequence of (robot, object, place_xy)
+        One pick-place per robot at most, in the env's claim order.
+
+    Returns
+    -------
+    StepGoals
+        See the module docstring ("σ's query of one macro-step").
+    """
+    spec = scene.robot
+    starts = np.asarray(starts, dtype=np.float64).reshape(-1, 2)
+    m = starts.shape[0]
+    places = np.array([np.asarray(c[2], dtype=np.float64) for c in claims]).reshape(-1, 2)
+    grid, radii = scene_planning_grid(scene, places, (), starts)
+    full_grid = grid
+    goals: list[list[np.ndarray]] = [[] for _ in range(m)]
+    dwell: list[list[float]] = [[] for _ in range(m)]
+    failed: dict[int, str] = {}
+    planned: list[int] = []
+    dropped: set[int] = set()
+    for robot, obj, place in claims:
+        r = int(robot)
+        place_xy = np.asarray(place, dtype=np.float64)
+        if start_pinned(spec, radii[r]):
+            failed[r] = "start pinned against an obstacle"
+            continue
+        obj_xy = np.asarray(scene.object_positions[int(obj)], dtype=np.float64)
+        # Reach regions at the planning radius; the margin must not wall off a goal that the
+        # robot itself can reach (then the bare robot radius is used).
+        task = pick_place_goals(grid, spec, starts[r], obj_xy, place_xy, radii[r])
+        radii[r] = task.radius
+        regions = task.regions
+        if (not connected(grid, radii[r], starts[r], regions)
+                and connected(grid, radii[r], starts[r], regions[:1])):
+            # The pick is reachable but its own object walls the place off (e.g. it blocks the
+            # robot's corridor): that object leaves the floor at the pick, so σ may ignore it.
+            blocked = scene_planning_blocked(scene, places, sorted(dropped | {int(obj)}),
+                                             starts)
+            if _roughly_connected(blocked, scene.cell_size, radii[r], starts[r], place_xy,
+                                  spec.reach, goal_min_distance(spec)):
+                alt = GridMap(blocked, scene.cell_size)
+                alt_regions = (reach_region(full_grid, spec, obj_xy, radii[r]),
+                               reach_region(alt, spec, place_xy, radii[r]))
+                if connected(alt, radii[r], starts[r], alt_regions):
+                    dropped.add(int(obj))
+                    grid = alt
+                    regions = alt_regions
+        if not regions[0].any() or not regions[1].any():
+            which = "object" if not regions[0].any() else "place point"
+            failed[r] = f"no free cell within reach of the {which}"
+            continue
+        goals[r] = list(regions)
+        dwell[r] = list(task.dwell)
+        planned.append(r)
+    if dropped:
+        # Goals computed on an earlier grid must still be free cells of the final one.
+        free = {r: grid.free_mask(radii[r]) for r in range(m) if goals[r]}
+        goals = [[g & free[r] for g in goals[r]] if goals[r] else [] for r in range(m)]
+    _fail_walled_by_waiting(grid, starts, radii, goals, dwell, planned, failed)
+    return StepGoals(grid, radii, goals, dwell, failed, frozenset(dropped))
+
+
+def _fail_walled_by_waiting(grid: GridMap, starts: np.ndarray, radii: np.ndarray,
+                            goals: list[list[np.ndarray]], dwell: list[list[float]],
+                            planned: list[int], failed: dict[int, str]) -> None:
+    """Fail, without searching, the robots whose goals robots without goals wall off.
+
+    σ treats a robot without goals as an obstacle standing at its start forever, so if an
+    active robot's goals are disconnected from its start once those discs are added to the
+    map, σ cannot plan it (and would spend its budget proving it). The discs are rasterised
+    slightly *inside* the true disc (cells whose centre lies within ``radius - cell *
+    sqrt(2) / 2``), so this test never rejects a plannable robot. Robots failed here wait
+    too, so the test repeats until nothing changes.
+    """
+    cs = grid.cell_size
+    while planned:
+        waiting = [i for i in range(len(goals)) if not goals[i]]
+        if not waiting:
+            return
+        extra = np.zeros(grid.shape, dtype=bool)
+        for i in waiting:
+            rho = float(radii[i]) - cs * math.sqrt(2.0) / 2
+            if rho > 0:
+                extra |= disc_centre_cells(starts[i:i + 1], rho, grid.shape, cs)
+        if not extra.any():
+            return
+        walled = GridMap(grid.blocked | extra, cs)
+        lost = [r for r in planned
+                if not connected(walled, radii[r], starts[r], tuple(goals[r]))]
+        if not lost:
+            return
+        for r in lost:
+            failed[r] = "a robot that waits this step walls off the goals"
+            goals[r] = []
+            dwell[r] = []
+            planned.remove(r)
+
+
+def _roughly_connected(blocked: np.ndarray, cell_size: float, radius: float, start: np.ndarray,
+                       point: np.ndarray, reach: float, inner: float) -> bool:
+    """Cheap pre-test of whether ``point``'s reach region meets the start's free component.
+
+    Cell-centre distance transform (``distance - cell/2`` approximates the distance to a blocked
+    square, slightly pessimistic on diagonals) and 4-connected labelling: about a quarter of
+    the cost of a :class:`GridMap`'s exact clearance. Only used to skip hopeless exact tests.
+    """
+    from scipy import ndimage
+
+    dist = ndimage.distance_transform_edt(~blocked) * cell_size - cell_size / 2
+    h, w = blocked.shape
+    ys = (np.arange(h) + 0.5) * cell_size
+    xs = (np.arange(w) + 0.5) * cell_size
+    border = np.minimum(np.minimum(ys, h * cell_size - ys)[:, None],
+                        np.minimum(xs, w * cell_size - xs)[None, :])
+    free = np.minimum(dist, border) >= radius - 1e-9
+    labels, _ = ndimage.label(free)
+    r0 = min(max(int(start[1] // cell_size), 0), h - 1)
+    c0 = min(max(int(start[0] // cell_size), 0), w - 1)
+    window = labels[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2]
+    mine = set(np.unique(window[window > 0]).tolist())
+    d2 = (ys[:, None] - point[1]) ** 2 + (xs[None, :] - point[0]) ** 2
+    region = (d2 <= reach * reach) & (d2 >= inner * inner) & free
+    return bool(mine & set(np.unique(labels[region]).tolist()))
 
 
 # ---------------------------------------------------------------------------- place rule

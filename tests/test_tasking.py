@@ -270,3 +270,50 @@ def test_static_cells_equal_the_static_rule_at_cell_centres(random_scene, margin
     expect = rule.static(centres).reshape(scene.occupancy.shape)
     np.testing.assert_array_equal(rule.static_cells, expect)
     assert expect.any() and (~expect).any()
+
+
+# ---------------------------------------------------------------------------- a step's query
+_GAP_WALLS = [(1.45, 0.0, 1.55, 1.2), (1.45, 1.8, 1.55, 3.0)]  # a wall at x = 1.5, gap y 1.2-1.8
+
+
+def test_step_goals_drops_an_object_that_walls_off_its_own_place(make_scene):
+    from maner_env.actions import pick_place_action
+    from maner_env.rules import step_goals
+
+    # The object sits in the only gap: the place point beyond it is walled off by the
+    # object itself until it is picked, so the env leaves it out of σ's grid.
+    scene = make_scene(3.0, robots=[(0.7, 1.5)], objects=[(1.5, 1.5)],
+                       targets=[(2.3, 1.5)], obstacles=_GAP_WALLS)
+    place = np.array([2.3, 1.5])
+    grid, radii = scene_planning_grid(scene, place[None])
+    goals = pick_place_goals(grid, SPEC, scene.robot_poses[0, :2], scene.object_positions[0],
+                             place, radii[0])
+    assert not connected(grid, goals.radius, scene.robot_poses[0, :2], goals.regions)
+    q = step_goals(scene, scene.robot_poses[:, :2], [(0, 0, place)])
+    assert q.failed == {} and q.dropped == frozenset({0})
+    assert connected(q.grid, q.radii[0], scene.robot_poses[0, :2], tuple(q.goals[0]))
+    assert q.dwell[0] == [SPEC.pick_duration, SPEC.place_duration]
+    # The env executes that query: the object crosses the gap.
+    env = maner_env.parallel_env(n_agents=1, n_objects=1, image_size=240)
+    env.reset(seed=0, options={"scene": scene})
+    cam = env.unwrapped.camera
+    act = pick_place_action(cam.world_to_pixel(scene.object_positions[0]),
+                            cam.world_to_pixel(place))
+    agent = env.agents[0]
+    _, _, _, _, infos = env.step({agent: act})
+    assert infos[agent]["action_status"] == "placed"
+
+
+def test_step_goals_fails_a_robot_the_waiting_ones_wall_off(make_scene):
+    from maner_env.rules import step_goals
+
+    # Robot 1 waits in the gap; robot 0's object and place point are beyond it.
+    scene = make_scene(3.0, robots=[(0.7, 1.5), (1.5, 1.5)], objects=[(2.3, 0.9)],
+                       targets=[(2.3, 2.1)], obstacles=_GAP_WALLS)
+    q = step_goals(scene, scene.robot_poses[:, :2], [(0, 0, np.array([2.3, 2.1]))])
+    assert q.failed == {0: "a robot that waits this step walls off the goals"}
+    assert q.goals == [[], []] and q.dropped == frozenset()
+    # With both robots claimed nobody waits, so nothing is failed before the search.
+    q2 = step_goals(scene, scene.robot_poses[:, :2],
+                    [(0, 0, np.array([2.3, 2.1])), (1, 0, np.array([2.3, 2.4]))])
+    assert 0 not in q2.failed
