@@ -44,6 +44,17 @@ class BaselineConfig:
     escape_checks : int
         σ checks the stall escape (:meth:`baselines.policy.ClassicalPolicy.escape`) may spend
         in a macro-step where proposal and clearing left every robot waiting (0: no escape).
+    max_clears : int
+        Obstruction clearings issued for one robot's task on one object (while the object
+        stays put) before that (robot, object) pair counts as stuck, as after ``max_repeats``
+        failed picks: when moving its route's obstructors does not make the task plannable,
+        what blocks it is something else (often the robot that clears, parked in the
+        corridor) and clearing again only shuffles objects (0: unbounded).
+    solo_checks : bool
+        When σ fails a step's tasks jointly, check each failed task alone (one σ call each):
+        those σ plans alone are added back one at a time while the joint plan holds, and only
+        those it cannot plan alone get obstruction clearing (``False``: clear for every failed
+        task, the earlier rule).
     """
 
     plan_budget: int | None = 40_000
@@ -56,6 +67,8 @@ class BaselineConfig:
     max_layout_entries: int = 2
     layout_tol: float = 0.05
     escape_checks: int = 12
+    max_clears: int = 3
+    solo_checks: bool = True
 
     def __post_init__(self) -> None:
         if self.plan_budget is not None and (
@@ -64,10 +77,13 @@ class BaselineConfig:
         ):
             raise ValueError(f"plan_budget must be None or an int >= 1, got {self.plan_budget!r}")
         for name, lo in (("max_plan_calls", 1), ("max_candidates", 1), ("max_repeats", 1),
-                        ("max_layout_entries", 1), ("escape_checks", 0)):
+                        ("max_layout_entries", 1), ("escape_checks", 0),
+                        ("max_clears", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or int(v) != v or v < lo:
                 raise ValueError(f"{name} must be an int >= {lo}, got {v!r}")
+        if not isinstance(self.solo_checks, bool):
+            raise ValueError(f"solo_checks must be a bool, got {self.solo_checks!r}")
         if not (math.isfinite(self.spot_clearance) and self.spot_clearance >= 0):
             raise ValueError(
                 f"spot_clearance must be a float >= 0 (m), got {self.spot_clearance!r}")

@@ -79,6 +79,8 @@ class ClassicalPolicy(BasePolicy):
         self.rng = np.random.default_rng(0)
         self.ctx: EpisodeContext | None = None
         self._issued: dict[tuple[int, int, int], int] = {}
+        self._clears: dict[tuple[int, int, int], int] = {}
+        self._clear_for: dict[int, tuple[int, int, int]] = {}
         self._last_picks: list[np.ndarray] = []
         self.last_tasks: dict[int, Task] = {}
         self.last_expansions = 0
@@ -93,6 +95,8 @@ class ClassicalPolicy(BasePolicy):
         self.rng = np.random.default_rng(seed)
         self.ctx = None
         self._issued = {}
+        self._clears = {}
+        self._clear_for = {}
         self._last_picks = []
         self.last_tasks = {}
         self.last_expansions = 0
@@ -226,6 +230,7 @@ class ClassicalPolicy(BasePolicy):
         state = WorldState(ctx, current, poses, self.config.satisfied_tol_frac)
         self._update_repeats(state)
         self._layout = self.history.enter(state.objects, state.colors)
+        self._clear_for = {}
         try:
             tasks = self.decide(state, [i for i, a in enumerate(ctx.agents) if a in observations])
         finally:
@@ -234,9 +239,7 @@ class ClassicalPolicy(BasePolicy):
         unsolved = state.objects.shape[0] > 0 and not state.solved()
         self._stalled = self._stalled + 1 if unsolved and not tasks else 0
         self.last_tasks = tasks
-        for t in tasks.values():
-            key = (t.robot, *self.blocked_key(state, t.obj))
-            self._issued[key] = self._issued.get(key, 0) + 1
+        self._record_issued(state, tasks)
         self._last_picks = [state.objects[t.obj].copy() for t in tasks.values()]
         out: dict[str, Any] = {}
         limit = float(ctx.image_size)
@@ -251,12 +254,27 @@ class ClassicalPolicy(BasePolicy):
                                            np.clip(t.place_uv, 0.0, limit))
         return out
 
+    def _record_issued(self, state: WorldState, tasks: dict[int, Task]) -> None:
+        """Count the step's picks per (robot, object position) for :meth:`pair_stuck`, and
+        the clearings issued for a task σ could not plan: after ``max_clears`` of them the
+        blocked (robot, object) pair is stuck, like a pick that keeps failing."""
+        for t in tasks.values():
+            key = (t.robot, *self.blocked_key(state, t.obj))
+            self._issued[key] = self._issued.get(key, 0) + 1
+            blocked = self._clear_for.get(t.robot)
+            if blocked is not None and t.kind == "clear" and self.config.max_clears:
+                self._clears[blocked] = self._clears.get(blocked, 0) + 1
+                if self._clears[blocked] >= self.config.max_clears:
+                    self._issued[blocked] = max(self._issued.get(blocked, 0),
+                                                self.config.max_repeats)
+
     def _update_repeats(self, state: WorldState) -> None:
         """Forget the repeat count of positions that no longer hold an object."""
         if not self._issued:
             return
         keys = {self.blocked_key(state, j) for j in range(state.objects.shape[0])}
         self._issued = {k: v for k, v in self._issued.items() if k[1:] in keys}
+        self._clears = {k: v for k, v in self._clears.items() if k[1:] in keys}
 
     def decide(self, state: WorldState, robots: Sequence[int]) -> dict[int, Task]:
         """Propose, check with σ, clear obstructions (bounded); escape a stall by search.
@@ -352,12 +370,33 @@ class ClassicalPolicy(BasePolicy):
                 return self._settle(state, tasks, budget, check)
             routes = {r: task_route(state, t) for r, t in tasks.items()}
             ok = {r: t for r, t in tasks.items() if r not in check.failed}
+            conflict: set[int] = set()
+            if cfg.solo_checks and _call == 0 and len(tasks) > 1:
+                # Tasks that fail only jointly (the robots block each other) are added back
+                # one at a time, the others' first; only tasks that fail alone get clearing.
+                alone = {}
+                for r in sorted(check.failed):
+                    solo = check_tasks(state, {r: tasks[r]}, budget,
+                                       int(self.rng.integers(2**31 - 1)))
+                    self.last_expansions += solo.expansions
+                    alone[r] = not solo.failed
+                for r in sorted(r for r in alone if alone[r]):
+                    trial = {**ok, r: tasks[r]}
+                    joint = check_tasks(state, trial, budget, int(self.rng.integers(2**31 - 1)))
+                    self.last_expansions += joint.expansions
+                    if not joint.failed:
+                        ok = trial
+                conflict = {r for r in alone if alone[r] and r not in ok}
+                check = PlanCheck(frozenset(r for r in check.failed if r not in ok),
+                                  check.reasons, check.expansions)
             busy = {t.obj for t in tasks.values()}
             changed = False
             for r in sorted(check.failed):
                 t = tasks[r]
-                if t.kind == "clear":
-                    continue  # a clearing move that cannot be planned: the robot waits
+                if t.kind == "clear" or r in conflict:
+                    # A clearing move that cannot be planned: the robot waits. A task that
+                    # fails only jointly has nothing to clear: it waits or is re-proposed.
+                    continue
                 route = routes.get(r)
                 obs = find_obstructors(route, state.objects, sorted(busy), state.ctx.plan_radius,
                                        state.ctx.spec.object_radius, state.ctx.cell_size)
@@ -375,6 +414,7 @@ class ClassicalPolicy(BasePolicy):
                 tried_clear.add(j)
                 busy.add(j)
                 ok[r] = new
+                self._clear_for[r] = (r, *self.blocked_key(state, t.obj))
                 changed = True
             # Robots with nothing to clear: drop one of them (they may fail only because of
             # each other) and re-check the rest; another robot may take the dropped object.

@@ -461,3 +461,27 @@ def test_baselines_accept_exactly_the_env_place_points(seed):
     near = taken + rng.uniform(-3, 3, (60, 2)) * scene.robot.object_radius
     got = np.array([st.place_ok(p, obj, list(taken)) for p in near])
     np.testing.assert_array_equal(got, place_points_ok(scene, near, obj, claimed=taken))
+
+
+@pytest.mark.parametrize("max_clears", [0, 3])
+def test_clearing_for_a_task_that_stays_unplannable_is_bounded(max_clears):
+    """Robot 0's task on object 1 cannot be planned and gets a clearing move each step; after
+    ``max_clears`` such clearings the (robot 0, object 1) pair is stuck (0: never)."""
+    from types import SimpleNamespace
+
+    from baselines.greedy_classical import GreedyClassical
+    from baselines.world import Task
+
+    pol = GreedyClassical(max_clears=max_clears)
+    state = SimpleNamespace(obj_uv=np.array([[10.0, 10.0], [50.0, 60.0]]), robots=np.zeros((2, 2)))
+    clear = Task(0, 0, np.zeros(2), np.zeros(2), kind="clear")
+    for step in range(4):
+        pol._clear_for = {0: (0, *pol.blocked_key(state, 1))}
+        pol._record_issued(state, {0: clear})
+        stuck = pol.pair_stuck(state, 0, 1)
+        assert stuck == (max_clears > 0 and step + 1 >= max_clears)
+    assert not pol.pair_stuck(state, 1, 1)  # the other robot may still try it
+    with pytest.raises(ValueError, match="max_clears"):
+        BaselineConfig(max_clears=-1)
+    with pytest.raises(ValueError, match="solo_checks"):
+        BaselineConfig(solo_checks=1)
