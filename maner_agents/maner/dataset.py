@@ -1,23 +1,8 @@
 """On-disk training data for MANER's heatmap networks: compressed shards + a JSON manifest.
 
-Layout of a dataset directory (one directory per network)::
-
-    manifest.json          format version, net name, generator config, label code, array specs,
-                           shard list
-    shard-00000.npz        np.savez_compressed arrays: img (N,Ci,H,W) uint8, map (N,Cm,H,W) int8,
-    shard-00001.npz        y (N,H_l,W_l) float16
-    ...
-
-A *sample* is three arrays:
-
-* ``img`` -- uint8 ``(Ci, H, W)`` image channels (Z_t, Z_T RGB; ``Ci = 0`` for Φ_feas);
-* ``map`` -- int8 ``(Cm, H, W)`` signed map channels, values in [-1, 1] quantised by
-  :func:`~maner_agents.maner.networks.encode_map` (M_r; B_t and M_f; M_seg);
-* ``y`` -- float16 ``(H_l, W_l)`` label heatmap in [0, 1].
-
-The channel counts per network are :data:`~maner_agents.maner.config.NET_CHANNELS`.
-
-The format and the writer live in :mod:`.shards` (re-exported here); see its docstring for the
+A dataset directory (one per network) holds ``manifest.json`` and compressed ``shard-*.npz``
+files of samples (``img`` uint8, ``map`` int8, ``y`` float16). The format and the writer live
+in :mod:`.shards` (re-exported here); see its docstring for the layout, the sample arrays, the
 manifest's fields and how a killed writer leaves at worst an unlisted shard. Arrays are loaded
 with ``allow_pickle=False``.
 
