@@ -164,6 +164,8 @@ class GreedyClassical(ClassicalPolicy):
                 break
             dist = self._cost_at(state, q, state.grid.cell_to_point(
                 cells[free_robots]), False)
+            # Picks of q that failed max_repeats times are not issued again (as for ready pairs).
+            dist[[self.pair_stuck(state, r, q) for r in free_robots]] = _INF_COST
             k = int(np.argmin(dist))
             if dist[k] >= _INF_COST:
                 continue

@@ -485,3 +485,31 @@ def test_clearing_for_a_task_that_stays_unplannable_is_bounded(max_clears):
         BaselineConfig(max_clears=-1)
     with pytest.raises(ValueError, match="solo_checks"):
         BaselineConfig(solo_checks=1)
+
+
+def test_a_failing_buffer_pick_is_not_issued_more_than_max_repeats_times():
+    """A certified 3 x 16 scene where Greedy's σ check accepted three buffer moves (parking the
+    occupants of targets) that the env's σ kept failing: every step re-issued them, 64 steps
+    and 192 failed moves, nothing placed. A pick of an object that has not moved is issued at
+    most ``max_repeats`` times by the same robot, buffer moves included."""
+    import collections
+
+    from baselines.greedy_classical import GreedyClassical
+
+    env = maner_env.parallel_env(n_agents=3, n_objects=16, certified=True, task="mixed")
+    obs, infos = env.reset(seed=340812597)
+    pol = GreedyClassical()
+    pol.reset(infos, seed=340812597)
+    from maner_env.actions import MODE_PICK_PLACE
+
+    issued = collections.Counter()
+    for _ in range(12):
+        actions = pol.act(obs)
+        for agent, a in actions.items():  # the same pick pixel = the same object, not moved
+            if a["mode"] == MODE_PICK_PLACE:
+                issued[(agent, *np.round(a["pick"]).astype(int).tolist())] += 1
+        obs, _, _, _, _ = env.step(actions)
+        if not env.agents:
+            break
+    assert max(issued.values()) <= pol.config.max_repeats
+    assert env.unwrapped.placed > 0
