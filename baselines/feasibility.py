@@ -18,7 +18,7 @@ import numpy as np
 
 from baselines.world import Task, WorldState
 from maner_env.planning import plan
-from maner_env.rules import step_goals
+from maner_env.rules import robot_reason, step_goals
 
 __all__ = ["PlanCheck", "check_tasks"]
 
@@ -81,6 +81,6 @@ def check_tasks(state: WorldState, tasks: Mapping[int, Task], budget: int,
     for r in result.failed_robots:
         if int(r) in tasks:
             failed.add(int(r))
-            reasons[int(r)] = str(result.reason or "planner failed")
+            reasons[int(r)] = robot_reason(str(result.reason or "planner failed"), int(r))
     return PlanCheck(frozenset(failed), reasons, int(result.expansions))
 

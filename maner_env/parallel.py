@@ -179,6 +179,7 @@ from maner_env.rules import (  # noqa: F401  (re-exported: public names of this 
     planning_blocked,
     planning_grid,
     reach_region,
+    robot_reason,
     scene_planning_blocked,
     scene_planning_grid,
     select_pick_object,
@@ -588,7 +589,7 @@ class RearrangeParallelEnv(ParallelEnv):
                   and len(result.goal_times or ()) > r and len(result.goal_times[r]) >= 2)
             if not ok:
                 status[r] = "plan_failed"
-                reasons[r] = _robot_reason(str(result.reason or "planner failed"), r)
+                reasons[r] = robot_reason(str(result.reason or "planner failed"), r)
                 continue
             paths[r] = np.asarray(result.paths[r], dtype=np.float64)
             arrive_pick, arrive_place = (float(t) for t in result.goal_times[r][:2])
@@ -682,12 +683,6 @@ class RearrangeParallelEnv(ParallelEnv):
     def close(self) -> None:
         """Release the episode's resources."""
         self.renderer = None
-
-
-def _robot_reason(reason: str, robot: int) -> str:
-    """The part of σ's ``reason`` (``"...; ..."`` per robot) that concerns ``robot``."""
-    parts = [p.strip() for p in reason.split(";") if f"robot {robot}" in p]
-    return "; ".join(parts) if parts else reason
 
 
 def make_observation_space(image_size: int) -> spaces.Dict:

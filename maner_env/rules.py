@@ -94,6 +94,7 @@ __all__ = [
     "planning_grid",
     "planning_radii",
     "reach_region",
+    "robot_reason",
     "scene_planning_blocked",
     "scene_planning_grid",
     "select_pick_object",
@@ -646,6 +647,18 @@ def step_goals(scene: Any, starts: np.ndarray,
         goals = [[g & free[r] for g in goals[r]] if goals[r] else [] for r in range(m)]
     _fail_walled_by_waiting(grid, starts, radii, goals, dwell, planned, failed)
     return StepGoals(grid, radii, goals, dwell, failed, frozenset(dropped))
+
+
+def robot_reason(reason: str, robot: int) -> str:
+    """The part of σ's joint failure ``reason`` (``"...; ..."``, one part per robot) that
+    concerns ``robot`` (the whole reason when no part names it).
+
+    The env reports this part per robot, and callers deciding from a robot's reason (e.g.
+    "its budget ran out") must read only its own part: another robot's "budget exhausted"
+    does not make this robot's walled-off goal undecided.
+    """
+    parts = [p.strip() for p in reason.split(";") if f"robot {robot}" in p]
+    return "; ".join(parts) if parts else reason
 
 
 def _fail_walled_by_waiting(grid: GridMap, starts: np.ndarray, radii: np.ndarray,

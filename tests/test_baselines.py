@@ -513,3 +513,28 @@ def test_a_failing_buffer_pick_is_not_issued_more_than_max_repeats_times():
             break
     assert max(issued.values()) <= pol.config.max_repeats
     assert env.unwrapped.placed > 0
+
+
+def test_check_tasks_reports_each_robot_only_its_own_part_of_a_joint_failure(monkeypatch):
+    """σ's joint reason names every failed robot; a robot whose goal is walled off must not
+    inherit another robot's "budget exhausted" (the policy treats a budget failure as
+    undecided and would issue the task: a certified scene's Greedy placed nothing that way)."""
+    from types import SimpleNamespace
+
+    import baselines.feasibility as feas
+    from baselines.world import Task
+
+    scene = hand_scene(4.0, [[0.5, 0.5, 0.0], [3.5, 0.5, 0.0]], [[1.5, 2.0], [2.5, 2.0]],
+                       [0, 1], [[1.5, 3.0], [2.5, 3.0]], [0, 1])
+    st = _world_state(scene, 2)
+    joint = ("no path for robot 0: goal 0 is unreachable from its start (walled off); "
+             "robots [1] stay at their start: expansion budget of 5 exhausted after 1 "
+             "ordering(s) (robot 1 unplanned)")
+    monkeypatch.setattr(feas, "plan", lambda *a, **k: SimpleNamespace(
+        failed_robots=[0, 1], reason=joint, expansions=5))
+    tasks = {r: Task(r, r, st.targets[r].copy(), st.target_uv[r].copy(), "target", r)
+             for r in (0, 1)}
+    check = feas.check_tasks(st, tasks, 5, 0)
+    assert check.failed == frozenset({0, 1})
+    assert "budget" not in check.reasons[0] and "walled off" in check.reasons[0]
+    assert "budget" in check.reasons[1]

@@ -317,3 +317,16 @@ def test_step_goals_fails_a_robot_the_waiting_ones_wall_off(make_scene):
     q2 = step_goals(scene, scene.robot_poses[:, :2],
                     [(0, 0, np.array([2.3, 2.1])), (1, 0, np.array([2.3, 2.4]))])
     assert 0 not in q2.failed
+
+
+def test_robot_reason_keeps_only_the_robots_own_part():
+    from maner_env.rules import robot_reason
+
+    joint = ("no path for robot 0: goal 0 is unreachable from its start (walled off); "
+             "robots [2] stay at their start: expansion budget of 40000 exhausted after 2 "
+             "ordering(s) (robot 2 unplanned)")
+    assert robot_reason(joint, 0) == ("no path for robot 0: goal 0 is unreachable from its "
+                                      "start (walled off)")
+    assert "budget" not in robot_reason(joint, 0)  # robot 2's budget is not robot 0's
+    assert "budget" in robot_reason(joint, 2)
+    assert robot_reason("planner failed", 1) == "planner failed"
