@@ -30,6 +30,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from maner_agents.bench.results import plain_values
+
 __all__ = ["MOVE_FIELDS", "ROBOT_MOVE_FIELDS", "move_attempts", "read_moves"]
 
 #: Per-robot move counts of the env (``infos[agent]`` keys; ``moves_by_robot`` entries).
@@ -48,16 +50,6 @@ def move_attempts(record: Mapping[str, Any]) -> int | None:
     if any(isinstance(v, bool) or not isinstance(v, int | float) for v in values):
         return None
     return int(sum(values))
-
-
-def _plain(value: Any) -> Any:
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    return value
 
 
 def read_moves(env: Any, last_infos: Mapping[str, Any] | None, record: dict[str, Any]) -> None:
@@ -86,5 +78,5 @@ def read_moves(env: Any, last_infos: Mapping[str, Any] | None, record: dict[str,
         text = f"{type(exc).__name__}: {exc}"
         record["moves_error"] = text[:500]
         return
-    record.update({k: _plain(v) for k, v in team.items()})
-    record["moves_by_robot"] = _plain(robots)
+    record.update({k: plain_values(v) for k, v in team.items()})
+    record["moves_by_robot"] = plain_values(robots)

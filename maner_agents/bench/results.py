@@ -42,6 +42,7 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "episode_key",
+    "plain_values",
     "read_jsonl",
     "read_records",
 ]
@@ -85,6 +86,19 @@ def _to_jsonable(value: Any) -> Any:
             return _to_jsonable(value)
     if isinstance(value, float) and not math.isfinite(value):
         return None
+    return value
+
+
+def plain_values(value: Any) -> Any:
+    """``value`` with numpy arrays and scalars as lists / Python numbers and mappings as
+    ``str``-keyed dicts (the form episode records hold; :func:`dumps` then writes strict
+    JSON)."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, Mapping):
+        return {str(k): plain_values(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [plain_values(v) for v in value]
     return value
 
 

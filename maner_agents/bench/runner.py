@@ -64,6 +64,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from maner_agents.bench.moves import MOVE_FIELDS, read_moves
+from maner_agents.bench.results import plain_values
 from maner_agents.bench.suites import Suite, config_key
 from maner_agents.registry import PolicySpec
 
@@ -628,7 +629,8 @@ def _read_metrics(env: Any, task: EpisodeTask, last_infos: Mapping[str, Any],
     for key in _INFO_FIELDS:
         if key in metrics and metrics[key] is not None:
             value = metrics[key]
-            record[key] = value if isinstance(value, bool | int | float | str) else _plain(value)
+            record[key] = (value if isinstance(value, bool | int | float | str)
+                           else plain_values(value))
     placed = record.get("placed")
     n_targets = record.get("n_targets")
     ok = placed is not None and n_targets is not None and int(placed) >= int(n_targets)
@@ -664,13 +666,3 @@ def _live_metrics(env: Any, task: EpisodeTask) -> dict[str, Any]:
                     out[key] = value[key]
             break
     return out
-
-
-def _plain(value: Any) -> Any:
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    return value
