@@ -55,10 +55,16 @@ def make_central_vec_env(n_envs: int = 1, seed: int = 0, subproc: bool = False,
     ValueError
         If ``n_envs < 1``.
     """
+    return _vec_env(make_central_env, n_envs, seed, subproc, env_kwargs)
+
+
+def _vec_env(make_one: Any, n_envs: int, seed: int, subproc: bool,
+             env_kwargs: dict[str, Any]) -> VecEnv:
+    """``n_envs`` copies of ``make_one(**env_kwargs)`` in a (Subproc|Dummy)VecEnv."""
     if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
         raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
     vec_cls = SubprocVecEnv if subproc else DummyVecEnv
-    return make_vec_env(partial(make_central_env, **env_kwargs), n_envs=n_envs, seed=seed,
+    return make_vec_env(partial(make_one, **env_kwargs), n_envs=n_envs, seed=seed,
                         vec_env_cls=vec_cls)
 
 
@@ -87,11 +93,7 @@ def make_decision_vec_env(n_envs: int = 1, seed: int = 0, subproc: bool = False,
     ValueError
         If ``n_envs < 1``.
     """
-    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
-        raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
-    vec_cls = SubprocVecEnv if subproc else DummyVecEnv
-    return make_vec_env(partial(make_decision_env, **env_kwargs), n_envs=n_envs, seed=seed,
-                        vec_env_cls=vec_cls)
+    return _vec_env(make_decision_env, n_envs, seed, subproc, env_kwargs)
 
 
 def configure_logger(log_dir: str | Path, stdout: bool = True) -> Logger:
