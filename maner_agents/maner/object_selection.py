@@ -203,10 +203,12 @@ class ObjectSelection:
                 and (np.asarray(rd.place_target) < 0).all() and rd.status == "proposed"):
             self._escape_regions(rd, ctx, ws)
 
-    def _escape_regions(self, rd: Any, ctx: Context, ws: Workspace, tries: int = 12) -> None:
-        """``k`` seeded random valid place points of this robot at least ``relocate_distance``
-        from the object, clear of every target, that keep the robot's route (kept as
-        proposed when there is none)."""
+    @staticmethod
+    def _free_points(rd: Any, ctx: Context, ws: Workspace, min_move: float | None
+                     ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """``(sep, points, object position, all targets)``: the robot's valid place points
+        for its object at least ``min_move`` (``None``: ``sep``) from the object and ``sep``
+        (the object clearance) from every target."""
         from maner_env.rules import object_clearance
 
         r, obj = rd.robot, int(rd.object_index)
@@ -215,9 +217,26 @@ class ObjectSelection:
         here = ctx.estimate.object_positions[obj]
         all_t = np.asarray(ctx.target_estimate.object_positions, dtype=np.float64).reshape(-1, 2)
         if len(cand):
-            cand = cand[np.linalg.norm(cand - here, axis=1) >= self.config.relocate_distance]
+            cand = cand[np.linalg.norm(cand - here, axis=1) >= (sep if min_move is None
+                                                                 else min_move)]
         if len(cand) and len(all_t):
             cand = cand[np.linalg.norm(cand[:, None] - all_t[None], axis=-1).min(axis=1) >= sep]
+        return sep, cand, here, all_t
+
+    @staticmethod
+    def _set_points(rd: Any, ws: Workspace, pts: np.ndarray) -> None:
+        """Give ``rd`` the place points ``pts`` (regions of one point each, on no target)."""
+        r, obj = rd.robot, int(rd.object_index)
+        rd.region_centers, rd.place_xy = pts.copy(), pts
+        rd.place_target = np.full(len(pts), -1, dtype=np.int64)
+        rd.place_cost = ws.pick_cost[r, obj] + ws.place_cost(r, obj, pts)
+
+    def _escape_regions(self, rd: Any, ctx: Context, ws: Workspace, tries: int = 12) -> None:
+        """``k`` seeded random valid place points of this robot at least ``relocate_distance``
+        from the object, clear of every target, that keep the robot's route (kept as
+        proposed when there is none)."""
+        r, obj = rd.robot, int(rd.object_index)
+        sep, cand, _, _ = self._free_points(rd, ctx, ws, self.config.relocate_distance)
         chosen: list[np.ndarray] = []
         for idx in self._rng.permutation(len(cand))[:tries]:
             p = cand[idx]
@@ -229,10 +248,7 @@ class ObjectSelection:
                     break
         if not chosen:
             return
-        pts = np.array(chosen)
-        rd.region_centers, rd.place_xy = pts.copy(), pts
-        rd.place_target = np.full(len(pts), -1, dtype=np.int64)
-        rd.place_cost = ws.pick_cost[r, obj] + ws.place_cost(r, obj, pts)
+        self._set_points(rd, ws, np.array(chosen))
 
     def _staging_regions(self, rd: Any, ctx: Context, ws: Workspace,
                          receivers: np.ndarray | None = None, tries: int = 8) -> None:
@@ -245,17 +261,8 @@ class ObjectSelection:
         target, cheapest first by the robot's driving cost plus the distance left to the
         planned target; up to ``k`` points at least two object diameters apart that keep the
         robot's route (``keeps_route``)."""
-        from maner_env.rules import object_clearance
-
         r, obj = rd.robot, int(rd.object_index)
-        sep = object_clearance(ws.spec, ws.margin)
-        cand = ws.candidates(r, obj)
-        here = ctx.estimate.object_positions[obj]
-        all_t = np.asarray(ctx.target_estimate.object_positions, dtype=np.float64).reshape(-1, 2)
-        if len(cand):
-            cand = cand[np.linalg.norm(cand - here, axis=1) >= sep]
-        if len(cand) and len(all_t):
-            cand = cand[np.linalg.norm(cand[:, None] - all_t[None], axis=-1).min(axis=1) >= sep]
+        sep, cand, here, all_t = self._free_points(rd, ctx, ws, None)
         if len(cand) and receivers is not None:
             recv_ok = np.zeros(len(cand), dtype=bool)
             for b in receivers:
@@ -283,10 +290,7 @@ class ObjectSelection:
         if not chosen:
             rd.status = "wait: no staging point"
             return
-        pts = np.array(chosen)
-        rd.region_centers, rd.place_xy = pts.copy(), pts
-        rd.place_target = np.full(len(pts), -1, dtype=np.int64)
-        rd.place_cost = ws.pick_cost[r, obj] + ws.place_cost(r, obj, pts)
+        self._set_points(rd, ws, np.array(chosen))
 
     def _blocking(self, ctx: Context, ws: Workspace, needed: np.ndarray,
                   placed: np.ndarray) -> np.ndarray:
