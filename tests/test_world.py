@@ -66,34 +66,25 @@ def test_perceived_scene_of_a_clean_image_is_close_to_the_truth():
     assert alone.target_positions.shape == (0, 2) and np.isnan(alone.robot_poses[:, :2]).all()
 
 
-def test_perceived_occupancy_is_not_biased_towards_blocked():
+def test_perceived_occupancy_is_not_biased_towards_blocked(monkeypatch):
     """The calibrated threshold: on generated scenes the perceived static grid has about as
     many wrongly blocked cells as wrongly free ones (at 1/2 it had over five times as many
     wrongly blocked: gaps the env drives through looked closed), and fewer errors in all."""
-    import cv2
+    import maner_agents.world as world
 
-    from maner_agents.world import OCCUPANCY_THRESHOLD
-
-    wrong = {0.5: [0, 0], OCCUPANCY_THRESHOLD: [0, 0]}
+    wrong = {0.5: [0, 0], world.OCCUPANCY_THRESHOLD: [0, 0]}
     for seed in range(3):
         env = maner_env.parallel_env(n_agents=2, n_objects=6, image_size=240)
         obs, _ = env.reset(seed=seed)
         cam, truth = env.unwrapped.camera, env.unwrapped.scene.occupancy
         mask = perceive_target(np.asarray(obs[env.agents[0]]["target"]), cam).obstacle_mask
-        occ = static_occupancy(mask, cam, env.unwrapped.scene.cell_size)
-        assert occ.shape == truth.shape
-        wrong[OCCUPANCY_THRESHOLD][0] += int((occ & ~truth).sum())
-        wrong[OCCUPANCY_THRESHOLD][1] += int((~occ & truth).sum())
-        # the same sampling at 1/2
-        n = truth.shape[0]
-        c = (np.arange(n) + 0.5) * env.unwrapped.scene.cell_size
-        uv = cam.world_to_pixel(np.stack(np.meshgrid(c, c, indexing="xy"), -1)) - 0.5
-        s = cv2.remap((mask != 0).astype(np.float32), uv[..., 0].astype(np.float32),
-                      uv[..., 1].astype(np.float32), cv2.INTER_LINEAR,
-                      borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
-        wrong[0.5][0] += int(((s >= 0.5) & ~truth).sum())
-        wrong[0.5][1] += int(((s < 0.5) & truth).sum())
-    blocked, free = wrong[OCCUPANCY_THRESHOLD]
+        for threshold, counts in wrong.items():
+            monkeypatch.setattr(world, "OCCUPANCY_THRESHOLD", threshold)
+            occ = static_occupancy(mask, cam, env.unwrapped.scene.cell_size)
+            assert occ.shape == truth.shape
+            counts[0] += int((occ & ~truth).sum())
+            counts[1] += int((~occ & truth).sum())
+    blocked, free = wrong[max(wrong)]
     assert blocked <= 1.5 * free and free <= 1.5 * blocked
     assert wrong[0.5][0] > 3 * wrong[0.5][1]  # the bias the threshold removes
     assert blocked + free < sum(wrong[0.5])
