@@ -324,6 +324,34 @@ def test_failure_cause_of_an_unsolved_certified_episode_is_counted() -> None:
     assert "failure_cause" not in plain and plain["certified"] is False
 
 
+class _StalledWait:
+    """Waits every step and says so, as the classical baselines do when nothing is plannable."""
+
+    failure_reason = "stalled: every robot waited for the last 3 step(s)"
+
+    def reset(self, infos, seed=None):  # noqa: ANN001, ANN201
+        pass
+
+    def act(self, observations):  # noqa: ANN001, ANN201
+        from maner_env.actions import wait_action
+
+        return {a: wait_action() for a in observations}
+
+
+def test_a_stalled_policy_is_its_own_failure_cause_not_a_livelock() -> None:
+    from maner_agents.bench.runner import EpisodeTask, run_episode
+    from maner_agents.bench.summary import summarize
+    from maner_agents.registry import resolve
+
+    spec = resolve("tests.test_certified:_StalledWait")
+    cfg = {"n_agents": 2, "n_objects": 2, "certified": True, "image_size": 64,
+           "n_obstacles": [3, 6], "max_cycles": 3}
+    rec = run_episode(EpisodeTask(spec, cfg, seed=7))
+    assert rec["repeated_states"] == 2 and rec["failure_reason"].startswith("stalled")
+    assert rec["failure_cause"] == "stalled"
+    assert summarize([rec])["groups"][0]["failure_causes"] == {"stalled": 1}
+
+
 def test_certification_that_cannot_fit_max_cycles_says_so() -> None:
     env = maner_env.parallel_env(n_agents=2, n_objects=8, certified=True, max_cycles=1,
                                  **SMALL)

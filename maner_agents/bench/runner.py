@@ -28,7 +28,9 @@ witness's distance, an upper reference for DT), ``dt_lower_bound_tour`` (the tou
 1 cm / 10 cm). An unsolved certified episode is solvable by construction, so it gets a
 ``failure_cause``: ``"dead_end"`` (some misplaced object can no longer be carried to a target
 of its colour by any robot: :func:`maner_env.certify.dead_end_objects` on the final scene),
-else ``"livelock"`` (repeated states), else ``"plan_failures"`` (σ failed some robot-steps),
+else ``"stalled"`` (the policy's ``failure_reason`` starts with ``"stalled"``: it sent every
+robot ``wait`` at the end, as the classical baselines report), else ``"livelock"`` (repeated
+states), else ``"plan_failures"`` (σ failed some robot-steps),
 else ``"other"``. The summary counts them per policy (``failure_causes``).
 
 Move accounting
@@ -557,8 +559,8 @@ def _loop(task: EpisodeTask, env: Any, policy: Any, obs: Any, infos: Any,
         record["steps"] = steps
         _read_metrics(env, task, last_infos, record, terminated, truncated)
         read_moves(env, last_infos, record)
-        _failure_cause(env, task, record)
         _policy_reason(policy, record)
+        _failure_cause(env, task, record)
 
 
 def _policy_reason(policy: Any, record: dict[str, Any]) -> None:
@@ -605,6 +607,8 @@ def _failure_cause(env: Any, task: EpisodeTask, record: dict[str, Any]) -> None:
     if dead:
         cause = "dead_end"
         record["dead_end_objects"] = dead
+    elif str(record.get("failure_reason") or "").startswith("stalled"):
+        cause = "stalled"
     elif int(record.get("repeated_states") or 0) > 0:
         cause = "livelock"
     elif int(record.get("plan_failures") or 0) > 0:

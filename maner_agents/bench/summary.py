@@ -95,8 +95,8 @@ DEFINITIONS: dict[str, str] = {
     "witness_dt": "DT of the certified scene's witness (m, an upper reference), mean over the "
                   "policy's successful certified episodes",
     "n_certified": "episodes on certified scenes (certified=True: a witness solves each)",
-    "failure_causes": "unsolved certified episodes by cause: dead_end, livelock, plan_failures, "
-                      "other",
+    "failure_causes": "unsolved certified episodes by cause: dead_end, stalled, livelock, "
+                      "plan_failures, other",
     "bound_errors": "episodes whose DT lower bound raised (missing from dt_lower_bound/gap)",
     "paired": "on seeds every policy of the config solved: means and ratio of means to the "
               "reference policy, paired bootstrap 95% CI",
