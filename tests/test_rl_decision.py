@@ -95,7 +95,7 @@ def test_masks_features_and_choices(env):
     choice[r_alt] = 1
     expected = cset.actions(choice)
     assert expected[cset.agents[r_alt]] is cset.robots[r_alt][1].action
-    empty = np.flatnonzero(~mask[:, :c].all(axis=0))
+    empty = np.flatnonzero(~mask[1 - r_alt, :c])  # slots empty for the other robot
     if len(empty):
         choice[1 - r_alt] = int(empty[0])
     _, reward, *_rest, info = env.step(choice)
