@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import maner_env
+from maner_agents.oracle import WaitPolicy
 from maner_env.certify import Witness, dead_end_objects
 from maner_env.config import EnvConfig
 
@@ -324,18 +325,10 @@ def test_failure_cause_of_an_unsolved_certified_episode_is_counted() -> None:
     assert "failure_cause" not in plain and plain["certified"] is False
 
 
-class _StalledWait:
+class _StalledWait(WaitPolicy):
     """Waits every step and says so, as the classical baselines do when nothing is plannable."""
 
     failure_reason = "stalled: every robot waited for the last 3 step(s)"
-
-    def reset(self, infos, seed=None):  # noqa: ANN001, ANN201
-        pass
-
-    def act(self, observations):  # noqa: ANN001, ANN201
-        from maner_env.actions import wait_action
-
-        return {a: wait_action() for a in observations}
 
 
 def test_a_stalled_policy_is_its_own_failure_cause_not_a_livelock() -> None:
