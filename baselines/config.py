@@ -55,6 +55,15 @@ class BaselineConfig:
         those σ plans alone are added back one at a time while the joint plan holds, and only
         those it cannot plan alone get obstruction clearing (``False``: clear for every failed
         task, the earlier rule).
+    avoid_stranding : bool
+        Stranding guard: no move is made that would strand a goal
+        (:func:`maner_env.stranding.safe_moves` on the perceived scene: a misplaced object or
+        open target that placed objects would wall off from every robot, e.g. a sort arc
+        filled in an order that closes a wall between one colour's objects and its targets);
+        Greedy then takes another pair, Random the robot's next object, and a robot with no
+        safe move waits; a step in which the guard leaves every robot waiting is decided
+        without it (``False``: the earlier rule, only :func:`baselines.clearing.walls_off` per
+        move).
     """
 
     plan_budget: int | None = 40_000
@@ -69,6 +78,7 @@ class BaselineConfig:
     escape_checks: int = 12
     max_clears: int = 3
     solo_checks: bool = True
+    avoid_stranding: bool = True
 
     def __post_init__(self) -> None:
         if self.plan_budget is not None and (
@@ -82,8 +92,9 @@ class BaselineConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or int(v) != v or v < lo:
                 raise ValueError(f"{name} must be an int >= {lo}, got {v!r}")
-        if not isinstance(self.solo_checks, bool):
-            raise ValueError(f"solo_checks must be a bool, got {self.solo_checks!r}")
+        for name in ("solo_checks", "avoid_stranding"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if not (math.isfinite(self.spot_clearance) and self.spot_clearance >= 0):
             raise ValueError(
                 f"spot_clearance must be a float >= 0 (m), got {self.spot_clearance!r}")

@@ -12,6 +12,9 @@ Each macro-step:
    occupant per cycle goes to the *closest* free buffer spot.
 3. Robots are assigned to the ready pairs by a second Hungarian assignment on robot -> object
    driving distance, then any idle robots to the buffer moves.
+   A chosen pair whose move would strand a goal
+   (:meth:`~baselines.policy.ClassicalPolicy.is_safe`) is barred and the assignment solved
+   again.
 4. σ checks the tasks jointly (:func:`baselines.feasibility.check_tasks`); a robot whose task
    cannot be planned clears the first obstructor of its route instead, to the *closest*
    available spot.
@@ -130,15 +133,28 @@ class GreedyClassical(ClassicalPolicy):
                 for a, r in enumerate(free_robots):
                     if self.pair_stuck(state, r, o):
                         cost[a, b] = _INF_COST
-            rows, cols = linear_sum_assignment(cost)
-            for a, b in zip(rows, cols, strict=True):
-                if cost[a, b] >= _INF_COST:
+            # A chosen pair whose move would strand a goal is barred and the assignment
+            # solved again (at most once per robot and round).
+            for _round in range(len(free_robots) + 1):
+                rows, cols = linear_sum_assignment(cost)
+                chosen: dict[int, Task] = {}
+                barred = False
+                for a, b in zip(rows, cols, strict=True):
+                    if cost[a, b] >= _INF_COST:
+                        continue
+                    o, t = ready[b]
+                    task = self.target_task(state, free_robots[a], o, t)
+                    if not self.is_safe(state, task):
+                        cost[:, b] = _INF_COST
+                        barred = True
+                        continue
+                    chosen[free_robots[a]] = task
+                if not barred:
+                    break
+            for r, task in chosen.items():
+                if not state.place_ok(task.place, task.obj, taken):
                     continue
-                o, t = ready[b]
-                task = self.target_task(state, free_robots[a], o, t)
-                if not state.place_ok(task.place, o, taken):
-                    continue
-                tasks[free_robots[a]] = task
+                tasks[r] = task
                 taken.append(task.place)
             free_robots = [r for r in free_robots if r not in tasks]
         if not free_robots:

@@ -44,6 +44,7 @@ from baselines.world import EpisodeContext, Task, WorldState
 from maner_agents.perception import perceive
 from maner_agents.policy import BasePolicy
 from maner_env.actions import pick_place_action, wait_action
+from maner_env.stranding import safe_moves
 
 __all__ = ["ClassicalPolicy"]
 
@@ -87,6 +88,7 @@ class ClassicalPolicy(BasePolicy):
         self.history = LayoutHistory(self.config.layout_tol)
         self._layout = -1
         self._stalled = 0
+        self._guard_off = False
 
     # ------------------------------------------------------------------ life cycle
     def reset(self, infos: dict[str, dict[str, Any]], seed: int | None = None) -> None:
@@ -175,6 +177,30 @@ class ClassicalPolicy(BasePolicy):
     def move_allowed(self, state: WorldState, obj: int, place: np.ndarray) -> bool:
         """:meth:`places_allowed` for one place point."""
         return bool(self.places_allowed(state, obj, np.asarray(place)[None])[0])
+
+    def safe_tasks(self, state: WorldState, tasks: dict[int, Task]) -> dict[int, Task]:
+        """``tasks`` less the moves that would strand a goal (the stranding guard).
+
+        :func:`maner_env.stranding.safe_moves` on the perceived scene: no move is kept that,
+        with the others, would leave a misplaced object or open target walled off by placed
+        objects. ``tasks`` unchanged when :attr:`BaselineConfig.avoid_stranding` is off.
+        Cached per step for the same moves.
+        """
+        if not self.config.avoid_stranding or self._guard_off or not tasks:
+            return tasks
+        key = tuple(sorted((r, t.obj, round(float(t.place[0]), 4), round(float(t.place[1]), 4))
+                           for r, t in tasks.items()))
+        cache = state.cache.setdefault("safe_tasks", {})
+        keep = cache.get(key)
+        if keep is None:
+            keep = frozenset(safe_moves(state.scene, state.ctx.success_tol,
+                                        {r: (t.obj, t.place) for r, t in tasks.items()}))
+            cache[key] = keep
+        return {r: t for r, t in tasks.items() if r in keep}
+
+    def is_safe(self, state: WorldState, task: Task) -> bool:
+        """Whether ``task`` alone strands no goal (:meth:`safe_tasks`)."""
+        return bool(self.safe_tasks(state, {task.robot: task}))
 
     def target_task(self, state: WorldState, robot: int, obj: int, target: int) -> Task:
         """A task moving ``obj`` onto ``target`` (place point = the target's pixel centroid)."""
@@ -280,12 +306,23 @@ class ClassicalPolicy(BasePolicy):
         """Propose, check with σ, clear obstructions (bounded); escape a stall by search.
 
         When that leaves every robot waiting on an unsolved scene, :meth:`escape` searches for
-        one plannable move instead, so the policy never stands still while a move exists.
+        one plannable move instead, so the policy never stands still while a move exists; if
+        the stranding guard (:meth:`safe_tasks`) is what left them waiting, the step is decided
+        again without it.
         """
         tasks = self._decide(state, robots)
         if tasks or state.solved() or state.objects.shape[0] == 0:
             return tasks
-        return self.escape(state, robots)
+        tasks = self.escape(state, robots)
+        if tasks or not self.config.avoid_stranding:
+            return tasks
+        # The stranding guard left every robot waiting: this step is made without it (a
+        # stranded goal can still be served by clearing placed objects; a stall serves none).
+        self._guard_off = True
+        try:
+            return self._decide(state, robots) or self.escape(state, robots)
+        finally:
+            self._guard_off = False
 
     def escape(self, state: WorldState, robots: Sequence[int]) -> dict[int, Task]:
         """One σ-checked move when :meth:`propose` and clearing found none (a stall).
@@ -294,7 +331,8 @@ class ClassicalPolicy(BasePolicy):
         objects nearest a robot first; for each, the robots nearest to it; for each pair, the
         object's free same-colour targets first, then relocation spots spread over the cost
         range (nearest, then farther ones). The first move σ plans that keeps clear of the
-        livelock guard is returned (robot -> task); ``{}`` when none is found.
+        livelock guard and of the stranding guard (:meth:`safe_tasks`) is returned
+        (robot -> task); ``{}`` when none is found.
         """
         cfg = self.config
         if cfg.escape_checks == 0 or not robots:
@@ -316,6 +354,8 @@ class ClassicalPolicy(BasePolicy):
                     if checks >= cfg.escape_checks:
                         return {}
                     if not self._off_capped_layouts(state, {r: task}):
+                        continue
+                    if not self.is_safe(state, task):
                         continue
                     checks += 1
                     check = check_tasks(state, {r: task}, budget,
@@ -441,11 +481,12 @@ class ClassicalPolicy(BasePolicy):
         Tasks σ fails are dropped and the rest re-checked (a dropped robot waits, and σ treats
         a waiting robot as an obstacle, which can fail the others). Jointly, the moves must
         not re-enter a layout already entered ``max_layout_entries`` times (the last robot's
-        task is dropped until they do not). ``check`` is a check of ``tasks`` already made.
+        task is dropped until they do not) and must strand no goal (:meth:`safe_tasks`).
+        ``check`` is a check of ``tasks`` already made.
         """
         undecided = budget < state.ctx.planner_budget
         for _ in range(state.robots.shape[0] + 1):
-            kept = self._off_capped_layouts(state, tasks)
+            kept = self.safe_tasks(state, self._off_capped_layouts(state, tasks))
             if not kept:
                 return {}
             if check is None or len(kept) != len(tasks):

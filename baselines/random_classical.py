@@ -4,7 +4,9 @@ Each macro-step every free robot (in a seeded random order) is assigned a random
 object (seeded random order over the objects its static free-space component can reach) and the
 *closest* unoccupied target of that object's colour (driving distance on the cluttered map). An
 object whose colour has no unoccupied target but that lies on another open target (a shuffle
-cycle) goes to a *randomly sampled* free buffer spot instead. The tasks are then checked jointly
+cycle) goes to a *randomly sampled* free buffer spot instead; a task whose move would strand
+a goal (:meth:`~baselines.policy.ClassicalPolicy.is_safe`) is skipped for the robot's next
+object. The tasks are then checked jointly
 with σ (:func:`baselines.feasibility.check_tasks`); a robot whose task σ cannot plan clears the
 first obstructing object of its route instead, to a randomly sampled free region
 (:func:`baselines.clearing.relocation_spots`). Repeating every macro-step, the episode ends when
@@ -62,7 +64,7 @@ class RandomClassical(ClassicalPolicy):
                 if self.pair_stuck(state, r, j) or not self._reachable(state, comps, label, j):
                     continue
                 task = self._task_for(state, r, j, taken)
-                if task is None:
+                if task is None or not self.is_safe(state, task):
                     continue
                 tasks[r] = task
                 taken.append(task.place)

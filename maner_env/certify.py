@@ -862,9 +862,13 @@ def dead_end_objects(scene: Scene, tolerance: float) -> list[int]:
     On σ's planning grid of the current state (static map, floor objects, robots' planning
     radii; :func:`maner_env.rules.planning_grid`) an object is a dead end when, for every
     robot, its pick region or every same-coloured open target's place region lies outside the
-    robot's free component at the bare robot radius. In a certified scene nothing is a dead
-    end at the start (the witness moves every object), so a non-empty list at the end of an
-    unsolved episode means the policy made an object unreachable.
+    robot's free component at the bare robot radius. Only the object itself leaves the grid
+    when it is picked, so an object behind a misplaced object in a doorway counts as a dead end
+    until the doorway is cleared: a certified scene can start with dead ends (3 x 16, seed
+    1336625824: 9 of 16 objects), and a non-empty list at the end of an unsolved episode
+    means an object is out of reach there, by a wall of placed objects
+    (:func:`maner_env.stranding.stranded_goals`, which only clearing placed objects undoes) or
+    of floor objects the policy did not clear.
 
     Parameters
     ----------
