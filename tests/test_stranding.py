@@ -81,10 +81,10 @@ def _strands_per_step(scene, policy):
     return out, info["robot_0"]
 
 
-@pytest.mark.parametrize("name", ["greedy"])
+@pytest.mark.parametrize("name", ["greedy", "maner-oracle"])
 def test_the_guard_never_closes_the_door(door_scene, name):
     before, info_old = _strands_per_step(door_scene, make(name, avoid_stranding=False))
-    after, info_new = _strands_per_step(door_scene, make(name))
+    after, info_new = _strands_per_step(door_scene, make(name, avoid_stranding=True))
     # Without the guard both robots fill the door in step 1 (each placement alone is fine)
     # and the policy must clear placed objects again; with it, no step strands a goal.
     assert before[0] > 0
@@ -94,11 +94,15 @@ def test_the_guard_never_closes_the_door(door_scene, name):
     assert info_new["steps"] < info_old["steps"]
 
 
-def test_the_guard_follows_the_rule_presets():
+def test_the_guard_defaults():
     assert make("greedy").config.avoid_stranding is True
     assert make("random").config.avoid_stranding is True
+    assert make("maner-oracle").config.avoid_stranding is False  # measured: no gain for MANER
+    assert make("maner-oracle", avoid_stranding=True).config.avoid_stranding is True
     with pytest.raises(ValueError, match="avoid_stranding"):
         make("greedy", avoid_stranding=1)
+    with pytest.raises(ValueError, match="avoid_stranding"):
+        make("maner-oracle", avoid_stranding="yes")
 
 
 def test_a_step_the_guard_would_stall_is_made_without_it(door_scene):
@@ -117,3 +121,24 @@ def test_a_step_the_guard_would_stall_is_made_without_it(door_scene):
     actions = policy.act(obs)
     assert any(a["mode"] == 1 for a in actions.values())
     assert policy.failure_reason is None and policy._guard_off is False
+
+
+def test_a_maner_decision_the_guard_would_stall_is_made_without_it(door_scene, monkeypatch):
+    import maner_agents.maner.sigma_choice as sigma_choice
+
+    calls = []
+
+    def nothing_is_safe(scene, tolerance, moves):
+        calls.append(len(moves))
+        return {}
+
+    monkeypatch.setattr(sigma_choice, "safe_moves", nothing_is_safe)
+    env = maner_env.parallel_env(**ENV_KW)
+    obs, infos = env.reset(seed=0, options={"scene": door_scene})
+    policy = make("maner-oracle", avoid_stranding=True)
+    policy.reset(infos, seed=0)
+    policy.set_scene(env.unwrapped.scene.copy())
+    actions = policy.act(obs)
+    assert calls  # the guard was asked, refused every move ...
+    assert any(a["mode"] == 1 for a in actions.values())  # ... and the robots act anyway
+    assert policy.last_decision.stranding_drops == 0 and policy._guard_off is False

@@ -100,6 +100,9 @@ class Decision:
         Region combinations that passed the cheap checks.
     plan_calls : int
         σ calls made.
+    stranding_drops : int
+        Robots left out of a σ call because their move would strand a goal (summed over the
+        combinations tried; :attr:`ManerPolicyConfig.avoid_stranding`).
     plan : PlanResult or None
         σ's result for the chosen combination.
     plan_inputs : dict
@@ -124,6 +127,7 @@ class Decision:
     offerable: np.ndarray | None = None
     combinations_ranked: int = 0
     plan_calls: int = 0
+    stranding_drops: int = 0
     plan: Any = None
     plan_inputs: dict[str, Any] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)

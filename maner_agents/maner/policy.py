@@ -240,6 +240,7 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         self._recovery = False
         self._best_placed = -1
         self._since_progress = 0
+        self._guard_off = False
         self.last_decision = None
         self.last_context: tuple[Context, Workspace] | None = None
 
@@ -287,7 +288,19 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         ctx, ws, t = self._perceive(observations, agents, index, m)
         self.last_context = (ctx, ws)
         timings["perception"] = t
+        memory = (self._best_placed, self._since_progress, list(self._tabu), list(self._staged))
         decision = self._decide(ctx, ws, timings)
+        if decision.stranding_drops and all(rd.chosen is None for rd in decision.robots):
+            # The stranding guard left every robot waiting: decide again, from the same
+            # memory, without it (a stranded goal can still be served by moving placed
+            # objects; a stall serves none).
+            self._best_placed, self._since_progress = memory[0], memory[1]
+            self._tabu, self._staged = list(memory[2]), list(memory[3])
+            self._guard_off = True
+            try:
+                decision = self._decide(ctx, ws, timings)
+            finally:
+                self._guard_off = False
         actions: dict[str, Any] = {}
         size = float(self._camera.image_size)
         for a in agents:
@@ -382,10 +395,10 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         self._choose(decision, ws)
         timings["sigma"] += time.perf_counter() - t0
         if cfg.rule_parking == "cycles" and q_pick is not None:
-            # A robot dropped because its place points clash with the others', or that σ could
-            # not plan, chooses again (its object may go to an idle robot), and σ plans the
-            # team again (once).
-            statuses = {"wait: place points conflict"}
+            # A robot dropped because its place points clash with the others', whose move
+            # would strand a goal, or that σ could not plan, chooses again (its object may go
+            # to an idle robot), and σ plans the team again (once).
+            statuses = {"wait: place points conflict", "wait: would strand a goal"}
             if cfg.reselect_unplanned:
                 statuses.add("wait: σ found no path")
             if self._reselect(decision, choice, ok, q_pick, statuses, ctx, ws, timings,
@@ -393,7 +406,8 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
                 for rd in decision.robots:
                     rd.chosen = None
                     if rd.status in ("pick-place", "wait: σ found no path",
-                                     "wait: place points conflict"):
+                                     "wait: place points conflict",
+                                     "wait: would strand a goal"):
                         rd.status = "proposed"
                 decision.plan, decision.plan_inputs = None, {}
                 calls, decision.plan_calls = decision.plan_calls, 0

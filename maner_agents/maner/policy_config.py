@@ -99,6 +99,14 @@ class ManerPolicyConfig:
         Efficient rules (``parking="cycles"``) only: a robot σ could not plan a path for
         chooses again, and its object is offered to the idle robots (not to it); ``False``:
         only robots whose place points clash with the team's choose again.
+    avoid_stranding : bool
+        σ plans a region combination without the robots whose moves would strand a goal
+        (:func:`maner_env.stranding.safe_moves` on the perceived scene: placed objects walling
+        a misplaced object or open target off from every robot), and a decision in which that
+        leaves every robot waiting is made again without the guard. Off by default in both
+        presets: at 3 x 16 (50 certified scenes) it changed SR by +0.2 [-0.2, 0.9] points and
+        DT by 1.02x [1.00, 1.05] (``maner``; ``maner-oracle``: 0.0 points, 1.01x), unlike the
+        classical baselines, whose Greedy it lifts from 765 to 779 placed objects of 800.
     """
 
     variant: str = "maner"
@@ -126,6 +134,7 @@ class ManerPolicyConfig:
     quality_scale: float = 1.0
     carry_weight: float | None = None
     reselect_unplanned: bool = True
+    avoid_stranding: bool = False
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -143,6 +152,8 @@ class ManerPolicyConfig:
             if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool)
                                       and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be None or a finite float >= 0, got {v!r}")
+        if not isinstance(self.avoid_stranding, bool):
+            raise ValueError(f"avoid_stranding must be a bool, got {self.avoid_stranding!r}")
         if not isinstance(self.reselect_unplanned, bool):
             raise ValueError(f"reselect_unplanned must be a bool, got {self.reselect_unplanned!r}")
         if not (math.isfinite(self.quality_scale) and self.quality_scale > 0):

@@ -8,7 +8,13 @@ rule, :meth:`maner_env.rules.PlaceRule.claims`). σ (:func:`maner_env.planning.p
 env's semantics: reach-region goals, pick/place dwell (:mod:`maner_env.rules`), the env's
 deterministic expansion budget, ``partial=True``) is called on them in that order until one
 plans every robot, at most ``max_plan_calls`` times; otherwise the combination that planned the
-most robots wins and its unplanned robots wait.
+most robots wins and its unplanned robots wait. With the stranding guard on
+(:attr:`~maner_agents.maner.policy_config.ManerPolicyConfig.avoid_stranding`, off by default) a
+combination
+whose moves would strand a goal (:func:`maner_env.stranding.safe_moves`: placed objects
+walling a misplaced object or an open target off from every robot) is planned without the
+robots whose moves would (they wait in that call, as robots σ cannot plan); a decision in
+which the guard leaves every robot waiting is made again without it (``ManerPolicy.act``).
 
 :class:`SigmaChoice` is a mixin of :class:`~maner_agents.maner.policy.ManerPolicy` (reads
 ``config``, ``_rng`` and ``_budget``).
@@ -20,6 +26,8 @@ import itertools
 from typing import Any
 
 import numpy as np
+
+from maner_env.stranding import safe_moves
 
 from .decision import Decision, RobotDecision
 from .workspace import Workspace, goals_for, sigma_grid
@@ -33,6 +41,8 @@ class SigmaChoice:
     config: Any
     _rng: np.random.Generator
     _budget: int | None
+    _tol: float
+    _guard_off: bool
 
     def _combinations(self, robots: list[RobotDecision], ws: Workspace) -> list[tuple[int, ...]]:
         """Region combinations of the proposing robots, ranked (see the module docstring)."""
@@ -95,7 +105,7 @@ class SigmaChoice:
         starts = ws.scene.robot_poses[:, :2].copy()
         m = len(starts)
         failures: list[tuple[tuple[int, ...], tuple[int, ...]]] = []
-        best: tuple[int, int, Any, dict[str, Any], tuple[int, ...]] | None = None
+        best: tuple[int, int, Any, dict[str, Any], tuple[int, ...], set[int]] | None = None
         checks = 0
         for rank, combo in enumerate(combos):
             if decision.plan_calls >= self.config.max_plan_calls:
@@ -104,8 +114,15 @@ class SigmaChoice:
                 break
             if any(all(combo[a] == c[a] for a in f) for c, f in failures):
                 continue
-            checks += 1
             places = np.array([rd.place_xy[j] for rd, j in zip(robots, combo, strict=True)])
+            unsafe: set[int] = set()
+            if self.config.avoid_stranding and not self._guard_off:
+                moves = {rd.robot: (int(rd.object_index), p)
+                         for rd, p in zip(robots, places, strict=True)}
+                keep = safe_moves(ws.scene, self._tol, moves)
+                unsafe = {a for a, rd in enumerate(robots) if rd.robot not in keep}
+                decision.stranding_drops += len(unsafe)
+            checks += 1
             grid, radii = sigma_grid(ws.scene, starts, places)
             goals: list[list[np.ndarray]] = [[] for _ in range(m)]
             dwell = np.empty(m, dtype=object)
@@ -113,7 +130,7 @@ class SigmaChoice:
                 dwell[i] = []
             ok_robots, bad = [], []
             for a, (rd, p) in enumerate(zip(robots, places, strict=True)):
-                legs = self._legs(ws, grid, radii, rd, p)
+                legs = None if a in unsafe else self._legs(ws, grid, radii, rd, p)
                 if legs is None:
                     bad.append(a)
                     continue
@@ -141,18 +158,22 @@ class SigmaChoice:
                 pos = {rd.robot: a for a, rd in enumerate(robots)}
                 failures.append((combo, tuple(sorted(pos[r] for r in failed if r in pos))))
             if planned and (best is None or len(planned) > best[0]):
-                best = (len(planned), rank, result, inputs, combo)
+                best = (len(planned), rank, result, inputs, combo,
+                        {robots[a].robot for a in unsafe})
             if len(planned) == len(robots):
                 break
         if best is None:
             for rd in robots:
                 rd.status = "wait: σ found no path"
             return
-        _, _, result, inputs, combo = best
+        _, _, result, inputs, combo, stranding = best
         failed = {int(r) for r in result.failed_robots}
         decision.plan = result
         decision.plan_inputs = inputs
         for rd, j in zip(robots, combo, strict=True):
+            if rd.robot in stranding:
+                rd.status = "wait: would strand a goal"
+                continue
             if rd.robot in failed or not inputs["goals"][rd.robot]:
                 rd.status = "wait: σ found no path"
                 continue
