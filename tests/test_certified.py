@@ -318,6 +318,7 @@ def test_failure_cause_of_an_unsolved_certified_episode_is_counted() -> None:
     assert rec["certified"] and not rec["success"]
     assert rec["repeated_states"] == 2  # three steps, nothing moves
     assert rec["failure_cause"] == "livelock"
+    assert rec["stranded_objects"] == []  # nothing placed: nothing walled off by placed objects
     assert rec["witness_dt_m"] > 0 and rec["witness_steps"] >= 1
     group = summarize([rec])["groups"][0]
     assert group["n_certified"] == 1 and group["failure_causes"] == {"livelock": 1}

@@ -27,7 +27,9 @@ witness's distance, an upper reference for DT), ``dt_lower_bound_tour`` (the tou
 ``repeated_states`` (macro-steps that ended in an object/robot arrangement seen before, to
 1 cm / 10 cm). An unsolved certified episode is solvable by construction, so it gets a
 ``failure_cause``: ``"dead_end"`` (some misplaced object can no longer be carried to a target
-of its colour by any robot: :func:`maner_env.certify.dead_end_objects` on the final scene),
+of its colour by any robot: :func:`maner_env.certify.dead_end_objects` on the final scene;
+``stranded_objects`` lists those that placed objects alone wall off,
+:func:`maner_env.stranding.stranded_goals`, the rest need a misplaced object cleared first),
 else ``"stalled"`` (the policy's ``failure_reason`` starts with ``"stalled"``: it sent every
 robot ``wait`` at the end, as the classical baselines report), else ``"livelock"`` (repeated
 states), else ``"plan_failures"`` (σ failed some robot-steps),
@@ -599,8 +601,11 @@ def _failure_cause(env: Any, task: EpisodeTask, record: dict[str, Any]) -> None:
     cause = "other"
     try:
         from maner_env.certify import dead_end_objects
+        from maner_env.stranding import stranded_goals
 
-        dead = dead_end_objects(env.unwrapped.scene, _env_tolerance(env, task.config))
+        tol = _env_tolerance(env, task.config)
+        dead = dead_end_objects(env.unwrapped.scene, tol)
+        record["stranded_objects"] = list(stranded_goals(env.unwrapped.scene, tol).objects)
     except Exception as exc:  # informative only; never fail the episode
         record["failure_cause_error"] = _describe(exc)
         dead = []
