@@ -44,7 +44,7 @@ from baselines.world import EpisodeContext, Task, WorldState
 from maner_agents.perception import perceive
 from maner_agents.policy import BasePolicy
 from maner_env.actions import pick_place_action, wait_action
-from maner_env.stranding import safe_moves
+from maner_env.stranding import safe_moves, stranded_goals
 
 __all__ = ["ClassicalPolicy"]
 
@@ -184,7 +184,8 @@ class ClassicalPolicy(BasePolicy):
         :func:`maner_env.stranding.safe_moves` on the perceived scene: no move is kept that,
         with the others, would leave a misplaced object or open target walled off by placed
         objects. ``tasks`` unchanged when :attr:`BaselineConfig.avoid_stranding` is off.
-        Cached per step for the same moves.
+        Cached per step for the same moves; the stranded goals of the step's state are
+        computed once.
         """
         if not self.config.avoid_stranding or self._guard_off or not tasks:
             return tasks
@@ -193,8 +194,12 @@ class ClassicalPolicy(BasePolicy):
         cache = state.cache.setdefault("safe_tasks", {})
         keep = cache.get(key)
         if keep is None:
+            now = state.cache.get("stranded_now")
+            if now is None:
+                now = state.cache["stranded_now"] = stranded_goals(state.scene,
+                                                                   state.ctx.success_tol)
             keep = frozenset(safe_moves(state.scene, state.ctx.success_tol,
-                                        {r: (t.obj, t.place) for r, t in tasks.items()}))
+                                        {r: (t.obj, t.place) for r, t in tasks.items()}, now))
             cache[key] = keep
         return {r: t for r, t in tasks.items() if r in keep}
 

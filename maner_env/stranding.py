@@ -170,8 +170,8 @@ def stranded_goals(scene: Scene, tolerance: float,
     return Stranded(tuple(sorted(set(o_lab) - live_o)), tuple(sorted(set(t_lab) - live_t)))
 
 
-def safe_moves(scene: Scene, tolerance: float, moves: Mapping[int, tuple[int, Any]]
-               ) -> dict[int, tuple[int, np.ndarray]]:
+def safe_moves(scene: Scene, tolerance: float, moves: Mapping[int, tuple[int, Any]],
+               now: Stranded | None = None) -> dict[int, tuple[int, np.ndarray]]:
     """The moves of ``moves`` that together strand no goal that is not stranded now.
 
     All of them when their joint prediction (:func:`stranded_goals`) adds no stranded goal;
@@ -182,6 +182,9 @@ def safe_moves(scene: Scene, tolerance: float, moves: Mapping[int, tuple[int, An
     ----------
     scene, tolerance, moves
         As in :func:`stranded_goals` (``moves`` required).
+    now : Stranded, optional
+        ``stranded_goals(scene, tolerance)`` when the caller already has it (a policy that
+        asks about several move sets of one state computes it once).
 
     Returns
     -------
@@ -191,9 +194,12 @@ def safe_moves(scene: Scene, tolerance: float, moves: Mapping[int, tuple[int, An
     plan = _moves_arg(scene, moves)
     if not plan:
         return {}
-    now = stranded_goals(scene, tolerance)
+    if now is None:
+        now = stranded_goals(scene, tolerance)
     if not stranded_goals(scene, tolerance, plan).adds_to(now):
         return plan
+    if len(plan) == 1:  # its joint prediction is its prediction alone
+        return {}
     keep: dict[int, tuple[int, np.ndarray]] = {}
     for r in sorted(plan):
         if stranded_goals(scene, tolerance, {r: plan[r]}).adds_to(now):

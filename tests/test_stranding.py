@@ -128,7 +128,7 @@ def test_a_maner_decision_the_guard_would_stall_is_made_without_it(door_scene, m
 
     calls = []
 
-    def nothing_is_safe(scene, tolerance, moves):
+    def nothing_is_safe(scene, tolerance, moves, now=None):
         calls.append(len(moves))
         return {}
 

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from maner_env.stranding import safe_moves
+from maner_env.stranding import safe_moves, stranded_goals
 
 from .decision import Decision, RobotDecision
 from .workspace import Workspace, goals_for, sigma_grid
@@ -107,6 +107,7 @@ class SigmaChoice:
         failures: list[tuple[tuple[int, ...], tuple[int, ...]]] = []
         best: tuple[int, int, Any, dict[str, Any], tuple[int, ...], set[int]] | None = None
         checks = 0
+        now = None  # stranded goals of the perceived state, computed once if the guard asks
         for rank, combo in enumerate(combos):
             if decision.plan_calls >= self.config.max_plan_calls:
                 break
@@ -119,7 +120,9 @@ class SigmaChoice:
             if self.config.avoid_stranding and not self._guard_off:
                 moves = {rd.robot: (int(rd.object_index), p)
                          for rd, p in zip(robots, places, strict=True)}
-                keep = safe_moves(ws.scene, self._tol, moves)
+                if now is None:
+                    now = stranded_goals(ws.scene, self._tol)
+                keep = safe_moves(ws.scene, self._tol, moves, now)
                 unsafe = {a for a, rd in enumerate(robots) if rd.robot not in keep}
                 decision.stranding_drops += len(unsafe)
             checks += 1
