@@ -355,7 +355,7 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
                                                self._cell)
         scene = perceived_scene(est, self._target_est, self._camera, self._spec, self._cell, pos,
                                 occupancy=self._occupancy)
-        ws = Workspace(scene, self.config.place_margin)
+        ws = Workspace(scene, self.config.place_margin, bare_fallback=self.config.bare_fallback)
         geometry = NetGeometry.from_config(self._camera, self.net_config)
         ctx = Context(current, target, est, self._target_est, pos, geometry, self._spec)
         return ctx, ws, time.perf_counter() - t0

@@ -107,6 +107,11 @@ class ManerPolicyConfig:
         presets: at 3 x 16 (50 certified scenes) it changed SR by +0.2 [-0.2, 0.9] points and
         DT by 1.02x [1.00, 1.05] (``maner``; ``maner-oracle``: 0.0 points, 1.01x), unlike the
         classical baselines, whose Greedy it lifts from 765 to 779 placed objects of 800.
+    bare_fallback : bool
+        Reach a goal (an object's pick region, a place point) at the bare robot radius where
+        the planning margin walls it off, as σ does (:func:`maner_env.rules.pick_place_goals`);
+        ``False``: at the planning radius only (before this option existed), which refuses
+        targets in narrow pockets that σ and the classical baselines reach.
     """
 
     variant: str = "maner"
@@ -135,6 +140,7 @@ class ManerPolicyConfig:
     carry_weight: float | None = None
     reselect_unplanned: bool = True
     avoid_stranding: bool = False
+    bare_fallback: bool = True
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -154,6 +160,8 @@ class ManerPolicyConfig:
                 raise ValueError(f"{name} must be None or a finite float >= 0, got {v!r}")
         if not isinstance(self.avoid_stranding, bool):
             raise ValueError(f"avoid_stranding must be a bool, got {self.avoid_stranding!r}")
+        if not isinstance(self.bare_fallback, bool):
+            raise ValueError(f"bare_fallback must be a bool, got {self.bare_fallback!r}")
         if not isinstance(self.reselect_unplanned, bool):
             raise ValueError(f"reselect_unplanned must be a bool, got {self.reselect_unplanned!r}")
         if not (math.isfinite(self.quality_scale) and self.quality_scale > 0):

@@ -38,6 +38,11 @@ class Workspace:
         The perceived scene.
     margin : float
         Safety margin (m, >= 0) of the place rule (:class:`maner_env.rules.PlaceRule`).
+    bare_fallback : bool
+        Reach goals at the bare robot radius where the planning radius reaches none (σ's
+        margin fallback, :func:`maner_env.rules.pick_place_goals`): reachability, pick and
+        place costs, candidate place points. The team-access checks (:meth:`cuts_access`,
+        :meth:`opens_access`) stay at the planning radius.
 
     Attributes
     ----------
@@ -45,7 +50,7 @@ class Workspace:
         The env's place rule on ``scene`` with ``margin``.
     """
 
-    def __init__(self, scene: Any, margin: float) -> None:
+    def __init__(self, scene: Any, margin: float, bare_fallback: bool = True) -> None:
         from maner_env.planning import GridMap
         from maner_env.rules import (
             PLAN_MARGIN,
@@ -92,6 +97,25 @@ class Workspace:
                     self.dmaps[r] = self.base.distance_map(src, float(radii[r]))
             self.robot_comps.append(comps)
             self.robot_links.append(links)
+        # σ's margin fallback (:func:`maner_env.rules.pick_place_goals`): when the margin walls
+        # a goal off, the env plans at the bare robot radius. The same layer here, so that a
+        # goal only the bare radius reaches (a target in a narrow pocket) is not refused.
+        self.bare_radius = (np.minimum(radii, float(spec.radius)) if bare_fallback
+                            else radii.copy())
+        self.bare_comps: list[set[int]] = []
+        self.bare_dmaps = self.dmaps.copy()
+        for r in range(m):
+            comps = set(self.robot_comps[r])
+            b = float(self.bare_radius[r])
+            if comps and b < float(radii[r]):
+                links = self._links(starts[r], b)
+                labels = self.base.components(b)
+                comps = {int(labels.flat[c]) for c in links} - {0}
+                if links:
+                    src = np.zeros(occ.shape, dtype=bool)
+                    src.flat[links] = True
+                    self.bare_dmaps[r] = self.base.distance_map(src, b)
+            self.bare_comps.append(comps)
         # Pick cost: robot -> nearest free cell within reach of each object.
         self._regions: dict[tuple[int, float], np.ndarray] = {}
         self.pick_cost = np.full((m, n), np.inf)
@@ -102,6 +126,10 @@ class Workspace:
                 region = self.pick_region(o, float(radii[r]))
                 if region.any():
                     self.pick_cost[r, o] = float(self.dmaps[r][region].min())
+                if not np.isfinite(self.pick_cost[r, o]) and self.bare_radius[r] < radii[r]:
+                    region = self.pick_region(o, float(self.bare_radius[r]))
+                    if region.any():
+                        self.pick_cost[r, o] = float(self.bare_dmaps[r][region].min())
         self._from_object: dict[tuple[int, float], np.ndarray] = {}
         # Candidate place points: every cell centre the place rule's static part accepts (it
         # depends on the static map only, fixed for an episode: kept across decisions).
@@ -111,7 +139,7 @@ class Workspace:
         # Per-decision memos (the scene is fixed for the Workspace's lifetime): the place rule
         # and the reach test asked again for the same points (the suitable targets of objects
         # of one colour, for every robot), the component masks and σ's grid per place point.
-        self._comp: dict[int, np.ndarray] = {}
+        self._comp: dict[tuple[int, bool], np.ndarray] = {}
         self._ok_memo: dict[tuple[bytes, int, bool], np.ndarray] = {}
         self._reach_memo: dict[tuple[bytes, int], np.ndarray] = {}
         self._route_memo: dict[tuple[int, int, bytes], bool] = {}
@@ -244,9 +272,11 @@ class Workspace:
                                               self.scene.object_positions[obj], radius)
         return self._regions[key]
 
-    def _ring(self) -> tuple[float, float]:
-        # Cells closer than ``inner`` to a placed object's centre are blocked once it is placed.
-        inner = self.spec.object_radius + self.radius + self.cell * math.sqrt(2.0) / 2.0
+    def _ring(self, radius: float | None = None) -> tuple[float, float]:
+        # Cells closer than ``inner`` to a placed object's centre are blocked once it is placed
+        # (for a robot of planning radius ``radius``, default the nominal one).
+        rad = self.radius if radius is None else float(radius)
+        inner = self.spec.object_radius + rad + self.cell * math.sqrt(2.0) / 2.0
         return inner, float(self.spec.reach)
 
     def _window(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -258,12 +288,14 @@ class Workspace:
         cc = np.broadcast_to(cols[:, None, :], (p, s, s)).reshape(p, s * s)
         return rr, cc, ring.reshape(p, s * s)
 
-    def _window_axes(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _window_axes(self, pts: np.ndarray, radius: float | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`_window` unflattened: ``(P, S)`` clipped rows and columns and the ``(P, S,
         S)`` annulus mask (``[p, i, j]``: row ``i``, column ``j``). Row and column offsets are
         separable, so the per-axis values are computed on ``(P, S)`` and only combined by
-        broadcasting (the same values as on full ``(P, S * S)`` grids)."""
-        inner, outer = self._ring()
+        broadcasting (the same values as on full ``(P, S * S)`` grids). ``radius``: the
+        planning radius of the annulus's inner bound (:meth:`_ring`)."""
+        inner, outer = self._ring(radius)
         span = int(math.ceil(outer / self.cell)) + 1
         off = np.arange(-span, span + 1)
         h, w = self.occ.shape
@@ -275,46 +307,66 @@ class Workspace:
         ring &= ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
         return np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1), ring
 
-    def _comp_mask(self, robot: int) -> np.ndarray:
-        """``(H, W)`` bool: the free cells of the robot's components (cached, read-only)."""
-        if robot not in self._comp:
-            labels = self.base.components(float(self.robot_radius[robot]))
-            comp = np.isin(labels, list(self.robot_comps[robot]))
+    def _layers(self, robot: int) -> list[tuple[float, bool]]:
+        """``(radius, bare)`` of the robot's reach layers: its planning radius, then the bare
+        robot radius of σ's margin fallback where that is smaller."""
+        out = [(float(self.robot_radius[robot]), False)]
+        if self.bare_radius[robot] < self.robot_radius[robot]:
+            out.append((float(self.bare_radius[robot]), True))
+        return out
+
+    def _comp_mask(self, robot: int, bare: bool = False) -> np.ndarray:
+        """``(H, W)`` bool: the free cells of the robot's components at its planning radius
+        (``bare``: at the bare radius of σ's margin fallback) (cached, read-only)."""
+        key = (int(robot), bool(bare))
+        if key not in self._comp:
+            rad = self.bare_radius[robot] if bare else self.robot_radius[robot]
+            ids = self.bare_comps[robot] if bare else self.robot_comps[robot]
+            labels = self.base.components(float(rad))
+            comp = np.isin(labels, list(ids))
             comp.setflags(write=False)
-            self._comp[robot] = comp
-        return self._comp[robot]
+            self._comp[key] = comp
+        return self._comp[key]
 
     def _reachable(self, pts: np.ndarray, robot: int) -> np.ndarray:
-        """Whether a free cell of the robot's component lies in the reach annulus of each point
-        (memoised per points and robot)."""
+        """Whether a free cell of the robot's component lies in the reach annulus of each point,
+        at its planning radius or, as σ falls back to it, the bare robot radius (memoised per
+        points and robot)."""
         if not len(pts) or not self.robot_comps[robot]:
             return np.zeros(len(pts), dtype=bool)
         key = (pts.tobytes(), int(robot))
         out = self._reach_memo.get(key)
         if out is None:
-            comp = self._comp_mask(robot)
-            rows, cols, ring = self._window_axes(pts)
-            out = np.any(ring & comp[rows[:, :, None], cols[:, None, :]], axis=(1, 2))
+            out = np.zeros(len(pts), dtype=bool)
+            for rad, bare in self._layers(robot):
+                todo = np.flatnonzero(~out)
+                if not len(todo):
+                    break
+                comp = self._comp_mask(robot, bare)
+                rows, cols, ring = self._window_axes(pts[todo], rad if bare else None)
+                out[todo] = np.any(ring & comp[rows[:, :, None], cols[:, None, :]], axis=(1, 2))
             out.setflags(write=False)
             self._reach_memo[key] = out
         return out.copy()
 
     def _cand_reachable(self, robot: int) -> np.ndarray:
-        """:meth:`_reachable` at every candidate cell centre, by one convolution (cached)."""
+        """:meth:`_reachable` at every candidate cell centre, by one convolution per reach
+        layer (cached)."""
         import cv2
 
         if robot not in self._cand_reach:
-            if not self.robot_comps[robot]:
-                self._cand_reach[robot] = np.zeros(len(self.cand), dtype=bool)
-            else:
-                inner, outer = self._ring()
-                span = int(math.ceil(outer / self.cell)) + 1
-                off = np.arange(-span, span + 1) * self.cell
-                dist = np.hypot(off[:, None], off[None, :])
-                kernel = ((dist >= inner) & (dist <= outer)).astype(np.float32)
-                comp = self._comp_mask(robot).astype(np.float32)
-                hits = cv2.filter2D(comp, -1, kernel, borderType=cv2.BORDER_CONSTANT)
-                self._cand_reach[robot] = hits[self.cand_rc] > 0.5
+            hit = np.zeros(len(self.cand), dtype=bool)
+            if self.robot_comps[robot]:
+                for rad, bare in self._layers(robot):
+                    inner, outer = self._ring(rad if bare else None)
+                    span = int(math.ceil(outer / self.cell)) + 1
+                    off = np.arange(-span, span + 1) * self.cell
+                    dist = np.hypot(off[:, None], off[None, :])
+                    kernel = ((dist >= inner) & (dist <= outer)).astype(np.float32)
+                    comp = self._comp_mask(robot, bare).astype(np.float32)
+                    hits = cv2.filter2D(comp, -1, kernel, borderType=cv2.BORDER_CONSTANT)
+                    hit |= hits[self.cand_rc] > 0.5
+            self._cand_reach[robot] = hit
         return self._cand_reach[robot]
 
     # -- place rule ---------------------------------------------------------------------------
@@ -423,19 +475,26 @@ class Workspace:
 
     def place_cost(self, robot: int, obj: int, pts: np.ndarray) -> np.ndarray:
         """Driving distance from the pick region of ``obj`` to the nearest free cell within reach
-        of each point (``inf`` where none), at ``robot``'s planning radius."""
+        of each point (``inf`` where none), at ``robot``'s planning radius, or at the bare
+        radius of σ's margin fallback where the planning radius reaches no such cell."""
         pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
-        radius = float(self.robot_radius[robot])
-        key = (int(obj), round(radius, 9))
-        if key not in self._from_object:
-            region = self.pick_region(obj, radius)
-            self._from_object[key] = (self.base.distance_map(region, radius)
-                                      if region.any() else np.full(self.occ.shape, np.inf))
-        dmap = self._from_object[key]
         if not len(pts):
             return np.zeros(0)
-        rows, cols, ring = self._window_axes(pts)
-        return np.where(ring, dmap[rows[:, :, None], cols[:, None, :]], np.inf).min(axis=(1, 2))
+        out = np.full(len(pts), np.inf)
+        for radius, bare in self._layers(robot):
+            todo = np.flatnonzero(~np.isfinite(out))
+            if not len(todo):
+                break
+            key = (int(obj), round(radius, 9))
+            if key not in self._from_object:
+                region = self.pick_region(obj, radius)
+                self._from_object[key] = (self.base.distance_map(region, radius)
+                                          if region.any() else np.full(self.occ.shape, np.inf))
+            dmap = self._from_object[key]
+            rows, cols, ring = self._window_axes(pts[todo], radius if bare else None)
+            out[todo] = np.where(ring, dmap[rows[:, :, None], cols[:, None, :]],
+                                 np.inf).min(axis=(1, 2))
+        return out
 
 
 #: Relative band around ``inner**2`` and ``outer**2`` in which :func:`_annulus` asks
