@@ -16,6 +16,9 @@ Built-in names
     MANER and its Table IV ablations (:mod:`maner_agents.maner.policy`, ``variant=`` keyword).
 ``maner-oracle``
     PRIVILEGED: MANER's pipeline driven by ground-truth labels instead of networks.
+``maner-oracle-pick``, ``maner-oracle-place``
+    PRIVILEGED diagnostics: labels for Φ_pick only, or for Φ_feas / Φ_qual only (the networks
+    do the other stage), to split the gap between ``maner`` and ``maner-oracle``.
 ``oracle``
     PRIVILEGED scripted oracle reading the ground-truth scene (:mod:`maner_agents.oracle`).
 ``wait``
@@ -343,6 +346,12 @@ def _builtin_registry() -> PolicyRegistry:
                  description="MANER ablation: without the region proposal networks")
     reg.register("maner-oracle", "maner_agents.maner.policy:make_policy", variant="oracle",
                  description="PRIVILEGED MANER pipeline on ground-truth labels (no networks)")
+    reg.register("maner-oracle-pick", "maner_agents.maner.policy:make_policy",
+                 variant="oracle-pick",
+                 description="PRIVILEGED diagnostic: labels for Φ_pick, networks for the regions")
+    reg.register("maner-oracle-place", "maner_agents.maner.policy:make_policy",
+                 variant="oracle-place",
+                 description="PRIVILEGED diagnostic: network Φ_pick, labels for the regions")
     reg.register("oracle", "maner_agents.oracle:OraclePolicy",
                  description="PRIVILEGED scripted oracle: reads the ground-truth scene")
     reg.register("wait", "maner_agents.oracle:WaitPolicy",

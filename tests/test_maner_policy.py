@@ -277,7 +277,49 @@ def test_config_validation():
         ManerPolicy(None, variant="maner")
     with pytest.raises(ValueError, match="variant"):
         make_policy("bogus")
-    assert set(VARIANTS) == {"maner", "k1", "no-pick", "no-place", "oracle"}
+    assert set(VARIANTS) == {"maner", "k1", "no-pick", "no-place", "oracle", "oracle-pick",
+                             "oracle-place"}
+    with pytest.raises(ValueError, match=r"needs the networks \['feas', 'qual'\]"):
+        ManerPolicy(None, variant="oracle-pick")
+
+
+@pytest.mark.parametrize(("variant", "labels_for"), [("oracle-pick", "pick"),
+                                                     ("oracle-place", "place")])
+def test_mixed_oracle_variants_take_one_stage_from_the_labels(random_nets, variant, labels_for):
+    """One stage from the label functions (privileged scene), the other from the networks: the
+    label stage's heatmaps equal ``maner-oracle``'s on the same state, the network stage's
+    equal ``maner``'s."""
+    from maner_agents.maner.heatmaps import MixedHeatmaps
+
+    pol = ManerPolicy(random_nets, variant=variant)
+    assert pol.requires_privileged_scene is True and pol.name == f"maner-{variant}"
+    assert isinstance(pol._source, MixedHeatmaps)
+    env = _env(3, 8)
+    obs, infos = env.reset(seed=5)
+    pol.reset(infos, seed=5)
+    with pytest.raises(RuntimeError, match="set_scene"):
+        pol.act(obs)
+    pol.reset(infos, seed=5)
+    pol.set_scene(env.unwrapped.scene.copy())
+    pol.act(obs)
+    mixed = pol.last_decision
+    oracle = ManerOraclePolicy()
+    oracle.reset(infos, seed=5)
+    oracle.set_scene(env.unwrapped.scene.copy())
+    oracle.act(obs)
+    net = ManerPolicy(random_nets)
+    net.reset(infos, seed=5)
+    net.act(obs)
+    same_pick = oracle.last_decision if labels_for == "pick" else net.last_decision
+    np.testing.assert_allclose(mixed.q_pick, same_pick.q_pick)
+    # Φ_qual comes from the other source (it depends on the picked object only): equal where
+    # both picked the same object.
+    other = net.last_decision if labels_for == "pick" else oracle.last_decision
+    shared = [a.robot for a, b in zip(mixed.robots, other.robots, strict=True)
+              if a.object_index is not None and a.object_index == b.object_index]
+    for r in shared:
+        np.testing.assert_allclose(mixed.q_qual[r], other.q_qual[r], atol=1e-6)
+    assert shared
 
 
 def test_oracle_is_privileged_and_needs_scene():

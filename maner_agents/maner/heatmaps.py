@@ -2,8 +2,10 @@
 
 :class:`NetworkHeatmaps` evaluates the networks (lines 9 and 15-16 of Algorithm 1) on the encoded
 perception, batched per network; :class:`LabelHeatmaps` (the oracle variant) computes the label
-functions of :mod:`maner_agents.maner.labels` on the privileged ground-truth scene instead. Both
-offer ``pick(ctx) -> (m, H_l, W_l)`` and ``place(ctx, picked) -> (Q_feas, Q_qual)``.
+functions of :mod:`maner_agents.maner.labels` on the privileged ground-truth scene instead;
+:class:`MixedHeatmaps` takes Φ_pick from one and Φ_feas / Φ_qual from the other (the
+``oracle-pick`` / ``oracle-place`` diagnostic variants). All offer ``pick(ctx) -> (m, H_l,
+W_l)`` and ``place(ctx, picked) -> (Q_feas, Q_qual)``.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import numpy as np
 
 from .decision import Context
 
-__all__ = ["LabelHeatmaps", "NetworkHeatmaps"]
+__all__ = ["LabelHeatmaps", "MixedHeatmaps", "NetworkHeatmaps"]
 
 
 class NetworkHeatmaps:
@@ -103,9 +105,14 @@ class LabelHeatmaps:
         self.label_config = DEFAULT_LABELS if label_config is None else label_config
         self.scene: Any = None
 
+    def _truth(self) -> Any:
+        if self.scene is None:
+            raise RuntimeError("the oracle variants need set_scene(scene) before act()")
+        return self.scene
+
     def _scene_index(self, ctx: Context, objects: Sequence[int]) -> list[int]:
         """Ground-truth index of perceived objects (nearest true object of the same colour)."""
-        truth = self.scene
+        truth = self._truth()
         out = []
         for o in objects:
             p = ctx.estimate.object_positions[o]
@@ -118,9 +125,7 @@ class LabelHeatmaps:
     def pick(self, ctx: Context) -> np.ndarray:
         from .labels import pick_label, planning_grid
 
-        if self.scene is None:
-            raise RuntimeError("the oracle variant needs set_scene(scene) before act()")
-        grid = planning_grid(self.scene)
+        grid = planning_grid(self._truth())
         return np.stack([pick_label(self.scene, r, ctx.geometry, self.label_config, grid)
                          for r in range(self.scene.n_robots)])
 
@@ -134,3 +139,34 @@ class LabelHeatmaps:
             feas.append(feas_label(self.scene, o, others, ctx.geometry, self.label_config))
             qual.append(qual_label(self.scene, o, ctx.geometry, self.label_config))
         return np.stack(feas), np.stack(qual)
+
+
+class MixedHeatmaps:
+    """One source for Φ_pick and another for Φ_feas / Φ_qual (the ``oracle-pick`` and
+    ``oracle-place`` variants: the label functions stand in for one stage of Algorithm 1, the
+    networks do the other), to tell which stage's networks cost the policy most.
+
+    Parameters
+    ----------
+    pick_source, place_source : NetworkHeatmaps or LabelHeatmaps
+        What :meth:`pick` and :meth:`place` ask.
+    """
+
+    def __init__(self, pick_source: Any, place_source: Any) -> None:
+        self.pick_source = pick_source
+        self.place_source = place_source
+        nets = [s for s in (pick_source, place_source) if isinstance(s, NetworkHeatmaps)]
+        self.net_config = nets[0].net_config if nets else None
+
+    @property
+    def labels(self) -> LabelHeatmaps:
+        """The label-function source (the one that reads the privileged scene)."""
+        return next(s for s in (self.pick_source, self.place_source)
+                    if isinstance(s, LabelHeatmaps))
+
+    def pick(self, ctx: Context) -> np.ndarray:
+        return self.pick_source.pick(ctx)
+
+    def place(self, ctx: Context, picked: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        return self.place_source.place(ctx, picked)
+

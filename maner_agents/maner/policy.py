@@ -42,6 +42,11 @@ Variants (``variant=``; registry names in parentheses)
     The networks replaced by their teachers, the label functions of
     :mod:`maner_agents.maner.labels` computed on the privileged ground-truth scene
     (``requires_privileged_scene = True``); everything else as ``"maner"``.
+``"oracle-pick"`` / ``"oracle-place"`` (``maner-oracle-pick`` / ``maner-oracle-place``)
+    Diagnostic halves of ``"oracle"`` (PRIVILEGED too): the label functions stand in for Φ_pick
+    only (the networks propose the regions) or for Φ_feas and Φ_qual only (the network picks
+    the objects), so a closed-loop gap between ``maner`` and ``maner-oracle`` can be split
+    between the two stages.
 
 The last decision's heatmaps, regions and plan are kept in :attr:`ManerPolicy.last_decision`
 (a :class:`Decision`) for :mod:`maner_agents.maner.visualize`.
@@ -63,7 +68,7 @@ from maner_agents.world import perceived_scene, static_occupancy
 from .checkpoint import DEFAULT_WEIGHTS_DIR, find_weights
 from .config import NET_NAMES
 from .decision import Context, Decision, RobotDecision
-from .heatmaps import LabelHeatmaps, NetworkHeatmaps
+from .heatmaps import LabelHeatmaps, MixedHeatmaps, NetworkHeatmaps
 from .object_selection import ObjectSelection
 from .policy_config import VARIANTS, ManerPolicyConfig
 from .region_proposal import RegionProposal
@@ -138,7 +143,8 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         self.config = cfg
         self.name = "maner" if cfg.variant == "maner" else f"maner-{cfg.variant}"
         needed = {"maner": _NETS, "k1": _NETS, "no-pick": ("feas", "qual"),
-                  "no-place": ("pick",), "oracle": ()}[cfg.variant]
+                  "no-place": ("pick",), "oracle": (), "oracle-pick": ("feas", "qual"),
+                  "oracle-place": ("pick",)}[cfg.variant]
         nets = dict(networks or {})
         missing = [n for n in needed if n not in nets]
         if missing:
@@ -146,16 +152,23 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
                 f"variant {cfg.variant!r} needs the networks {list(needed)}; missing {missing} "
                 f"(use ManerPolicy.from_pretrained to load the shipped weights)"
             )
-        if cfg.variant == "oracle":
+        if cfg.variant.startswith("oracle"):
             from .config import preset
 
-            self.net_config = net_config if net_config is not None else preset("cpu").net
             if label_config is None:
                 from .labels import LabelConfig
 
                 extra = {} if cfg.carry_weight is None else {"carry_weight": cfg.carry_weight}
                 label_config = LabelConfig(mode=cfg.labels, **extra)
             self._source: Any = LabelHeatmaps(label_config)
+            self.net_config = net_config if net_config is not None else preset("cpu").net
+            if cfg.variant != "oracle":  # one stage from the networks, the other from labels
+                nets_half = NetworkHeatmaps({n: nets[n] for n in needed})
+                pick_src, place_src = ((self._source, nets_half) if cfg.variant == "oracle-pick"
+                                       else (nets_half, self._source))
+                self._source = MixedHeatmaps(pick_src, place_src)
+                self.net_config = nets_half.net_config
+                self.requires_privileged_scene = True
         else:
             used = {n: nets[n] for n in needed}
             self._source = NetworkHeatmaps(used)
@@ -270,6 +283,8 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         """Receive the ground-truth scene (used only by the oracle variant)."""
         if isinstance(self._source, LabelHeatmaps):
             self._source.scene = scene
+        elif isinstance(self._source, MixedHeatmaps):
+            self._source.labels.scene = scene
         else:
             super().set_scene(scene)
 
@@ -524,7 +539,7 @@ class ManerOraclePolicy(ManerPolicy):
 def make_policy(variant: str = "maner", weights: str | None = None, device: str = "cpu",
                 **kwargs: Any) -> ManerPolicy:
     """Registry factory (``maner``, ``maner-k1``, ``maner-no-pick``, ``maner-no-place``,
-    ``maner-oracle``).
+    ``maner-oracle``, ``maner-oracle-pick``, ``maner-oracle-place``).
 
     Parameters
     ----------

@@ -11,7 +11,8 @@ __all__ = ["ASSIGNMENTS", "LABEL_PRESETS", "PARKINGS", "VARIANTS", "ManerPolicyC
 
 #: Variants accepted by :class:`~maner_agents.maner.policy.ManerPolicy` /
 #: :func:`~maner_agents.maner.policy.make_policy` (see :mod:`maner_agents.maner.policy`).
-VARIANTS: tuple[str, ...] = ("maner", "k1", "no-pick", "no-place", "oracle")
+VARIANTS: tuple[str, ...] = ("maner", "k1", "no-pick", "no-place", "oracle", "oracle-pick",
+                             "oracle-place")
 
 #: Label and rule presets (``ManerPolicyConfig.labels``): ``"efficient"`` (default) or
 #: ``"paper"`` (the paper's IV-B labels and the plain rules of Algorithm 1, for Table IV).
