@@ -322,6 +322,15 @@ def test_mixed_oracle_variants_take_one_stage_from_the_labels(random_nets, varia
     assert shared
 
 
+def test_oracle_label_options_reach_the_teacher():
+    pol = make_policy("oracle", route_factor=1.0, carry_weight=0.5)
+    assert pol._source.label_config.route_factor == 1.0
+    assert pol._source.label_config.carry_weight == 0.5
+    assert make_policy("oracle")._source.label_config.route_factor == 0.25  # the label default
+    with pytest.raises(ValueError, match="route_factor"):
+        ManerPolicyConfig(route_factor=1.5)
+
+
 def test_oracle_is_privileged_and_needs_scene():
     pol = make_policy("oracle")
     assert pol.requires_privileged_scene is True and pol.name == "maner-oracle"

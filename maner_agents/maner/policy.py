@@ -158,7 +158,8 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
             if label_config is None:
                 from .labels import LabelConfig
 
-                extra = {} if cfg.carry_weight is None else {"carry_weight": cfg.carry_weight}
+                extra = {k: v for k, v in (("carry_weight", cfg.carry_weight),
+                                           ("route_factor", cfg.route_factor)) if v is not None}
                 label_config = LabelConfig(mode=cfg.labels, **extra)
             self._source: Any = LabelHeatmaps(label_config)
             self.net_config = net_config if net_config is not None else preset("cpu").net

@@ -96,6 +96,9 @@ class ManerPolicyConfig:
     carry_weight : float or None
         Oracle only: :attr:`~maner_agents.maner.labels.LabelConfig.carry_weight` of the pick
         label (``None``: the label default).
+    route_factor : float or None
+        Oracle only: :attr:`~maner_agents.maner.labels.LabelConfig.route_factor` of the pick
+        label (``1.0`` turns the route plan off; ``None``: the label default).
     reselect_unplanned : bool
         Efficient rules (``parking="cycles"``) only: a robot σ could not plan a path for
         chooses again, and its object is offered to the idle robots (not to it); ``False``:
@@ -139,6 +142,7 @@ class ManerPolicyConfig:
     quality_weight: float | None = None
     quality_scale: float = 1.0
     carry_weight: float | None = None
+    route_factor: float | None = None
     reselect_unplanned: bool = True
     avoid_stranding: bool = False
     bare_fallback: bool = True
@@ -159,6 +163,10 @@ class ManerPolicyConfig:
             if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool)
                                       and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be None or a finite float >= 0, got {v!r}")
+        rf = self.route_factor
+        if rf is not None and not (isinstance(rf, (int, float)) and not isinstance(rf, bool)
+                                   and 0.0 <= rf <= 1.0):
+            raise ValueError(f"route_factor must be None or a float in [0, 1], got {rf!r}")
         if not isinstance(self.avoid_stranding, bool):
             raise ValueError(f"avoid_stranding must be a bool, got {self.avoid_stranding!r}")
         if not isinstance(self.bare_fallback, bool):
