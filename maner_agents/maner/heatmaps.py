@@ -155,8 +155,6 @@ class MixedHeatmaps:
     def __init__(self, pick_source: Any, place_source: Any) -> None:
         self.pick_source = pick_source
         self.place_source = place_source
-        nets = [s for s in (pick_source, place_source) if isinstance(s, NetworkHeatmaps)]
-        self.net_config = nets[0].net_config if nets else None
 
     @property
     def labels(self) -> LabelHeatmaps:
@@ -169,4 +167,3 @@ class MixedHeatmaps:
 
     def place(self, ctx: Context, picked: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         return self.place_source.place(ctx, picked)
-

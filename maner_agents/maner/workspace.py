@@ -88,34 +88,26 @@ class Workspace:
             comps: set[int] = set()
             links: list[int] = []
             if found[r] and not start_pinned(spec, float(radii[r])):
-                links = self._links(starts[r], float(radii[r]))
-                labels = self.base.components(float(radii[r]))
-                comps = {int(labels.flat[c]) for c in links} - {0}
+                links, comps = self._start_layer(starts[r], float(radii[r]))
                 if links:
-                    src = np.zeros(occ.shape, dtype=bool)
-                    src.flat[links] = True
-                    self.dmaps[r] = self.base.distance_map(src, float(radii[r]))
+                    self.dmaps[r] = self._start_dmap(links, float(radii[r]))
             self.robot_comps.append(comps)
             self.robot_links.append(links)
         # σ's margin fallback (:func:`maner_env.rules.pick_place_goals`): when the margin walls
         # a goal off, the env plans at the bare robot radius. The same layer here, so that a
-        # goal only the bare radius reaches (a target in a narrow pocket) is not refused.
+        # goal only the bare radius reaches (a target in a narrow pocket) is not refused. Its
+        # distance map is only built when a pick cost needs it (:meth:`_bare_dmap`).
         self.bare_radius = (np.minimum(radii, float(spec.radius)) if bare_fallback
                             else radii.copy())
         self.bare_comps: list[set[int]] = []
-        self.bare_dmaps = self.dmaps.copy()
+        self._bare_links: list[list[int]] = []
+        self._bare_dmaps: dict[int, np.ndarray] = {}
         for r in range(m):
-            comps = set(self.robot_comps[r])
-            b = float(self.bare_radius[r])
-            if comps and b < float(radii[r]):
-                links = self._links(starts[r], b)
-                labels = self.base.components(b)
-                comps = {int(labels.flat[c]) for c in links} - {0}
-                if links:
-                    src = np.zeros(occ.shape, dtype=bool)
-                    src.flat[links] = True
-                    self.bare_dmaps[r] = self.base.distance_map(src, b)
+            comps, links = set(self.robot_comps[r]), []
+            if comps and self.bare_radius[r] < radii[r]:
+                links, comps = self._start_layer(starts[r], float(self.bare_radius[r]))
             self.bare_comps.append(comps)
+            self._bare_links.append(links)
         # Pick cost: robot -> nearest free cell within reach of each object.
         self._regions: dict[tuple[int, float], np.ndarray] = {}
         self.pick_cost = np.full((m, n), np.inf)
@@ -129,7 +121,7 @@ class Workspace:
                 if not np.isfinite(self.pick_cost[r, o]) and self.bare_radius[r] < radii[r]:
                     region = self.pick_region(o, float(self.bare_radius[r]))
                     if region.any():
-                        self.pick_cost[r, o] = float(self.bare_dmaps[r][region].min())
+                        self.pick_cost[r, o] = float(self._bare_dmap(r)[region].min())
         self._from_object: dict[tuple[int, float], np.ndarray] = {}
         # Candidate place points: every cell centre the place rule's static part accepts (it
         # depends on the static map only, fixed for an episode: kept across decisions).
@@ -245,6 +237,28 @@ class Workspace:
         return int((self._lifted(obj)[1] & ~self._access[3]).sum())
 
     # -- helpers ------------------------------------------------------------------------------
+    def _start_layer(self, xy: np.ndarray, radius: float) -> tuple[list[int], set[int]]:
+        """A robot's start links (:meth:`_links`) at ``radius`` and the free components they
+        lie in."""
+        links = self._links(xy, radius)
+        labels = self.base.components(radius)
+        return links, {int(labels.flat[c]) for c in links} - {0}
+
+    def _start_dmap(self, links: list[int], radius: float) -> np.ndarray:
+        """Driving distance map from the start links ``links`` (non-empty) at ``radius``."""
+        src = np.zeros(self.occ.shape, dtype=bool)
+        src.flat[links] = True
+        return self.base.distance_map(src, radius)
+
+    def _bare_dmap(self, robot: int) -> np.ndarray:
+        """The robot's distance map at the bare radius of σ's margin fallback (its planning-
+        radius map where the bare layer has no start link); built on first use."""
+        if robot not in self._bare_dmaps:
+            links = self._bare_links[robot]
+            self._bare_dmaps[robot] = (self._start_dmap(links, float(self.bare_radius[robot]))
+                                       if links else self.dmaps[robot])
+        return self._bare_dmaps[robot]
+
     def _links(self, xy: np.ndarray, radius: float) -> list[int]:
         """Free cells of the 3x3 window a robot at ``xy`` reaches by one clear straight move."""
         h, w = self.occ.shape
