@@ -176,6 +176,39 @@ def test_cli_entry(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert code == 0
     assert (tmp_path / "qual" / "manifest.json").is_file()
     assert "pick:" in capsys.readouterr().out
+    assert read_summary(tmp_path)["config"]["labels"]["route_factor"] == 0.25  # the default
+
+
+def test_label_overrides_reach_the_labels_and_bad_ones_fail(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from maner_agents.maner.datagen_config import parse_label_overrides
+    from maner_agents.maner.label_config import DEFAULT_LABELS
+
+    cfg = parse_label_overrides(["route_factor=1", "mode=paper"])
+    assert cfg.route_factor == 1.0 and isinstance(cfg.route_factor, float)
+    assert cfg.mode == "paper" and cfg.pick_scale == DEFAULT_LABELS.pick_scale
+    assert parse_label_overrides(None) == DEFAULT_LABELS
+    with pytest.raises(ValueError, match="unknown label field 'route'.*route_factor"):
+        parse_label_overrides(["route=1"])
+    with pytest.raises(ValueError, match="not KEY=VALUE"):
+        parse_label_overrides(["route_factor"])
+    with pytest.raises(ValueError, match="route_factor must be in"):
+        parse_label_overrides(["route_factor=2"])
+    # the CLI: the labels are recorded and are what the samples were labelled with
+    code = main_datagen(["--preset", "cpu", "--out", str(tmp_path / "a"), "--envs", "1",
+                         "--configs", "2", "--workers", "1", "--no-progress", "--seed", "5",
+                         "--labels", "route_factor=1.0"])
+    assert code == 0
+    rec = read_summary(tmp_path / "a")["config"]
+    assert rec["labels"]["route_factor"] == 1.0
+    assert DatagenConfig.from_dict(rec).labels == dataclasses.replace(DEFAULT_LABELS,
+                                                                       route_factor=1.0)
+    code = main_datagen(["--preset", "cpu", "--out", str(tmp_path / "b"), "--envs", "1",
+                         "--configs", "1", "--workers", "1", "--no-progress",
+                         "--labels", "bogus=1"])
+    assert code == 2
+    assert "unknown label field 'bogus'" in capsys.readouterr().out
+    assert not (tmp_path / "b" / "pick").exists()
 
 
 def test_train_and_export_weights(tmp_path: Path, tiny: Path) -> None:
@@ -239,8 +272,14 @@ def test_recipe_one_command_generate_train_quality_export(tmp_path: Path) -> Non
     # a fine-tuning recipe records what it started from (sha256 + that run's recipe)
     code = main_recipe(["--seed", "3", "--out", str(tmp_path / "ft"), "--envs", "1",
                         "--configs", "3", "--epochs", "1", "--workers", "1", "--sequential",
-                        "--no-progress", "--init-from", str(tmp_path / "weights")])
+                        "--no-progress", "--init-from", str(tmp_path / "weights"),
+                        "--labels", "route_factor=1.0", "--rank-weight", "0.5"])
     assert code == 0
+    ft = json.loads((tmp_path / "ft" / "recipe.json").read_text())
+    assert ft["data"]["config"]["labels"]["route_factor"] == 1.0
+    assert ft["train_config"]["rank_weight"] == 0.5
+    side = json.loads((tmp_path / "ft" / "weights" / "pick.json").read_text())
+    assert side["train_config"]["rank_weight"] == 0.5
     init = json.loads((tmp_path / "ft" / "weights" / "qual.json").read_text())["recipe"][
         "init_from"]
     from maner_agents.maner.checkpoint import file_sha256

@@ -25,7 +25,7 @@ from maner_agents.maner import (
     train,
     train_step,
 )
-from maner_agents.maner.training import heatmap_loss, make_optimizer, top1_hits
+from maner_agents.maner.training import heatmap_loss, make_optimizer, rank_loss, top1_hits
 
 SIZE, GRID = 16, 4
 TINY = NetConfig(image_size=SIZE, patch_size=4, d_model=16, depth=1, heads=2, mlp_ratio=2.0)
@@ -473,6 +473,41 @@ def test_label_weighted_loss_and_top1_hits() -> None:
     assert top1_hits(pred, y).tolist() == [True, True]
     with pytest.raises(ValueError, match="label_weight"):
         TrainConfig(label_weight=-1.0)
+
+
+def test_rank_loss_orders_labelled_patches_only() -> None:
+    y = torch.zeros(3, 4, 4)
+    y[0, 0, 0], y[0, 2, 2] = 1.0, 0.5     # two labelled patches
+    y[1, 1, 1] = 1.0                      # one labelled patch: no order to learn
+    y[2, 0, 1], y[2, 3, 0] = 0.2, 0.8
+    right = torch.full((3, 4, 4), 0.5)
+    right[0, 0, 0], right[0, 2, 2] = 0.9, 0.1
+    right[2, 0, 1], right[2, 3, 0] = 0.1, 0.9
+    wrong = right.clone()
+    wrong[0, 0, 0], wrong[0, 2, 2] = 0.1, 0.9
+    # the right order costs less; unlabelled patches and values other than the order do not
+    # matter: the same order with other values and a huge unlabelled patch keeps the loss low
+    lr, lw = float(rank_loss(right, y)), float(rank_loss(wrong, y))
+    assert lr < lw
+    other = right.clone()
+    other[0, 3, 3] = 1.0 - 1e-4
+    assert float(rank_loss(other, y)) == pytest.approx(lr)
+    # samples with fewer than two labelled patches are left out of the mean
+    assert float(rank_loss(right[1:2], y[1:2])) == 0.0
+    assert float(rank_loss(right[[0, 2]], y[[0, 2]])) == pytest.approx(lr)
+    # a sharper target (smaller temperature) punishes a wrong order more
+    assert float(rank_loss(wrong, y, temperature=0.1)) > float(rank_loss(wrong, y, 1.0))
+    # the term adds to the L2 loss with its weight, and gradients flow through it
+    base = float(heatmap_loss(right, y, 10.0))
+    assert float(heatmap_loss(right, y, 10.0, rank_weight=0.5)) == pytest.approx(base + 0.5 * lr)
+    p = wrong.clone().requires_grad_(True)
+    rank_loss(p, y).backward()
+    assert p.grad[0, 0, 0] < 0 < p.grad[0, 2, 2]  # pushes the best patch up, the other down
+    assert float(p.grad[1].abs().sum()) == 0.0
+    with pytest.raises(ValueError, match="rank_weight"):
+        TrainConfig(rank_weight=-1.0)
+    with pytest.raises(ValueError, match="rank_temperature"):
+        TrainConfig(rank_temperature=0.0)
 
 
 def test_train_warm_start_from_checkpoint(tmp_path) -> None:

@@ -57,6 +57,9 @@ def configure_train(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", help="auto / cpu / cuda[:N]")
     parser.add_argument("--label-weight", type=float, metavar="L",
                         help="override the preset's label_weight (0 = the paper's plain L2)")
+    parser.add_argument("--rank-weight", type=float, metavar="MU",
+                        help="override the preset's rank_weight (weight of the listwise "
+                             "ranking term; 0 = L2 only)")
     parser.add_argument("--init-from", metavar="PATH",
                         help="warm start (fine-tune) from checkpoints: a directory with "
                              "{net}.safetensors or {net}_best.safetensors, e.g. "
@@ -73,7 +76,7 @@ def configure_train(parser: argparse.ArgumentParser) -> None:
 def _config(preset_name: str, epochs: int | None, threads: int | None,
             device: str | None, label_weight: float | None = None,
             seed: int | None = None, max_batches: int | None = None,
-            val_batches: int | None = None) -> Any:
+            val_batches: int | None = None, rank_weight: float | None = None) -> Any:
     from .config import preset
 
     cfg = preset(preset_name)
@@ -92,6 +95,8 @@ def _config(preset_name: str, epochs: int | None, threads: int | None,
         over["device"] = device
     if label_weight is not None:
         over["label_weight"] = label_weight
+    if rank_weight is not None:
+        over["rank_weight"] = rank_weight
     return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, **over))
 
 
@@ -117,10 +122,12 @@ def train_all(
     seed: int | None = None,
     max_batches: int | None = None,
     val_batches: int | None = None,
+    rank_weight: float | None = None,
 ) -> dict[str, Path]:
     """Train several networks on ``data_dir/{net}``; returns net -> best checkpoint path.
 
-    ``label_weight``, ``seed`` (init, shuffle, augmentation and split), ``max_batches``
+    ``label_weight``, ``rank_weight``, ``seed`` (init, shuffle, augmentation and split),
+    ``max_batches``
     (per epoch) and ``val_batches`` override the preset's; ``init_from`` warm-starts every
     network (see :func:`.training.train`).
 
@@ -137,7 +144,7 @@ def train_all(
         if not (Path(data_dir) / n).is_dir():
             raise ValueError(f"dataset {Path(data_dir) / n} not found (run `maner datagen`)")
     cfg = _config(preset_name, epochs, threads, device, label_weight, seed, max_batches,
-                  val_batches)
+                  val_batches, rank_weight)
     init = None if init_from is None else str(init_from)
     jobs = [(n, str(data_dir), str(out_dir), cfg, progress and not parallel, init) for n in nets]
     if parallel and len(jobs) > 1:
@@ -152,7 +159,8 @@ def _run_train(args: argparse.Namespace) -> int:
     try:
         best = train_all(args.data, args.out, args.preset, args.nets, args.epochs, args.threads,
                          args.device, args.parallel, not args.no_progress,
-                         args.label_weight, args.init_from)
+                         args.label_weight, args.init_from,
+                         rank_weight=args.rank_weight)
     except ValueError as exc:
         print(f"maner train: error: {exc}")
         return 2
@@ -269,6 +277,8 @@ def recipe(
     datagen_minutes: float | None = None,
     max_batches: int | None = None,
     val_batches: int | None = None,
+    labels: list[str] | tuple[str, ...] | None = None,
+    rank_weight: float | None = None,
 ) -> dict[str, Any]:
     """The weights recipe from one seed: generate -> train -> quality -> export (resumable).
 
@@ -314,6 +324,11 @@ def recipe(
     max_batches, val_batches : int, optional
         ``TrainConfig.max_batches_per_epoch`` / ``val_max_batches`` overrides (epochs of at
         most this many training batches; validation on the first this-many batches).
+    labels : list of str, optional
+        ``KEY=VALUE`` overrides of the label constants the data is made with
+        (:func:`.datagen_config.parse_label_overrides`; ``None``: the efficient teacher's).
+    rank_weight : float, optional
+        ``TrainConfig.rank_weight`` override (the listwise ranking term of the loss).
 
     Returns
     -------
@@ -330,6 +345,7 @@ def recipe(
 
     from .config import preset as get_preset
     from .datagen import datagen_preset, dataset_fingerprint, generate_dataset, read_summary
+    from .datagen_config import parse_label_overrides
     from .training import quality, quality_table, read_log
 
     out = Path(out_dir)
@@ -348,6 +364,8 @@ def recipe(
     record["load_average_start"] = [round(x, 2) for x in os.getloadavg()]
     over = {k: v for k, v in (("n_envs", n_envs), ("configs_per_env", configs_per_env))
             if v is not None}
+    if labels:
+        over["labels"] = parse_label_overrides(labels)
     dcfg = datagen_preset(preset_name, seed=seed, **over)
     generate_dataset(data, dcfg, workers=workers, progress=progress, max_shards=max_shards,
                      max_seconds=None if datagen_minutes is None else 60.0 * datagen_minutes)
@@ -363,10 +381,10 @@ def recipe(
     t1 = time.perf_counter()
     train_all(data, run, preset_name, NET_NAMES, epochs, threads, None, parallel, progress,
               init_from=init_from, seed=seed, max_batches=max_batches,
-              val_batches=val_batches)
+              val_batches=val_batches, rank_weight=rank_weight)
     phase("train", t1)
     tcfg = _config(preset_name, epochs, threads, None, None, seed, max_batches,
-                   val_batches).train
+                   val_batches, rank_weight).train
     record["train_config"] = tcfg.to_dict()
     record["net_config"] = get_preset(preset_name).net.to_dict()
     record["training"] = {}
@@ -460,6 +478,11 @@ def main_recipe(argv: list[str] | None = None) -> int:
     parser.add_argument("--init-from", metavar="DIR",
                         help="fine-tune from these checkpoints (e.g. maner_agents/weights); "
                              "their sha256 go into the record")
+    parser.add_argument("--labels", nargs="+", metavar="KEY=VALUE",
+                        help="label constants of the data (LabelConfig fields), e.g. "
+                             "route_factor=1.0")
+    parser.add_argument("--rank-weight", type=float, metavar="MU",
+                        help="override the preset's rank_weight (listwise ranking term)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     try:
@@ -469,7 +492,8 @@ def main_recipe(argv: list[str] | None = None) -> int:
                      command=["python", "-m", "maner_agents.maner.commands", "recipe",
                               *(sys.argv[2:] if argv is None else argv)],
                      init_from=args.init_from, datagen_minutes=args.datagen_minutes,
-                     max_batches=args.max_batches, val_batches=args.val_batches)
+                     max_batches=args.max_batches, val_batches=args.val_batches,
+                     labels=args.labels, rank_weight=args.rank_weight)
     except ValueError as exc:
         print(f"recipe: error: {exc}")
         return 2

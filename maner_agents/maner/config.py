@@ -255,6 +255,17 @@ class TrainConfig:
         paper's plain L2. A positive ``λ`` stops a sparse label (Φ_pick's is non-zero only on
         the few patches holding objects) from being fitted by an all-zero map: the patches the
         policy reads (high label values) weigh up to ``1 + λ`` times more.
+    rank_weight : float
+        ``μ >= 0`` of a listwise ranking term added to the L2 loss (not in the paper; ``0``
+        disables it): per sample, the cross-entropy between the softmax of the predicted logits
+        over the labelled patches (``y > 0``) and the softmax of ``log(y) / rank_temperature``
+        over the same patches. The L2 loss fits label values; the policy reads only the
+        *order* of the objects' scores (argmax, top-K, Hungarian on ``-log Q``), which this term
+        trains directly. See :func:`~maner_agents.maner.training.heatmap_loss`.
+    rank_temperature : float
+        ``τ > 0`` of the ranking target: the target weights are ``y**(1/τ)`` normalised, so
+        ``τ = 1`` matches the label's own proportions and a small ``τ`` approaches the one-hot
+        best patch.
     """
 
     batch_size: int = 120
@@ -274,6 +285,8 @@ class TrainConfig:
     num_workers: int = 0
     max_cached_shards: int = 0
     label_weight: float = 0.0
+    rank_weight: float = 0.0
+    rank_temperature: float = 0.25
     stream_window: int = 8
     max_batches_per_epoch: int | None = None
     val_max_batches: int | None = None
@@ -324,6 +337,15 @@ class TrainConfig:
         if not (math.isfinite(self.label_weight) and self.label_weight >= 0):
             raise ValueError(
                 f"TrainConfig.label_weight must be a finite float >= 0, got {self.label_weight!r}"
+            )
+        if not (math.isfinite(self.rank_weight) and self.rank_weight >= 0):
+            raise ValueError(
+                f"TrainConfig.rank_weight must be a finite float >= 0, got {self.rank_weight!r}"
+            )
+        if not (math.isfinite(self.rank_temperature) and self.rank_temperature > 0):
+            raise ValueError(
+                "TrainConfig.rank_temperature must be a finite float > 0, got "
+                f"{self.rank_temperature!r}"
             )
         if isinstance(self.stream_window, bool) or not (
             isinstance(self.stream_window, int) and self.stream_window >= 1

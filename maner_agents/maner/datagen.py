@@ -62,7 +62,7 @@ from maner_env.render import SceneRenderer
 from maner_env.scene import Scene
 
 from .config import NET_NAMES, PRESET_NAMES
-from .datagen_config import DatagenConfig, datagen_preset
+from .datagen_config import DatagenConfig, datagen_preset, parse_label_overrides
 from .encoding import NetGeometry, feas_input, pick_input, qual_input, scene_view
 from .labels import (
     feas_label,
@@ -578,6 +578,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--configs", type=int, metavar="K", help="configurations per env (K)")
     parser.add_argument("--envs-per-shard", type=int, metavar="E")
     parser.add_argument("--seed", type=int, metavar="S", help="base seed")
+    parser.add_argument("--labels", nargs="+", metavar="KEY=VALUE",
+                        help="label constants (LabelConfig fields), e.g. route_factor=1.0 or "
+                             "mode=paper; default: the efficient teacher's")
     parser.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)),
                         metavar="N", help="local worker processes (default: cores)")
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
@@ -595,6 +598,8 @@ def _run(args: argparse.Namespace) -> int:
                                    ("envs_per_shard", args.envs_per_shard),
                                    ("seed", args.seed)) if v is not None}
     try:
+        if args.labels:
+            overrides["labels"] = parse_label_overrides(args.labels)
         config = datagen_preset(args.preset, **overrides)
         dirs = generate_dataset(args.out, config, workers=args.workers, backend=args.backend,
                                 ray_address=args.ray_address, progress=not args.no_progress,

@@ -14,7 +14,7 @@ from maner_env.config import TASKS, EnvConfig
 from .config import NetConfig, preset
 from .label_config import LabelConfig
 
-__all__ = ["DatagenConfig", "datagen_preset"]
+__all__ = ["DatagenConfig", "datagen_preset", "parse_label_overrides"]
 
 
 @dataclass(frozen=True)
@@ -135,6 +135,39 @@ class DatagenConfig:
             if k in kw:
                 kw[k] = tuple(kw[k])
         return cls(**kw)
+
+
+def parse_label_overrides(tokens: list[str] | tuple[str, ...] | None,
+                          base: LabelConfig | None = None) -> LabelConfig:
+    """A :class:`LabelConfig` from ``KEY=VALUE`` command-line tokens (``--labels``).
+
+    Values are literals (:func:`maner_agents.literals.parse_literal`); keys are
+    :class:`LabelConfig` fields, e.g. ``["route_factor=1.0"]`` or ``["mode=paper"]``.
+
+    Raises
+    ------
+    ValueError
+        A token without ``=``, an unknown field (the message lists the allowed ones) or a value
+        :class:`LabelConfig` rejects.
+    """
+    from maner_agents.literals import parse_literal
+
+    base = LabelConfig() if base is None else base
+    names = [f.name for f in dataclasses.fields(LabelConfig)]
+    over: dict[str, Any] = {}
+    for tok in tokens or ():
+        key, sep, raw = str(tok).partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"label override {tok!r} is not KEY=VALUE (e.g. route_factor=1.0)")
+        if key not in names:
+            raise ValueError(f"unknown label field {key!r}; allowed: {names}")
+        value = parse_literal(raw.strip())
+        default = getattr(base, key)
+        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        over[key] = value
+    return dataclasses.replace(base, **over)
 
 
 def datagen_preset(name: str, **overrides: Any) -> DatagenConfig:

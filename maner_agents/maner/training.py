@@ -84,14 +84,44 @@ def make_optimizer(
 
 
 def heatmap_loss(pred: torch.Tensor, target: torch.Tensor,
-                 label_weight: float = 0.0) -> torch.Tensor:
-    """L2 loss over patches and batch: ``mean((1 + label_weight * y) * (pred - y)**2)``.
+                 label_weight: float = 0.0, rank_weight: float = 0.0,
+                 rank_temperature: float = 0.25) -> torch.Tensor:
+    """L2 loss over patches and batch: ``mean((1 + label_weight * y) * (pred - y)**2)``, plus
+    ``rank_weight`` times :func:`rank_loss` when it is positive.
 
-    ``label_weight = 0`` is the paper's plain mean squared error.
+    ``label_weight = rank_weight = 0`` is the paper's plain mean squared error.
     """
     if label_weight == 0.0:
-        return torch.nn.functional.mse_loss(pred, target)
-    return ((1.0 + label_weight * target) * (pred - target).square()).mean()
+        loss = torch.nn.functional.mse_loss(pred, target)
+    else:
+        loss = ((1.0 + label_weight * target) * (pred - target).square()).mean()
+    if rank_weight > 0.0:
+        loss = loss + rank_weight * rank_loss(pred, target, rank_temperature)
+    return loss
+
+
+def rank_loss(pred: torch.Tensor, target: torch.Tensor, temperature: float = 0.25,
+              eps: float = 1e-6) -> torch.Tensor:
+    """Listwise ranking loss over each sample's labelled patches (``target > 0``).
+
+    The predicted distribution is the softmax of the logits ``logit(pred)`` (``pred`` is a
+    sigmoid output in (0, 1)) over the labelled patches; the target distribution is
+    ``target**(1 / temperature)`` normalised over the same patches. Returns the mean
+    cross-entropy over samples with at least two labelled patches (0 when there are none): it
+    is minimal when the predicted order of the labelled patches is the label's, whatever the
+    values.
+    """
+    p = pred.flatten(1).clamp(eps, 1.0 - eps)
+    y = target.flatten(1)
+    mask = y > 0
+    keep = mask.sum(dim=1) >= 2
+    if not bool(keep.any()):
+        return pred.sum() * 0.0
+    p, y, mask = p[keep], y[keep], mask[keep]
+    neg = torch.full_like(p, -torch.inf)
+    logq = torch.log_softmax(torch.where(mask, torch.logit(p), neg), dim=1)
+    w = torch.softmax(torch.where(mask, torch.log(y.clamp_min(eps)) / temperature, neg), dim=1)
+    return -(w * torch.where(mask, logq, torch.zeros_like(logq))).sum(dim=1).mean()
 
 
 def top1_hits(pred: torch.Tensor, target: torch.Tensor, rel: float = 0.95) -> torch.Tensor:
@@ -116,16 +146,19 @@ def train_step(
     grad_clip: float | None = None,
     label_weight: float = 0.0,
     channels_last: bool = False,
+    rank_weight: float = 0.0,
+    rank_temperature: float = 0.25,
 ) -> float:
     """One optimiser step on a batch of stored-format tensors; returns the loss before the step
-    (:func:`heatmap_loss` with ``label_weight``). ``channels_last`` feeds the input in
+    (:func:`heatmap_loss` with ``label_weight``, ``rank_weight`` and ``rank_temperature``).
+    ``channels_last`` feeds the input in
     channels-last memory format (the model should have been converted likewise)."""
     device = next(model.parameters()).device
     model.train()
     x = _input(batch, device, channels_last)
     y = batch["y"].to(device=device, dtype=torch.float32)
     optimizer.zero_grad(set_to_none=True)
-    loss = heatmap_loss(model(x), y, label_weight)
+    loss = heatmap_loss(model(x), y, label_weight, rank_weight, rank_temperature)
     loss.backward()
     if grad_clip is not None:
         torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
@@ -145,7 +178,8 @@ def _input(batch: dict[str, torch.Tensor], device: torch.device,
 @torch.no_grad()
 def evaluate(model: HeatmapNet, loader: DataLoader | IterableDataset,
              label_weight: float = 0.0, with_top1: bool = False,
-             channels_last: bool = False) -> float | tuple[float, float]:
+             channels_last: bool = False, rank_weight: float = 0.0,
+             rank_temperature: float = 0.25) -> float | tuple[float, float]:
     """Mean loss over a loader (eval mode, sample-weighted; :func:`heatmap_loss`).
 
     With ``with_top1`` also returns the fraction of :func:`top1_hits`.
@@ -158,7 +192,8 @@ def evaluate(model: HeatmapNet, loader: DataLoader | IterableDataset,
         x = _input(batch, device, channels_last)
         y = batch["y"].to(device=device, dtype=torch.float32)
         pred = model(x)
-        total += float(heatmap_loss(pred, y, label_weight)) * y.shape[0]
+        total += float(heatmap_loss(pred, y, label_weight, rank_weight,
+                                    rank_temperature)) * y.shape[0]
         if with_top1:
             hits += int(top1_hits(pred, y).sum())
         n += y.shape[0]
@@ -374,12 +409,15 @@ def _train(
         batch_bar = tqdm(train_loader, desc=f"epoch {epoch + 1}", leave=False, unit="batch")
         for batch in batch_bar:
             losses.append(train_step(model, batch, optimizer, scheduler, tcfg.grad_clip,
-                                     tcfg.label_weight, tcfg.channels_last))
+                                     tcfg.label_weight, tcfg.channels_last,
+                                     tcfg.rank_weight, tcfg.rank_temperature))
             step += 1
             batch_bar.set_postfix(loss=f"{losses[-1]:.4f}")
         train_seconds = time.perf_counter() - t0
         val_loss, val_top1 = evaluate(model, val_loader, tcfg.label_weight, with_top1=True,
-                                      channels_last=tcfg.channels_last)
+                                      channels_last=tcfg.channels_last,
+                                      rank_weight=tcfg.rank_weight,
+                                      rank_temperature=tcfg.rank_temperature)
         train_loss = float(np.mean(losses)) if losses else float("nan")
         improved = val_loss < best_val
         if improved:
