@@ -31,6 +31,7 @@ Usage::
     python benchmarks/maner_policy.py --quick     # a few minutes: 2 episodes, 3 sizes a sweep
     python benchmarks/maner_policy.py             # 5 episodes, objects 8/16/24/32, robots 2..6
     python benchmarks/maner_policy.py --episodes 10 --objects 8 16 --robots 2 3
+    python benchmarks/maner_policy.py --weights runs/recipe-0/weights   # other weights
 """
 
 from __future__ import annotations
@@ -60,9 +61,13 @@ TARGET_IT_S = 1.0
 TARGET_EXPONENT = {"objects": 1.2, "robots": 1.5}
 
 
-def _factory(oracle: bool) -> tuple[Callable[[], ManerPolicy], str]:
+def _factory(oracle: bool, weights: str | None = None
+             ) -> tuple[Callable[[], ManerPolicy], str]:
     if oracle:
         return ManerOraclePolicy, "oracle (label functions)"
+    if weights is not None:
+        ManerPolicy.from_pretrained(weights)  # fails here, naming the folder
+        return (lambda: ManerPolicy.from_pretrained(weights)), f"weights {weights}"
     try:
         ManerPolicy.from_pretrained()
         return (lambda: ManerPolicy.from_pretrained()), "shipped weights"
@@ -248,6 +253,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                     help="cap episodes at this many macro-steps per object (env default 4)")
     ap.add_argument("--uncertified", action="store_true", help="plain (uncertified) scenes")
     ap.add_argument("--oracle", action="store_true", help="label functions instead of networks")
+    ap.add_argument("--weights", metavar="DIR", default=None,
+                    help="weights folder (default: the shipped weights)")
     args = ap.parse_args(argv)
     import torch
     from threadpoolctl import threadpool_limits
@@ -261,7 +268,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     env_kwargs: dict[str, Any] = {"certified": not args.uncertified}
     if args.image_size:
         env_kwargs["image_size"] = args.image_size
-    make, label = _factory(args.oracle)
+    make, label = _factory(args.oracle, args.weights)
     t0 = time.perf_counter()
     print(f"MANER IT per episode (CPU s of policy.reset + act, one thread); networks: {label}; "
           f"{episodes} episodes per configuration, seeds {args.seed}..; "

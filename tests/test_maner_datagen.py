@@ -243,6 +243,25 @@ def test_train_and_export_weights(tmp_path: Path, tiny: Path) -> None:
         export_weights(run, tiny, tmp_path / "weights", ["pick"])
 
 
+def test_train_export_records_how_the_weights_were_made(tmp_path: Path, tiny: Path) -> None:
+    import json
+
+    from maner_agents.maner.checkpoint import DEFAULT_WEIGHTS_DIR, file_sha256
+    from maner_agents.maner.commands import main_train
+
+    argv = ["--preset", "cpu", "--data", str(tiny), "--out", str(tmp_path / "run"), "--nets",
+            "pick", "--epochs", "1", "--threads", "1", "--rank-weight", "0.5", "--init-from",
+            str(DEFAULT_WEIGHTS_DIR), "--export", str(tmp_path / "w"), "--no-progress"]
+    assert main_train(argv) == 0
+    side = json.loads((tmp_path / "w" / "pick.json").read_text())
+    assert side["train"]["command"] == ["maner", "train", *argv]
+    assert side["train"]["init_from"]["sha256"] == file_sha256(
+        DEFAULT_WEIGHTS_DIR / "pick.safetensors")
+    assert "commit" in side["train"]["git"] and side["train_config"]["rank_weight"] == 0.5
+    assert side["generator_config"]["labels"] == dataclasses.asdict(TINY.labels)
+    assert not (tmp_path / "w" / "feas.json").exists()
+
+
 def test_recipe_one_command_generate_train_quality_export(tmp_path: Path) -> None:
     import json
 
@@ -280,6 +299,23 @@ def test_recipe_one_command_generate_train_quality_export(tmp_path: Path) -> Non
     assert ft["train_config"]["rank_weight"] == 0.5
     side = json.loads((tmp_path / "ft" / "weights" / "pick.json").read_text())
     assert side["train_config"]["rank_weight"] == 0.5
+    # a partial recipe: only pick is trained and exported; the quality phase scores the others
+    # from the starting weights; without them it is refused before any work
+    code = main_recipe(["--seed", "3", "--out", str(tmp_path / "p"), "--envs", "1",
+                        "--configs", "3", "--epochs", "1", "--workers", "1", "--sequential",
+                        "--no-progress", "--init-from", str(tmp_path / "weights"),
+                        "--nets", "pick"])
+    assert code == 0
+    assert sorted(p.name for p in (tmp_path / "p" / "weights").iterdir()) == [
+        "pick.json", "pick.safetensors"]
+    part = json.loads((tmp_path / "p" / "recipe.json").read_text())
+    assert part["nets"] == ["pick"] and set(part["training"]) == {"pick"}
+    assert "feas_argmax_feasible" in part["quality"]
+    side = json.loads((tmp_path / "p" / "weights" / "pick.json").read_text())
+    assert side["recipe"]["nets"] == ["pick"]
+    assert main_recipe(["--seed", "3", "--out", str(tmp_path / "q"), "--envs", "1",
+                        "--no-progress", "--nets", "pick"]) == 2
+    assert not (tmp_path / "q" / "data").exists()
     init = json.loads((tmp_path / "ft" / "weights" / "qual.json").read_text())["recipe"][
         "init_from"]
     from maner_agents.maner.checkpoint import file_sha256

@@ -167,9 +167,38 @@ def _run_train(args: argparse.Namespace) -> int:
     for net, path in best.items():
         print(f"{net}: {path}")
     if args.export:
-        for net, path in export_weights(args.out, args.data, args.export, args.nets).items():
+        extra = _train_provenance(args)
+        for net, path in export_weights(args.out, args.data, args.export, args.nets,
+                                        extra=extra).items():
             print(f"exported {net}: {path}")
     return 0
+
+
+def _train_provenance(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """Sidecar fields of a ``maner train --export``: how the weights were made (command line,
+    git commit, torch, train config, and the sha256 of the checkpoint each net started from)."""
+    import sys
+
+    import torch
+
+    from .checkpoint import file_sha256
+    from .training import _init_path
+
+    cfg = _config(args.preset, args.epochs, args.threads, args.device, args.label_weight,
+                  rank_weight=args.rank_weight)
+    command = (["maner", "train", *args.argv] if hasattr(args, "argv")
+               else [Path(sys.argv[0]).name, *sys.argv[1:]])
+    common = {"command": command,
+              "git": git_commit(), "torch": torch.__version__, "preset": args.preset}
+    out: dict[str, dict[str, Any]] = {}
+    for net in args.nets:
+        init = None
+        if args.init_from is not None:
+            path = _init_path(args.init_from, net)
+            init = {"path": str(path), "sha256": file_sha256(path)}
+        out[net] = {"train": {**common, "init_from": init},
+                    "train_config": cfg.train.to_dict()}
+    return out
 
 
 def export_weights(
@@ -279,6 +308,7 @@ def recipe(
     val_batches: int | None = None,
     labels: list[str] | tuple[str, ...] | None = None,
     rank_weight: float | None = None,
+    nets: tuple[str, ...] | list[str] | None = None,
 ) -> dict[str, Any]:
     """The weights recipe from one seed: generate -> train -> quality -> export (resumable).
 
@@ -329,6 +359,10 @@ def recipe(
         (:func:`.datagen_config.parse_label_overrides`; ``None``: the efficient teacher's).
     rank_weight : float, optional
         ``TrainConfig.rank_weight`` override (the listwise ranking term of the loss).
+    nets : list of str, optional
+        Train and export only these networks (default: all three). The others' checkpoints come
+        from ``init_from`` (required then): the quality phase scores them from there, and they
+        are not exported.
 
     Returns
     -------
@@ -348,13 +382,20 @@ def recipe(
     from .datagen_config import parse_label_overrides
     from .training import quality, quality_table, read_log
 
+    nets = list(NET_NAMES) if nets is None else list(nets)
+    bad = [n for n in nets if n not in NET_NAMES]
+    if bad or not nets or len(set(nets)) != len(nets):
+        raise ValueError(f"nets must be distinct names from {list(NET_NAMES)}, got {nets}")
+    if set(nets) != set(NET_NAMES) and init_from is None:
+        raise ValueError(f"a recipe of {nets} only needs --init-from: the other networks' "
+                         "checkpoints are scored from there")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     data, run = out / "data", out / "run"
     weights = Path(export) if export is not None else out / "weights"
     record: dict[str, Any] = {"seed": seed, "preset": preset_name, "command": command,
                               "git": git_commit(), "torch": torch.__version__, "phases": {},
-                              "init_from": _init_record(init_from)}
+                              "init_from": _init_record(init_from), "nets": nets}
 
     def phase(name: str, t0: float) -> None:
         record["phases"][name] = {"wall_seconds": round(time.perf_counter() - t0, 1),
@@ -379,7 +420,7 @@ def recipe(
         else None,
     }
     t1 = time.perf_counter()
-    train_all(data, run, preset_name, NET_NAMES, epochs, threads, None, parallel, progress,
+    train_all(data, run, preset_name, nets, epochs, threads, None, parallel, progress,
               init_from=init_from, seed=seed, max_batches=max_batches,
               val_batches=val_batches, rank_weight=rank_weight)
     phase("train", t1)
@@ -388,7 +429,7 @@ def recipe(
     record["train_config"] = tcfg.to_dict()
     record["net_config"] = get_preset(preset_name).net.to_dict()
     record["training"] = {}
-    for net in NET_NAMES:
+    for net in nets:
         log = read_log(run, net)
         best = min(log, key=lambda r: r["val_loss"]) if log else {}
         record["training"][net] = {
@@ -398,25 +439,48 @@ def recipe(
             "train_samples_per_s": [r.get("train_samples_per_s") for r in log],
         }
     t2 = time.perf_counter()
-    figures = quality(data, run, quality_limit, tcfg)
+    scored = run
+    if set(nets) != set(NET_NAMES):
+        scored = _mixed_weights(out / "quality_weights", run, Path(init_from), nets)
+    figures = quality(data, scored, quality_limit, tcfg)
     phase("quality", t2)
     record["quality"] = figures
     record["quality_table"] = quality_table(figures)
     record["wall_seconds_total"] = round(time.perf_counter() - t0, 1)
     common = {"recipe": {k: record[k] for k in ("seed", "preset", "command", "git", "torch",
-                                                "wall_seconds_total", "phases", "init_from")},
+                                                "nets", "wall_seconds_total", "phases",
+                                                "init_from")},
               "train_config": record["train_config"],
               "data_fingerprint": record["data"]["fingerprint"],
               "data_states": record["data"]["states"],
               "label_code": record["data"]["label_code"],
               "quality": figures}
     t3 = time.perf_counter()
-    export_weights(run, data, weights, NET_NAMES,
-                   extra={n: {**common, "training": record["training"][n]} for n in NET_NAMES})
+    export_weights(run, data, weights, nets,
+                   extra={n: {**common, "training": record["training"][n]} for n in nets})
     phase("export", t3)
     record["weights"] = str(weights)
     (out / "recipe.json").write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
     return record
+
+
+def _mixed_weights(folder: Path, run: Path, init_from: Path,
+                   nets: list[str]) -> Path:
+    """A folder of checkpoints for the quality phase of a partial recipe: the trained ``nets``
+    from ``run``, the others from ``init_from`` (copies, replaced on every call)."""
+    import shutil
+
+    from .checkpoint import find_checkpoint
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for net in NET_NAMES:
+        src = (run / f"{net}_best.safetensors" if net in nets
+               else find_checkpoint(init_from, net))
+        if src is None or not src.is_file():
+            raise ValueError(f"no checkpoint of {net} for the quality phase in "
+                             f"{run if net in nets else init_from}")
+        shutil.copyfile(src, folder / f"{net}_best.safetensors")
+    return folder
 
 
 def _init_record(init_from: str | Path | None) -> dict[str, Any] | None:
@@ -483,6 +547,9 @@ def main_recipe(argv: list[str] | None = None) -> int:
                              "route_factor=1.0")
     parser.add_argument("--rank-weight", type=float, metavar="MU",
                         help="override the preset's rank_weight (listwise ranking term)")
+    parser.add_argument("--nets", nargs="+", choices=list(NET_NAMES),
+                        help="train and export only these networks (needs --init-from for "
+                             "the others)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     try:
@@ -493,7 +560,7 @@ def main_recipe(argv: list[str] | None = None) -> int:
                               *(sys.argv[2:] if argv is None else argv)],
                      init_from=args.init_from, datagen_minutes=args.datagen_minutes,
                      max_batches=args.max_batches, val_batches=args.val_batches,
-                     labels=args.labels, rank_weight=args.rank_weight)
+                     labels=args.labels, rank_weight=args.rank_weight, nets=args.nets)
     except ValueError as exc:
         print(f"recipe: error: {exc}")
         return 2
@@ -510,6 +577,8 @@ def main_train(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="maner train")
     configure_train(parser)
     args = parser.parse_args(argv)
+    if argv is not None:
+        args.argv = list(argv)
     return int(args.run(args) or 0)
 
 
