@@ -314,17 +314,16 @@ def _parse_kwargs(text: str, token: str) -> dict[str, Any]:
     """``key=value,key=value`` of a ``NAME[...]`` token; values are parsed like ``--env``
     values (:func:`maner_agents.literals.parse_literal`: numbers, true/false, null/None,
     quoted strings; anything else, e.g. a path, stays a string)."""
-    from maner_agents.literals import parse_literal
+    from maner_agents.literals import parse_assignment
 
     out: dict[str, Any] = {}
     for item in filter(None, (t.strip() for t in text.split(","))):
-        key, eq, value = item.partition("=")
-        key = key.strip()
-        if not eq or not key.isidentifier():
+        kv = parse_assignment(item)
+        if kv is None or not kv[0].isidentifier():
             raise PolicyError(
                 f"policy token {token!r}: expected NAME[key=value,...], got item {item!r}"
             )
-        out[key] = parse_literal(value.strip())
+        out[kv[0]] = kv[1]
     if not out:
         raise PolicyError(f"policy token {token!r}: empty keyword list in [...]")
     return out

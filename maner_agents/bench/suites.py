@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from maner_agents.literals import parse_literal
+from maner_agents.literals import parse_assignment
 
 __all__ = ["SUITES", "Suite", "config_key", "episode_seed", "get_suite", "list_suites"]
 
@@ -283,11 +283,11 @@ def parse_env_overrides(items: Iterable[str]) -> dict[str, Any]:
     """
     out: dict[str, Any] = {}
     for item in items:
-        key, sep, raw = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
+        kv = parse_assignment(item)
+        if kv is None:
             raise ValueError(f"--env expects KEY=VALUE, got {item!r}")
+        key, value = kv
         if not key.isidentifier():
             raise ValueError(f"--env key must be an identifier, got {key!r}")
-        out[key] = parse_literal(raw.strip())
+        out[key] = value
     return out

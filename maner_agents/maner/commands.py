@@ -107,6 +107,16 @@ def _train_one(job: tuple[str, str, str, Any, bool, str | None]) -> str:
     return str(train(net, Path(data) / net, out, cfg, progress=progress, init_from=init_from))
 
 
+def _check_nets(nets: tuple[str, ...] | list[str]) -> list[str]:
+    """``nets`` as a list, or ``ValueError`` unless it is a non-empty set of distinct names from
+    :data:`NET_NAMES`."""
+    nets = list(nets)
+    if not nets or len(set(nets)) != len(nets) or any(n not in NET_NAMES for n in nets):
+        raise ValueError(f"nets must be a non-empty subset of {list(NET_NAMES)} without "
+                         f"repeats, got {nets}")
+    return nets
+
+
 def train_all(
     data_dir: str | Path,
     out_dir: str | Path,
@@ -136,10 +146,7 @@ def train_all(
     ValueError
         Unknown net names, a missing dataset, or the errors of :func:`.training.train`.
     """
-    nets = list(nets)
-    bad = [n for n in nets if n not in NET_NAMES]
-    if bad or not nets:
-        raise ValueError(f"nets must be a non-empty subset of {list(NET_NAMES)}, got {nets}")
+    nets = _check_nets(nets)
     for n in nets:
         if not (Path(data_dir) / n).is_dir():
             raise ValueError(f"dataset {Path(data_dir) / n} not found (run `maner datagen`)")
@@ -181,7 +188,6 @@ def _train_provenance(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
 
     import torch
 
-    from .checkpoint import file_sha256
     from .training import _init_path
 
     cfg = _config(args.preset, args.epochs, args.threads, args.device, args.label_weight,
@@ -195,7 +201,7 @@ def _train_provenance(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         init = None
         if args.init_from is not None:
             path = _init_path(args.init_from, net)
-            init = {"path": str(path), "sha256": file_sha256(path)}
+            init = {"path": str(path), **_checkpoint_record(path)}
         out[net] = {"train": {**common, "init_from": init},
                     "train_config": cfg.train.to_dict()}
     return out
@@ -382,10 +388,7 @@ def recipe(
     from .datagen_config import parse_label_overrides
     from .training import quality, quality_table, read_log
 
-    nets = list(NET_NAMES) if nets is None else list(nets)
-    bad = [n for n in nets if n not in NET_NAMES]
-    if bad or not nets or len(set(nets)) != len(nets):
-        raise ValueError(f"nets must be distinct names from {list(NET_NAMES)}, got {nets}")
+    nets = _check_nets(NET_NAMES if nets is None else nets)
     if set(nets) != set(NET_NAMES) and init_from is None:
         raise ValueError(f"a recipe of {nets} only needs --init-from: the other networks' "
                          "checkpoints are scored from there")
@@ -483,11 +486,25 @@ def _mixed_weights(folder: Path, run: Path, init_from: Path,
     return folder
 
 
-def _init_record(init_from: str | Path | None) -> dict[str, Any] | None:
-    """sha256 (and the sidecar's ``recipe``, if any) of each checkpoint a warm start uses."""
+def _checkpoint_record(path: Path) -> dict[str, Any]:
+    """File name, sha256 and (if its sidecar has one) the ``recipe`` of a starting checkpoint."""
     import json
 
-    from .checkpoint import file_sha256, find_checkpoint, sidecar_path
+    from .checkpoint import file_sha256, sidecar_path
+
+    entry: dict[str, Any] = {"file": path.name, "sha256": file_sha256(path)}
+    side = sidecar_path(path)
+    if side.is_file():
+        try:
+            entry["recipe"] = json.loads(side.read_text()).get("recipe")
+        except (OSError, json.JSONDecodeError):
+            entry["recipe"] = None
+    return entry
+
+
+def _init_record(init_from: str | Path | None) -> dict[str, Any] | None:
+    """sha256 (and the sidecar's ``recipe``, if any) of each checkpoint a warm start uses."""
+    from .checkpoint import find_checkpoint
 
     if init_from is None:
         return None
@@ -497,14 +514,7 @@ def _init_record(init_from: str | Path | None) -> dict[str, Any] | None:
         found = find_checkpoint(folder, net) if folder.is_dir() else None
         if found is None:
             raise ValueError(f"init_from folder {folder} has no checkpoint for {net}")
-        entry: dict[str, Any] = {"file": found.name, "sha256": file_sha256(found)}
-        side = sidecar_path(found)
-        if side.is_file():
-            try:
-                entry["recipe"] = json.loads(side.read_text()).get("recipe")
-            except (OSError, json.JSONDecodeError):
-                entry["recipe"] = None
-        out[net] = entry
+        out[net] = _checkpoint_record(found)
     return out
 
 

@@ -150,19 +150,18 @@ def parse_label_overrides(tokens: list[str] | tuple[str, ...] | None,
         A token without ``=``, an unknown field (the message lists the allowed ones) or a value
         :class:`LabelConfig` rejects.
     """
-    from maner_agents.literals import parse_literal
+    from maner_agents.literals import parse_assignment
 
     base = LabelConfig() if base is None else base
     names = [f.name for f in dataclasses.fields(LabelConfig)]
     over: dict[str, Any] = {}
     for tok in tokens or ():
-        key, sep, raw = str(tok).partition("=")
-        key = key.strip()
-        if not sep or not key:
+        kv = parse_assignment(tok)
+        if kv is None:
             raise ValueError(f"label override {tok!r} is not KEY=VALUE (e.g. route_factor=1.0)")
+        key, value = kv
         if key not in names:
             raise ValueError(f"unknown label field {key!r}; allowed: {names}")
-        value = parse_literal(raw.strip())
         default = getattr(base, key)
         if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
