@@ -8,7 +8,7 @@ Usage::
 ``speed`` prints the median seconds per state (render + ground-truth inputs + labels, all three
 networks) of the ``cpu`` recipe. ``quality`` evaluates checkpoints ``{net}_best.safetensors`` (or
 ``{net}.safetensors``) on the deterministic validation split the trainer used (same
-``val_fraction``, ``split_by`` and seed; :func:`maner_agents.maner.training.quality`, streamed,
+``val_fraction``, ``split_by`` and seed; :func:`maner_agents.maner.quality.quality`, streamed,
 bounded memory) and prints the figures below, then issue 13's table (value, target, gap):
 
 * **pick** -- top-1 patch agreement (prediction argmax == label argmax) and *hit rate* (the
@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from maner_agents.maner.config import TrainConfig, preset
-from maner_agents.maner.training import quality, quality_table
+from maner_agents.maner.quality import quality, quality_table
 
 
 def speed(states: int, repeats: int) -> None:

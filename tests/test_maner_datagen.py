@@ -277,6 +277,10 @@ def test_recipe_one_command_generate_train_quality_export(tmp_path: Path) -> Non
     assert rec["data"]["fingerprint"] == dataset_fingerprint(tmp_path / "data")
     assert set(rec["phases"]) == {"datagen", "train", "quality", "export"}
     assert "pick_top1_objects" in rec["quality"] and "| figure |" in rec["quality_table"]
+    # Every label peak lies on a goal position of the object's colour (the colour filter of
+    # Φ_qual's class channels finds them); the network's peaks are scored the same way.
+    assert rec["quality"]["qual_label_on_class_target"] == 1.0
+    assert 0.0 <= rec["quality"]["qual_peak_on_class_target"] <= 1.0
     for net in ("pick", "feas", "qual"):
         side = json.loads((tmp_path / "weights" / f"{net}.json").read_text())
         assert side["recipe"]["seed"] == 3 and side["recipe"]["preset"] == "cpu"

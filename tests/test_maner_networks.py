@@ -248,3 +248,97 @@ def test_checkpoint_errors(tmp_path) -> None:
     with pytest.raises(CheckpointError, match="garbage.safetensors"):
         load_checkpoint(garbage)
     assert isinstance(CheckpointError("x"), ValueError)
+
+
+# ----------------------------------------------------------------------------- Φ_qual colour
+def _disc_image(size: int = 32, gain: float = 1.0) -> np.ndarray:
+    """A grey floor with a red disc, a half-covered red pixel, a green disc and a pink pixel
+    (robot 6's ID colour, the nearest to red), as a (3, size, size) float image in [0, 1]."""
+    from maner_env.palette import OBJECT_CLASS_RGB, ROBOT_ID_RGB
+
+    img = np.full((size, size, 3), 170.0)
+    yy, xx = np.mgrid[:size, :size]
+    img[(yy - 8) ** 2 + (xx - 8) ** 2 <= 4] = OBJECT_CLASS_RGB[0]
+    img[20, 5] = 0.5 * np.asarray(OBJECT_CLASS_RGB[0]) + 0.5 * 170.0
+    img[(yy - 20) ** 2 + (xx - 24) ** 2 <= 4] = OBJECT_CLASS_RGB[1]
+    img[4, 28] = ROBOT_ID_RGB[5]
+    img[28, 28] = 25.0  # an obstacle pixel
+    return np.clip(img * gain / 255.0, 0, 1).transpose(2, 0, 1).astype(np.float32)
+
+
+def test_class_filter_selects_the_class_and_nothing_else() -> None:
+    from maner_agents.maner.networks import class_filter
+
+    img = torch.as_tensor(_disc_image())[None].repeat(2, 1, 1, 1)
+    weights = torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    mask = class_filter(img, weights).numpy()
+    red, green = mask
+    assert red[8, 8] == pytest.approx(1.0) and green[20, 24] == pytest.approx(1.0)
+    assert red[20, 5] == pytest.approx(0.5, abs=0.02)  # the covered fraction
+    assert red[20, 24] == 0 and green[8, 8] == 0  # the other class
+    assert red[4, 28] < 0.15  # a robot ID ring close to red
+    assert red[0, 0] == 0 and red[28, 28] == 0 and green[0, 0] == 0  # floor, obstacle
+    # A lighting gain leaves the normalised mask as it is.
+    dim = class_filter(torch.as_tensor(_disc_image(gain=0.8))[None], weights[:1]).numpy()[0]
+    np.testing.assert_allclose(dim, red, atol=0.02)
+    # No pixel of the class: all zero, not NaN.
+    assert not class_filter(img[:1], torch.tensor([[0.0, 0.0, 1.0]])).any()
+
+
+def test_qual_class_channels_widen_only_qual() -> None:
+    cfg = dataclasses.replace(TINY, class_channels=True)
+    qual = build_network("qual", cfg, seed=0)
+    assert qual.encoder.net[0].in_channels == 11 and qual.config.class_channels
+    pick = build_network("pick", cfg, seed=0)
+    assert pick.encoder.net[0].in_channels == 7 and pick.config == TINY  # for_net
+    assert preset("cpu").net.class_channels and not preset("paper").net.class_channels
+    # The input the network takes is still the stored 9 channels.
+    with torch.no_grad():
+        assert qual(torch.rand(2, 9, 16, 16)).shape == (2, 4, 4)
+    with pytest.raises(ValueError, match="class_channels must be a bool"):
+        NetConfig(class_channels=1)
+
+
+def test_qual_class_channels_change_the_output_with_the_class() -> None:
+    """The extra channels carry the class: the same images with another M_seg class give
+    another heatmap, and its weights of the colour channels are what differs."""
+    cfg = dataclasses.replace(TINY, image_size=32, class_channels=True)
+    model = build_network("qual", cfg, seed=0).eval()
+    img = torch.as_tensor(_disc_image(32))
+    x = torch.zeros(2, 9, 32, 32)
+    x[:, 0:3] = x[:, 3:6] = img
+    x[0, 6, 8, 8] = 1.0  # M_seg: a red object
+    x[1, 7, 8, 8] = 1.0  # the same mask, green
+    extra = model._with_class_channels(x)
+    assert extra.shape == (2, 11, 32, 32)
+    assert extra[0, 9, 8, 8] == pytest.approx(1.0) and extra[0, 9, 20, 24] == 0
+    assert extra[1, 9, 20, 24] == pytest.approx(1.0) and extra[1, 9, 8, 8] == 0
+    with torch.no_grad():
+        y = model(x)
+    assert not torch.allclose(y[0], y[1])
+
+
+def test_widening_warm_start_starts_as_the_checkpoint(tmp_path) -> None:
+    old = build_network("qual", TINY, seed=0).eval()
+    path = save_checkpoint(tmp_path / "q.safetensors", old)
+    new = build_network("qual", dataclasses.replace(TINY, class_channels=True), seed=7)
+    with pytest.raises(CheckpointError, match="different NetConfig"):
+        load_weights(new, path)  # exact load: the encoder has two more inputs
+    load_weights(new, path, widen=True)
+    new.eval()
+    x = torch.rand(3, 9, 16, 16)
+    with torch.no_grad():
+        torch.testing.assert_close(new(x), old(x), rtol=0, atol=1e-6)
+    assert torch.count_nonzero(new.encoder.net[0].weight[:, 9:]) == 0
+    # Widening never narrows, nor crosses architectures.
+    narrow = build_network("qual", TINY, seed=1)
+    wide_path = save_checkpoint(tmp_path / "w.safetensors", new)
+    with pytest.raises(CheckpointError, match="different NetConfig"):
+        load_weights(narrow, wide_path, widen=True)
+    with pytest.raises(CheckpointError, match="different NetConfig"):
+        load_weights(build_network("qual", dataclasses.replace(TINY, d_model=32,
+                                                                class_channels=True)),
+                     path, widen=True)
+    # A preset check accepts either input option; the network keeps the checkpoint's own.
+    loaded, _ = load_checkpoint(path, net_config=dataclasses.replace(TINY, class_channels=True))
+    assert not loaded.config.class_channels

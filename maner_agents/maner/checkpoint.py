@@ -31,7 +31,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 
 from .config import NET_NAMES, NetConfig, check_net_name, config_json
-from .networks import HeatmapNet
+from .networks import FIRST_CONV_WEIGHT, HeatmapNet, encoder_channels
 
 CHECKPOINT_FORMAT_VERSION = 1
 METADATA_KEY = "maner"
@@ -211,8 +211,19 @@ def _read_tensors(path: Path) -> dict[str, torch.Tensor]:
         raise CheckpointError(f"checkpoint {path} is corrupt: {exc}") from None
 
 
-def load_weights(model: HeatmapNet, path: str | os.PathLike[str]) -> CheckpointInfo:
+def load_weights(model: HeatmapNet, path: str | os.PathLike[str],
+                 widen: bool = False) -> CheckpointInfo:
     """Load a checkpoint into an existing network after checking that it matches.
+
+    Parameters
+    ----------
+    model : HeatmapNet
+    path : path
+    widen : bool
+        Also accept a checkpoint without the network's extra input channels (a Φ_qual saved
+        with ``class_channels=False`` into one with ``class_channels=True``): the first
+        convolution's weights for the extra channels are set to zero, so the network starts
+        as exactly the checkpoint's function (a warm start, see ``maner train --init-from``).
 
     Raises
     ------
@@ -226,13 +237,21 @@ def load_weights(model: HeatmapNet, path: str | os.PathLike[str]) -> CheckpointI
             f"checkpoint {info.path} is for network {info.net_name!r}, "
             f"not {model.net_name!r}"
         )
-    if config_json(info.net_config) != config_json(model.config):
+    extra = (encoder_channels(model.net_name, model.config)
+             - encoder_channels(info.net_name, info.net_config))
+    exact = config_json(info.net_config) == config_json(model.config)
+    if not exact and not (widen and extra > 0
+                          and model.config.same_architecture(info.net_config)):
         raise CheckpointError(
             f"checkpoint {info.path} was saved with a different NetConfig:\n"
             f"  checkpoint: {info.net_config}\n  network:    {model.config}"
         )
     verify_checksum(info.path)
     tensors = _read_tensors(info.path)
+    if not exact:
+        key = FIRST_CONV_WEIGHT
+        w = tensors[key]
+        tensors[key] = torch.cat([w, w.new_zeros((w.shape[0], extra, *w.shape[2:]))], dim=1)
     device = next(model.parameters()).device
     try:
         model.load_state_dict({k: v.to(device) for k, v in tensors.items()}, strict=True)
@@ -254,7 +273,9 @@ def load_checkpoint(
     path : path
         ``.safetensors`` checkpoint.
     net_name, net_config : optional
-        When given, the checkpoint must be of this network / config (else ``CheckpointError``).
+        When given, the checkpoint must be of this network / architecture (else
+        ``CheckpointError``); input options (``NetConfig.class_channels``) may differ, the
+        network is built with the checkpoint's own config.
     device : str or torch.device
         Where to put the network.
     """
@@ -263,7 +284,7 @@ def load_checkpoint(
         raise CheckpointError(
             f"checkpoint {info.path} is for network {info.net_name!r}, not {net_name!r}"
         )
-    if net_config is not None and config_json(net_config) != config_json(info.net_config):
+    if net_config is not None and not net_config.same_architecture(info.net_config):
         raise CheckpointError(
             f"checkpoint {info.path} was saved with a different NetConfig:\n"
             f"  checkpoint: {info.net_config}\n  requested:  {net_config}"

@@ -386,7 +386,8 @@ def recipe(
     from .config import preset as get_preset
     from .datagen import datagen_preset, dataset_fingerprint, generate_dataset, read_summary
     from .datagen_config import parse_label_overrides
-    from .training import quality, quality_table, read_log
+    from .quality import quality, quality_table
+    from .training import read_log
 
     nets = _check_nets(NET_NAMES if nets is None else nets)
     if set(nets) != set(NET_NAMES) and init_from is None:

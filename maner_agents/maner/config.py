@@ -15,7 +15,10 @@ paper cites, since the paper does not state them) and ``"cpu"`` (96×96 input, p
 ``benchmarks/maner_train_speed.py`` so that data generation and the training of all three
 networks take about an hour on 2 idle CPU cores).
 
-The input channels of each network are fixed by the paper (see :data:`NET_CHANNELS`).
+The stored input channels of each network are fixed by the paper (see :data:`NET_CHANNELS`).
+``NetConfig.class_channels`` adds two channels to Φ_qual that the network computes from those
+inputs itself (a fixed colour filter, see :mod:`maner_agents.maner.networks`); the ``cpu`` preset
+sets it, the ``paper`` preset does not.
 """
 
 from __future__ import annotations
@@ -100,6 +103,14 @@ class NetConfig:
         ``min(d_model, 32 * 2**(i+1))`` for stage ``i``.
     output_activation : {"sigmoid", "none"}
         ``"sigmoid"`` maps scores to (0, 1), matching labels in [0, 1] under the L2 loss.
+    class_channels : bool
+        Φ_qual only (ignored by the other networks, whose config :meth:`for_net` normalises to
+        ``False``): append two fixed, not learned, input channels computed from the stored
+        inputs -- the pixels of ``Z_T`` and of ``Z_t`` whose colour is the picked object's class
+        (the class is read from ``M_seg``'s colour one-hot), see
+        :func:`maner_agents.maner.networks.class_filter`. Not in the paper's input set: the
+        ``cpu`` network did not learn to condition its peak on the object's colour from a
+        one-pixel mask (most of its peaks lay on no target of that colour).
     """
 
     image_size: int = 480
@@ -112,6 +123,7 @@ class NetConfig:
     attn_dropout: float = 0.0
     conv_widths: tuple[int, ...] | None = None
     output_activation: str = "sigmoid"
+    class_channels: bool = False
 
     def __post_init__(self) -> None:
         if not (isinstance(self.image_size, int) and self.image_size >= 1):
@@ -160,6 +172,25 @@ class NetConfig:
                 "NetConfig.output_activation must be 'sigmoid' or 'none', "
                 f"got {self.output_activation!r}"
             )
+        if not isinstance(self.class_channels, bool):
+            raise ValueError(
+                f"NetConfig.class_channels must be a bool, got {self.class_channels!r}"
+            )
+
+    def for_net(self, net_name: str) -> NetConfig:
+        """This config as network ``net_name`` uses it: fields that do not apply to it
+        (``class_channels`` outside Φ_qual) set to their defaults, so that the three networks
+        of one preset compare equal to checkpoints saved without those fields."""
+        if check_net_name(net_name) != "qual" and self.class_channels:
+            return dataclasses.replace(self, class_channels=False)
+        return self
+
+    def same_architecture(self, other: NetConfig) -> bool:
+        """Whether ``other`` equals this config up to the input options (``class_channels``):
+        what a preset check needs (an older checkpoint without the option is still of the
+        preset), not what loading weights into a built network needs (exact equality)."""
+        base = dataclasses.replace(self, class_channels=False)
+        return base == dataclasses.replace(other, class_channels=False)
 
     @property
     def grid_size(self) -> int:
@@ -445,6 +476,10 @@ _PRESETS: dict[str, ManerConfig] = {
             mlp_ratio=2.0,
             dropout=0.1,
             conv_widths=(16, 32),
+            # Φ_qual's colour filter channels (NetConfig.class_channels): with the paper's
+            # inputs alone the cpu Φ_qual put 54 % of its held-out peaks on no target of the
+            # object's colour (session 8 diagnosis, README "Φ_qual's colour channels").
+            class_channels=True,
         ),
         # label_weight = 10: with the plain L2 the sparse pick label was fitted by an all-zero
         # map for the first 5 epochs (val top-1 at chance); weighting the labelled patches

@@ -17,6 +17,12 @@ each, dropout ``NetConfig.dropout`` on both residual branches, inside the GELU M
 embeddings; attention-weight dropout ``NetConfig.attn_dropout``, 0 by default), with a final
 LayerNorm before the head. The output activation is a sigmoid by default (labels
 are in [0, 1] and the loss is L2); ``NetConfig(output_activation="none")`` returns raw scores.
+
+Φ_qual's colour channels (``NetConfig.class_channels``, the ``cpu`` preset): before the encoder,
+Φ_qual appends two channels it computes from its own input with :func:`class_filter`, a fixed
+colour filter: the pixels of ``Z_T`` (the goal positions) and of ``Z_t`` whose colour is the
+picked object's class, read from ``M_seg``'s colour one-hot. They are not learned and not stored;
+training and inference compute them the same way, from the same stored inputs.
 """
 
 from __future__ import annotations
@@ -30,6 +36,67 @@ from .config import NET_CHANNELS, NetConfig, check_net_name, in_channels
 
 IMAGE_SCALE = 255.0
 MAP_SCALE = 127.0
+
+#: State-dict key of the encoder's first convolution (the one whose input channels
+#: ``NetConfig.class_channels`` widens).
+FIRST_CONV_WEIGHT = "encoder.net.0.weight"
+
+#: :func:`class_filter`: a pixel belongs to a class when the angle between its chroma and the
+#: class's is below ``acos(CLASS_COS_FULL)`` (full weight), fading to 0 at ``acos(CLASS_COS_MIN)``
+#: (18 and 26 degrees). Object colours vary by ~8 degrees (``OBJECT_COLOR_NOISE_STD``); the
+#: nearest robot ID colour to a class (pink to red) is 24 degrees off, at a tenth of the weight.
+CLASS_COS_MIN, CLASS_COS_FULL = 0.90, 0.95
+
+_QUAL_EXTRA_CHANNELS = 2
+
+
+def encoder_channels(net_name: str, config: NetConfig) -> int:
+    """Input channels of network ``net_name``'s encoder: its stored inputs
+    (:func:`~.config.in_channels`) plus Φ_qual's two colour channels when
+    ``config.class_channels``."""
+    extra = _QUAL_EXTRA_CHANNELS if net_name == "qual" and config.class_channels else 0
+    return in_channels(net_name) + extra
+
+
+def qual_class_weights(x: torch.Tensor) -> torch.Tensor:
+    """``(B, 3)`` colour-class weights of normalised Φ_qual inputs ``(B, 9, H, W)``: the peak of
+    each ``M_seg`` channel (the colour one-hot of the picked object), summing to 1 (all 0 for
+    an empty mask)."""
+    weights = x[:, 6:9].flatten(2).amax(dim=2).clamp_min(0.0)
+    return weights / weights.sum(dim=1, keepdim=True).clamp_min(1e-6)
+
+
+def class_filter(images: torch.Tensor, class_weights: torch.Tensor) -> torch.Tensor:
+    """Soft colour-class masks of RGB images: ``(B, 3, H, W)`` in [0, 1] -> ``(B, H, W)``.
+
+    A pixel's *chroma* is its RGB minus its grey level (``rgb - mean(rgb)``): 0 on the grey
+    floor, the robot bodies and the near-black obstacles, and ``a * c_k`` on a pixel that an
+    object of class ``k`` (chroma ``c_k`` of :data:`maner_env.palette.OBJECT_CLASS_RGB`) covers
+    by the fraction ``a`` (area downsampling mixes it with the floor). The mask of class ``k``
+    is ``clip(<c, c_k> / |c_k|^2, 0, 1)`` (that fraction, a lighting gain scales it) times an
+    angle gate (:data:`CLASS_COS_MIN`, :data:`CLASS_COS_FULL`); the result is
+    ``sum_k class_weights[:, k] * mask_k``, rescaled so that each image's peak is 1 (as
+    ``M_seg``), or all 0 when no pixel is of the class.
+
+    Parameters
+    ----------
+    images : (B, 3, H, W) float tensor in [0, 1]
+    class_weights : (B, 3) float tensor
+        Weight of each colour class (one-hot: the picked object's class).
+    """
+    from maner_env.palette import OBJECT_CLASS_RGB
+
+    ref = torch.tensor(OBJECT_CLASS_RGB, dtype=images.dtype, device=images.device) / IMAGE_SCALE
+    ref = ref - ref.mean(dim=1, keepdim=True)  # (3 classes, 3 rgb)
+    chroma = images - images.mean(dim=1, keepdim=True)
+    dot = torch.einsum("bchw,kc->bkhw", chroma, ref)  # (B, classes, H, W)
+    ref_norm = ref.norm(dim=1)[None, :, None, None]
+    cos = dot / (chroma.norm(dim=1, keepdim=True) * ref_norm).clamp_min(1e-6)
+    gate = ((cos - CLASS_COS_MIN) / (CLASS_COS_FULL - CLASS_COS_MIN)).clamp(0.0, 1.0)
+    frac = (dot / ref_norm**2).clamp(0.0, 1.0)
+    mask = torch.einsum("bkhw,bk->bhw", frac * gate, class_weights)
+    peak = mask.flatten(1).amax(dim=1)
+    return mask / torch.where(peak > 0, peak, torch.ones_like(peak))[:, None, None]
 
 
 def encode_map(values: np.ndarray) -> np.ndarray:
@@ -174,10 +241,12 @@ class HeatmapNet(nn.Module):
     def __init__(self, net_name: str, config: NetConfig) -> None:
         super().__init__()
         self.net_name = check_net_name(net_name)
+        config = config.for_net(net_name)
         self.config = config
         self.in_channels = in_channels(net_name)
+        self.class_channels = config.class_channels
         g = config.grid_size
-        self.encoder = PatchEncoder(self.in_channels, config)
+        self.encoder = PatchEncoder(encoder_channels(net_name, config), config)
         self.pos_embed = nn.Parameter(torch.zeros(1, g * g, config.d_model))
         nn.init.trunc_normal_(self.pos_embed, std=0.02)
         self.embed_dropout = nn.Dropout(config.dropout)
@@ -206,6 +275,8 @@ class HeatmapNet(nn.Module):
             )
         b = x.shape[0]
         g = cfg.grid_size
+        if self.class_channels:
+            x = self._with_class_channels(x)
         tokens = self.encoder(x).flatten(2).transpose(1, 2)  # (B, g*g, d)
         tokens = self.embed_dropout(tokens + self.pos_embed)
         tokens = self.norm(self.blocks(tokens))
@@ -213,6 +284,18 @@ class HeatmapNet(nn.Module):
         out = self.head(grid)[:, 0]
         if cfg.output_activation == "sigmoid":
             out = torch.sigmoid(out)
+        return out
+
+    @staticmethod
+    def _with_class_channels(x: torch.Tensor) -> torch.Tensor:
+        """Φ_qual input ``(Z_t, Z_T, M_seg)`` + the colour masks of ``Z_T`` and ``Z_t`` for
+        ``M_seg``'s class (:func:`class_filter`)."""
+        weights = qual_class_weights(x)
+        extra = torch.stack([class_filter(x[:, 3:6], weights), class_filter(x[:, 0:3], weights)],
+                            dim=1)
+        out = torch.cat([x, extra], dim=1)
+        if x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous():
+            out = out.contiguous(memory_format=torch.channels_last)
         return out
 
     @torch.no_grad()

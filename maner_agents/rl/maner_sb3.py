@@ -132,11 +132,13 @@ class ManerActorCriticPolicy(MaskableActorCriticPolicy):
 
     def _build(self, lr_schedule: Any) -> None:
         nets = self._load_nets()
-        cfgs = {n.config for n in nets.values()}
-        if len(cfgs) != 1:
+        # One NetConfig for the three (Φ_qual's own input options included: each network
+        # uses it through NetConfig.for_net).
+        cfg = nets["qual"].config
+        if any(net.config != cfg.for_net(name) for name, net in nets.items()):
             raise ValueError("the pick, feas and qual networks must share one NetConfig")
-        cfg = next(iter(cfgs))
-        if self.net_config_dict is not None and cfg != NetConfig.from_dict(self.net_config_dict):
+        if self.net_config_dict is not None and not cfg.same_architecture(
+                NetConfig.from_dict(self.net_config_dict)):
             raise ValueError(f"net_config {self.net_config_dict} does not match the checkpoints' "
                              f"{cfg}")
         if cfg.grid_size != self.patches:
@@ -293,7 +295,7 @@ def maner_policy_kwargs(weights: str | Path | None = None, random_init: bool = F
         from maner_agents.maner.checkpoint import find_weights, read_checkpoint_info
 
         files = find_weights(weights)
-        cfg = read_checkpoint_info(files["pick"]).net_config
+        cfg = read_checkpoint_info(files["qual"]).net_config  # with Φ_qual's input options
     return {"weights": None if weights is None else str(weights), "random_init": bool(random_init),
             "net_preset": net_preset, "init_seed": int(init_seed),
             "wait_logit": float(wait_logit), "net_config": cfg.to_dict()}
