@@ -17,7 +17,7 @@ from maner_agents.maner.encoding import NetGeometry, downsample_image, pick_inpu
 from maner_agents.maner.heatmaps import NetworkHeatmaps
 from maner_agents.maner.policy import ManerOraclePolicy, ManerPolicy
 from maner_agents.maner.region_proposal import _min_dist
-from maner_agents.maner.workspace import Workspace, _static_candidates, goals_for, sigma_grid
+from maner_agents.maner.workspace import StaticPlaceMemo, Workspace, goals_for, sigma_grid
 from maner_env.rules import scene_planning_blocked
 
 SMALL = {"image_size": 240, "task": "random", "n_obstacles": 6, "arena_size": 4.5}
@@ -169,10 +169,18 @@ def test_static_candidates_memo_equals_rule_cells():
     assert np.array_equal(ws.cand_rc[0], rows) and np.array_equal(ws.cand_rc[1], cols)
     assert np.array_equal(ws.cand, np.column_stack([(cols + 0.5) * ws.cell,
                                                     (rows + 0.5) * ws.cell]))
-    # Another margin is another static rule.
-    other = Workspace(scene, 0.1)
-    assert len(other.cand) < len(ws.cand)
-    assert np.array_equal(_static_candidates(other.rule, other.occ)[1], other.cand)
+    # Another margin is another static rule, in one memo too.
+    memo = StaticPlaceMemo(size=2)
+    first = Workspace(scene, 0.02, static_memo=memo)
+    other = Workspace(scene, 0.1, static_memo=memo)
+    assert len(other.cand) < len(first.cand) and np.array_equal(first.cand, ws.cand)
+    assert np.array_equal(memo.get(other.rule, other.occ)[1], other.cand)
+    assert memo.get(first.rule, first.occ)[1] is first.cand  # kept, not rebuilt
+    # Without a memo a Workspace keeps its own (nothing shared between them).
+    assert Workspace(scene, 0.02)._static_pts is not ws._static_pts
+    # Bounded: a third static map drops the oldest.
+    Workspace(scene, 0.05, static_memo=memo)
+    assert memo.get(first.rule, first.occ)[1] is not first.cand
 
 
 def test_region_proposal_does_not_depend_on_the_chunking(monkeypatch):
@@ -299,12 +307,14 @@ def test_opens_access_with_every_key_point_reachable_is_zero():
 
 
 def test_static_verdicts_memo_across_decisions_equals_rule():
-    """The static part of the place rule is kept per static map across Workspaces (decisions):
+    """The static part of the place rule is kept per static map across Workspaces (decisions)
+    that share a StaticPlaceMemo (the policy's):
     with objects and robots moved, valid_points still equals the env's rule on the new scene."""
     scene = _scene(2, n_objects=10)
     pts = np.concatenate([np.asarray(scene.target_positions, dtype=np.float64),
                           [[0.05, 0.05], [0.5 * scene.cell_size, 1.0]]])
-    first = Workspace(scene, 0.02)
+    memo = StaticPlaceMemo()
+    first = Workspace(scene, 0.02, static_memo=memo)
     ref0 = [first.rule.ok(pts, o) for o in range(scene.n_objects)]
     assert all(np.array_equal(first.valid_points(pts, 0, o), ref0[o] & first._reachable(pts, 0))
                for o in range(scene.n_objects))
@@ -312,7 +322,7 @@ def test_static_verdicts_memo_across_decisions_equals_rule():
     rng = np.random.default_rng(3)
     shift = rng.normal(0, 0.2, moved.object_positions.shape)
     moved.object_positions = moved.object_positions + shift
-    later = Workspace(moved, 0.02)
+    later = Workspace(moved, 0.02, static_memo=memo)
     assert later._static_pts is first._static_pts and len(later._static_pts)
     for robot in range(moved.n_robots):
         for o in range(moved.n_objects):

@@ -477,7 +477,7 @@ _PRESETS: dict[str, ManerConfig] = {
             dropout=0.1,
             conv_widths=(16, 32),
             # Φ_qual's colour filter channels (NetConfig.class_channels): with the paper's
-            # inputs alone the cpu Φ_qual put 54 % of its held-out peaks on no target of the
+            # inputs alone the cpu Φ_qual put 66 % of its held-out peaks on no target of the
             # object's colour (session 8 diagnosis, README "Φ_qual's colour channels").
             class_channels=True,
         ),

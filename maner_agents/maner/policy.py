@@ -73,7 +73,7 @@ from .object_selection import ObjectSelection
 from .policy_config import VARIANTS, ManerPolicyConfig
 from .region_proposal import RegionProposal
 from .sigma_choice import SigmaChoice
-from .workspace import Workspace
+from .workspace import StaticPlaceMemo, Workspace
 
 __all__ = [
     "DEFAULT_WEIGHTS_DIR",
@@ -231,6 +231,7 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         self._step = 0
         self._target_est: Any = None
         self._occupancy: np.ndarray | None = None
+        self._static_memo = StaticPlaceMemo()  # the static map is fixed for the episode
         self._camera: Any = None
         self._spec: Any = None
         self._tol = 0.1
@@ -371,7 +372,8 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
                                                self._cell)
         scene = perceived_scene(est, self._target_est, self._camera, self._spec, self._cell, pos,
                                 occupancy=self._occupancy)
-        ws = Workspace(scene, self.config.place_margin, bare_fallback=self.config.bare_fallback)
+        ws = Workspace(scene, self.config.place_margin, bare_fallback=self.config.bare_fallback,
+                       static_memo=self._static_memo)
         geometry = NetGeometry.from_config(self._camera, self.net_config)
         ctx = Context(current, target, est, self._target_est, pos, geometry, self._spec)
         return ctx, ws, time.perf_counter() - t0

@@ -21,7 +21,7 @@ import numpy as np
 
 from maner_env.planning import GridMap
 
-__all__ = ["Workspace", "goals_for", "sigma_grid"]
+__all__ = ["StaticPlaceMemo", "Workspace", "goals_for", "sigma_grid"]
 
 
 class Workspace:
@@ -43,6 +43,9 @@ class Workspace:
         margin fallback, :func:`maner_env.rules.pick_place_goals`): reachability, pick and
         place costs, candidate place points. The team-access checks (:meth:`cuts_access`,
         :meth:`opens_access`) stay at the planning radius.
+    static_memo : StaticPlaceMemo, optional
+        The place rule's static verdicts kept across decisions (the policy's); default: a
+        fresh one, for this Workspace only.
 
     Attributes
     ----------
@@ -50,7 +53,8 @@ class Workspace:
         The env's place rule on ``scene`` with ``margin``.
     """
 
-    def __init__(self, scene: Any, margin: float, bare_fallback: bool = True) -> None:
+    def __init__(self, scene: Any, margin: float, bare_fallback: bool = True,
+                 static_memo: StaticPlaceMemo | None = None) -> None:
         from maner_env.planning import GridMap
         from maner_env.rules import (
             PLAN_MARGIN,
@@ -125,7 +129,8 @@ class Workspace:
         self._from_object: dict[tuple[int, float], np.ndarray] = {}
         # Candidate place points: every cell centre the place rule's static part accepts (it
         # depends on the static map only, fixed for an episode: kept across decisions).
-        self.cand_rc, self.cand, self._static_pts = _static_memo(self.rule, occ)
+        memo = StaticPlaceMemo(1) if static_memo is None else static_memo
+        self.cand_rc, self.cand, self._static_pts = memo.get(self.rule, occ)
         self.cand_clear = self.rule.robots(self.cand)
         self._cand_reach: dict[int, np.ndarray] = {}
         # Per-decision memos (the scene is fixed for the Workspace's lifetime): the place rule
@@ -533,43 +538,49 @@ def _annulus(dx: np.ndarray, dy: np.ndarray, inner: float, outer: float) -> np.n
     return ring
 
 
-#: Static candidate cells per (occupancy, cell size, object radius, margin); a few entries.
-_STATIC_MEMO: dict[tuple[Any, ...], tuple[tuple[np.ndarray, np.ndarray], np.ndarray,
-                                          dict[bytes, np.ndarray]]] = {}
-_STATIC_MEMO_SIZE = 8
 #: Point sets whose :meth:`PlaceRule.static` verdict one static map keeps (then starts over).
 _STATIC_POINTS_SIZE = 4096
 
 
-def _static_memo(rule: Any, occ: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray,
-                                                      dict[bytes, np.ndarray]]:
-    """``((rows, cols), centres, static verdicts)`` of a static map: the cells
-    :attr:`PlaceRule.static_cells` accepts, their centres and a memo of
-    :meth:`PlaceRule.static` per point set, memoised per static map (the rule's static part
-    reads only the occupancy, the cell size, the object radius and the margin)."""
-    scene = rule.scene
-    key = (occ.shape, occ.tobytes(), float(scene.cell_size), float(scene.robot.object_radius),
-           float(rule.margin))
-    hit = _STATIC_MEMO.get(key)
-    if hit is None:
-        rows, cols = np.nonzero(rule.static_cells)
-        cs = float(scene.cell_size)
-        centres = np.column_stack([(cols + 0.5) * cs, (rows + 0.5) * cs])
-        for a in (rows, cols, centres):
-            a.setflags(write=False)
-        hit = ((rows, cols), centres, {})
-        if len(_STATIC_MEMO) >= _STATIC_MEMO_SIZE:
-            _STATIC_MEMO.pop(next(iter(_STATIC_MEMO)))
-        _STATIC_MEMO[key] = hit
-    return hit
+class StaticPlaceMemo:
+    """What the place rule's static part decides on one static map, kept across decisions.
 
+    The static part (:attr:`PlaceRule.static_cells`, :meth:`PlaceRule.static`) reads only the
+    occupancy, the cell size, the object radius and the margin, which are fixed for an
+    episode; a policy holds one memo and hands it to each decision's :class:`Workspace`
+    (``static_memo``). At most ``size`` static maps are kept (the oldest is dropped).
 
-def _static_candidates(rule: Any, occ: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray],
-                                                            np.ndarray]:
-    """``((rows, cols), centres)`` of the cells :attr:`PlaceRule.static_cells` accepts
-    (:func:`_static_memo`)."""
-    rc, centres, _ = _static_memo(rule, occ)
-    return rc, centres
+    Parameters
+    ----------
+    size : int
+        Static maps kept.
+    """
+
+    def __init__(self, size: int = 8) -> None:
+        self.size = int(size)
+        self._maps: dict[tuple[Any, ...], tuple[tuple[np.ndarray, np.ndarray], np.ndarray,
+                                                dict[bytes, np.ndarray]]] = {}
+
+    def get(self, rule: Any, occ: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray],
+                                                      np.ndarray, dict[bytes, np.ndarray]]:
+        """``((rows, cols), centres, static verdicts)`` of the static map of ``rule`` and
+        ``occ``: the cells :attr:`PlaceRule.static_cells` accepts, their centres (read-only)
+        and the memo of :meth:`PlaceRule.static` per point set."""
+        scene = rule.scene
+        key = (occ.shape, occ.tobytes(), float(scene.cell_size),
+               float(scene.robot.object_radius), float(rule.margin))
+        hit = self._maps.get(key)
+        if hit is None:
+            rows, cols = np.nonzero(rule.static_cells)
+            cs = float(scene.cell_size)
+            centres = np.column_stack([(cols + 0.5) * cs, (rows + 0.5) * cs])
+            for a in (rows, cols, centres):
+                a.setflags(write=False)
+            hit = ((rows, cols), centres, {})
+            if len(self._maps) >= self.size:
+                self._maps.pop(next(iter(self._maps)))
+            self._maps[key] = hit
+        return hit
 
 
 class _SplicedGrid(GridMap):
