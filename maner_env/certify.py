@@ -599,12 +599,7 @@ class _View:
         self.greedy_safe: dict[int, tuple[int, np.ndarray]] = {}
 
     def _labels_near(self, xy: np.ndarray) -> set[int]:
-        cs = self.grid.cell_size
-        h, w = self.grid.shape
-        r0 = min(max(int(xy[1] // cs), 0), h - 1)
-        c0 = min(max(int(xy[0] // cs), 0), w - 1)
-        win = self.comps[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2]
-        return set(np.unique(win[win > 0]).tolist())
+        return self._near_labels(self.comps, xy)
 
     def point_labels(self, xy: np.ndarray) -> set[int]:
         spec = self.scene.robot
@@ -767,6 +762,7 @@ class _View:
         return self._walls
 
     def _near_labels(self, comps: np.ndarray, xy: np.ndarray) -> set[int]:
+        """Component labels (> 0) of ``comps`` in the 3x3 cell window around ``xy``."""
         cs = self.grid.cell_size
         h, w = self.grid.shape
         r0 = min(max(int(xy[1] // cs), 0), h - 1)

@@ -31,6 +31,9 @@ Channels (stored as in :mod:`maner_agents.maner.dataset`: images uint8, maps int
   (index into :data:`maner_env.palette.COLOR_NAMES`), the other two channels are 0. The mask is
   area-downsampled and rescaled so that its peak is 1, so a 0.1 m object stays visible at low
   resolution.
+  With ``NetConfig.class_channels`` (the ``cpu`` preset) the network itself appends two more,
+  not stored: the colour filter of ``Z_T`` and of ``Z_t`` for ``M_seg``'s class
+  (:func:`~maner_agents.maner.networks.class_filter`); not in the paper's input set.
 
 Object discs in ``M_f`` are drawn with radius ``max(object_radius, MIN_MARKER_RADIUS_PX)`` (net
 pixels) so that they never vanish at the ``cpu`` preset's 96 x 96 resolution. A net pixel is in
