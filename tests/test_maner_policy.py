@@ -621,3 +621,102 @@ def test_reselect_unplanned_option():
 
     made = resolve("maner-oracle[reselect_unplanned=False]").make()
     assert made.config.reselect_unplanned is False
+
+
+def _count_samples(pol):
+    """Wrap ``pol``'s network runs; returns ``{net: samples}`` filled as the policy acts."""
+    counts = {"pick": 0, "feas": 0, "qual": 0}
+    inner = pol._source._run
+
+    def run(name, imgs, maps):
+        counts[name] += len(maps)
+        return inner(name, imgs, maps)
+
+    pol._source._run = run
+    return counts
+
+
+def test_lazy_heatmaps_same_actions_fewer_network_samples():
+    """``full_heatmaps=False`` (default) evaluates only the heatmaps that can change the
+    decision: the same actions, fewer network samples, NaN where not evaluated."""
+    runs = {}
+    for full in (True, False):
+        pol = make_policy("maner", full_heatmaps=full)
+        counts = _count_samples(pol)
+        env = _env(3, 8)
+        obs, infos = env.reset(seed=6)
+        pol.reset(infos, seed=6)
+        actions, decisions = [], []
+        for _ in range(6):
+            if not env.agents:
+                break
+            act = pol.act(obs)
+            actions.append(act)
+            decisions.append(pol.last_decision)
+            obs, *_ = env.step(act)
+        runs[full] = (actions, decisions, counts)
+    (a_full, d_full, c_full), (a_lazy, d_lazy, c_lazy) = runs[True], runs[False]
+    assert len(a_full) == len(a_lazy)
+    for x, y in zip(a_full, a_lazy, strict=True):
+        assert x.keys() == y.keys()
+        for agent in x:
+            assert x[agent].keys() == y[agent].keys()
+            assert all(np.array_equal(x[agent][f], y[agent][f]) for f in x[agent])
+    assert sum(c_lazy.values()) < sum(c_full.values())
+    assert c_lazy["qual"] <= c_full["qual"] and c_lazy["feas"] < c_full["feas"]
+    k = ManerPolicyConfig().effective_k
+    for d in d_full:
+        assert not np.isnan(d.q_pick).any()
+    skipped_pick = evaluated_place = skipped_place = 0
+    for d in d_lazy:
+        offered = d.offerable.any(axis=1)
+        assert np.isnan(d.q_pick[~offered]).all() and not np.isnan(d.q_pick[offered]).any()
+        skipped_pick += int((~offered).sum())
+        if d.q_place is None:
+            continue
+        for rd in d.robots:
+            if rd.object_index is None or rd.valid_patches is None:
+                continue
+            # Q_place is evaluated exactly where the filter ranks more than k valid patches.
+            many = int(rd.valid_patches.sum()) > k
+            assert np.isnan(d.q_place[rd.robot]).any() != many
+            evaluated_place += many
+            skipped_place += not many
+    assert skipped_pick and evaluated_place and skipped_place  # the scene shows each case
+
+
+def test_heatmap_sources_evaluate_the_rows_asked_for(random_nets):
+    from maner_agents.maner.heatmaps import NetworkHeatmaps
+
+    env = _env(3, 6)
+    obs, infos = env.reset(seed=2)
+    pol = ManerPolicy(random_nets, full_heatmaps=True)
+    pol.reset(infos, seed=2)
+    pol.act(obs)
+    ctx, _ws = pol.last_context
+    src = NetworkHeatmaps(random_nets)
+    full = src.pick(ctx)
+    part = src.pick(ctx, [2, 0])
+    assert np.isnan(part[1]).all()
+    np.testing.assert_allclose(part[[0, 2]], full[[0, 2]], atol=1e-6)
+    assert np.isnan(src.pick(ctx, [])).all()
+    picked = [0, 3]
+    q_f, q_q = src.place(ctx, picked)
+    np.testing.assert_allclose(src.feas(ctx, picked, [1])[0], q_f[1], atol=1e-6)
+    np.testing.assert_allclose(src.qual(ctx, picked, [0])[0], q_q[0], atol=1e-6)
+    assert src.feas(ctx, picked, []).shape == (0, *q_f.shape[1:])
+    with pytest.raises(ValueError, match="out of range"):
+        src.pick(ctx, [3])
+    with pytest.raises(ValueError, match="out of range"):
+        src.qual(ctx, picked, [2])
+
+
+def test_full_heatmaps_validated_and_switched_on_by_the_candidates(random_nets):
+    from maner_agents.maner.candidates import CandidateGenerator
+
+    with pytest.raises(ValueError, match="full_heatmaps"):
+        ManerPolicyConfig(full_heatmaps=1)
+    pol = ManerPolicy(random_nets)
+    assert pol.config.full_heatmaps is False
+    CandidateGenerator(pol)
+    assert pol.config.full_heatmaps is True

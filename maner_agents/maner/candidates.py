@@ -233,7 +233,8 @@ class CandidateGenerator:
     ----------
     policy : ManerPolicy
         The policy whose decisions are candidate 0 (its own state is advanced by
-        :meth:`propose` exactly as by ``act``).
+        :meth:`propose` exactly as by ``act``). Its ``config.full_heatmaps`` is switched on
+        (the candidates' features read every heatmap; the decisions stay the same).
     objects_per_robot : int
         Objects offered per robot (``K >= 1``); each brings up to ``k`` regions
         (``policy.config.effective_k``).
@@ -248,6 +249,10 @@ class CandidateGenerator:
         if isinstance(objects_per_robot, bool) or not isinstance(
                 objects_per_robot, (int, np.integer)) or objects_per_robot < 1:
             raise ValueError(f"objects_per_robot must be an int >= 1, got {objects_per_robot!r}")
+        if not getattr(policy.config, "full_heatmaps", True):
+            from dataclasses import replace
+
+            policy.config = replace(policy.config, full_heatmaps=True)
         self.policy = policy
         self.objects_per_robot = int(objects_per_robot)
         self.regions_per_object = int(policy.config.effective_k)

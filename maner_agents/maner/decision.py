@@ -81,10 +81,12 @@ class Decision:
     step : int
         Decision index within the episode (0-based).
     q_pick : np.ndarray or None
-        ``(m, H_l, W_l)`` Φ_pick heatmaps (``None`` for ``no-pick``).
+        ``(m, H_l, W_l)`` Φ_pick heatmaps (``None`` for ``no-pick``); NaN rows: not evaluated
+        (robots offered no object, unless ``ManerPolicyConfig.full_heatmaps``).
     q_feas, q_qual, q_place : np.ndarray or None
         ``(m, H_l, W_l)`` heatmaps of the robots that picked an object (zeros for the others;
-        ``None`` for ``no-place`` or when no robot picked).
+        ``None`` for ``no-place`` or when no robot picked); NaN rows: not evaluated (the
+        robot's ``Q_place`` was not read, unless ``full_heatmaps``).
     robots : list of RobotDecision
     estimate : SceneEstimate
         Perception of ``Z_t``.

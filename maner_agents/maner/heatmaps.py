@@ -4,8 +4,12 @@
 perception, batched per network; :class:`LabelHeatmaps` (the oracle variant) computes the label
 functions of :mod:`maner_agents.maner.labels` on the privileged ground-truth scene instead;
 :class:`MixedHeatmaps` takes Φ_pick from one and Φ_feas / Φ_qual from the other (the
-``oracle-pick`` / ``oracle-place`` diagnostic variants). All offer ``pick(ctx) -> (m, H_l,
-W_l)`` and ``place(ctx, picked) -> (Q_feas, Q_qual)``.
+``oracle-pick`` / ``oracle-place`` diagnostic variants). All offer ``pick(ctx, robots=None) ->
+(m, H_l, W_l)``, ``feas(ctx, picked, which=None)``, ``qual(ctx, picked, which=None)`` (each
+``(len(which), H_l, W_l)``) and ``place(ctx, picked) -> (Q_feas, Q_qual)`` of every picked
+object. ``robots`` / ``which`` name the rows to evaluate (default all): the policy asks only
+for the heatmaps that can change its decision (:attr:`~.policy_config.ManerPolicyConfig.
+full_heatmaps`); rows of ``pick`` not asked for are NaN.
 """
 
 from __future__ import annotations
@@ -18,6 +22,23 @@ import numpy as np
 from .decision import Context
 
 __all__ = ["LabelHeatmaps", "MixedHeatmaps", "NetworkHeatmaps"]
+
+
+def _rows(which: Sequence[int] | None, n: int) -> list[int]:
+    """The row indices ``which`` (default ``range(n)``), checked against ``n``."""
+    rows = list(range(n)) if which is None else [int(i) for i in which]
+    bad = [i for i in rows if not 0 <= i < n]
+    if bad:
+        raise ValueError(f"rows {bad} out of range for {n} entries")
+    return rows
+
+
+def _scatter(values: np.ndarray, rows: list[int], n: int, shape: tuple[int, ...]) -> np.ndarray:
+    """``(n, *shape)`` float array: ``values`` at ``rows``, NaN elsewhere."""
+    out = np.full((n, *shape), np.nan, dtype=np.float32)
+    if rows:
+        out[rows] = values
+    return out
 
 
 class NetworkHeatmaps:
@@ -68,32 +89,59 @@ class NetworkHeatmaps:
         with torch.inference_mode():
             return self.nets[name].predict(imgs, maps, batch_size=max(1, len(maps)))
 
-    def pick(self, ctx: Context) -> np.ndarray:
+    def pick(self, ctx: Context, robots: Sequence[int] | None = None) -> np.ndarray:
+        """``(m, H_l, W_l)`` Q_pick of the robots ``robots`` (default all; other rows NaN)."""
         from .encoding import pick_input
 
         pos = ctx.robot_positions
+        m, g = len(pos), ctx.geometry.grid_size
+        rows = _rows(robots, m)
+        if not rows:
+            return _scatter(np.zeros((0, g, g)), rows, m, (g, g))
         images = self.images(ctx)
         inputs = [pick_input(ctx.current, ctx.target, pos[r], np.delete(pos, r, axis=0),
-                             ctx.geometry, ctx.spec, images=images) for r in range(len(pos))]
-        imgs = np.stack([x.img for x in inputs])
-        maps = np.stack([x.map for x in inputs])
-        return self._run("pick", imgs, maps)
+                             ctx.geometry, ctx.spec, images=images) for r in rows]
+        out = self._run("pick", np.stack([x.img for x in inputs]),
+                        np.stack([x.map for x in inputs]))
+        return out if len(rows) == m else _scatter(out, rows, m, (g, g))
 
-    def place(self, ctx: Context, picked: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-        from .encoding import feas_input, qual_input
+    def feas(self, ctx: Context, picked: Sequence[int],
+             which: Sequence[int] | None = None) -> np.ndarray:
+        """``(len(which), H_l, W_l)`` Q_feas of the entries ``which`` of ``picked`` (default
+        all); the other picked objects are the obstacles of each input."""
+        from .encoding import feas_input
 
         est = ctx.estimate
         pos = np.asarray(est.object_positions, dtype=np.float64).reshape(-1, 2)
-        feas, qual = [], []
-        images = self.images(ctx)
-        for a, o in enumerate(picked):
+        maps = []
+        for a in _rows(which, len(picked)):
             others = [q for b, q in enumerate(picked) if b != a]
-            feas.append(feas_input(est.blocked, pos[o], pos[others], ctx.geometry, ctx.spec))
-            qual.append(qual_input(ctx.current, ctx.target, est.object_mask(int(o)),
-                                   int(est.object_colors[o]), ctx.geometry, images=images))
-        q_f = self._run("feas", None, np.stack([x.map for x in feas]))
-        q_q = self._run("qual", np.stack([x.img for x in qual]), np.stack([x.map for x in qual]))
-        return q_f, q_q
+            maps.append(feas_input(est.blocked, pos[picked[a]], pos[others], ctx.geometry,
+                                   ctx.spec).map)
+        if not maps:
+            g = ctx.geometry.grid_size
+            return np.zeros((0, g, g), dtype=np.float32)
+        return self._run("feas", None, np.stack(maps))
+
+    def qual(self, ctx: Context, picked: Sequence[int],
+             which: Sequence[int] | None = None) -> np.ndarray:
+        """``(len(which), H_l, W_l)`` Q_qual of the entries ``which`` of ``picked``."""
+        from .encoding import qual_input
+
+        est = ctx.estimate
+        images = self.images(ctx)
+        inputs = [qual_input(ctx.current, ctx.target, est.object_mask(int(picked[a])),
+                             int(est.object_colors[picked[a]]), ctx.geometry, images=images)
+                  for a in _rows(which, len(picked))]
+        if not inputs:
+            g = ctx.geometry.grid_size
+            return np.zeros((0, g, g), dtype=np.float32)
+        return self._run("qual", np.stack([x.img for x in inputs]),
+                         np.stack([x.map for x in inputs]))
+
+    def place(self, ctx: Context, picked: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """``(Q_feas, Q_qual)`` of every picked object, each ``(len(picked), H_l, W_l)``."""
+        return self.feas(ctx, picked), self.qual(ctx, picked)
 
 
 class LabelHeatmaps:
@@ -122,23 +170,46 @@ class LabelHeatmaps:
             out.append(int(np.argmin(d)))
         return out
 
-    def pick(self, ctx: Context) -> np.ndarray:
+    def pick(self, ctx: Context, robots: Sequence[int] | None = None) -> np.ndarray:
+        """``(m, H_l, W_l)`` pick labels of the robots ``robots`` (default all; others NaN)."""
         from .labels import pick_label, planning_grid
 
-        grid = planning_grid(self._truth())
-        return np.stack([pick_label(self.scene, r, ctx.geometry, self.label_config, grid)
-                         for r in range(self.scene.n_robots)])
+        truth = self._truth()
+        m, g = truth.n_robots, ctx.geometry.grid_size
+        rows = _rows(robots, m)
+        if not rows:
+            return _scatter(np.zeros((0, g, g)), rows, m, (g, g))
+        grid = planning_grid(truth)
+        out = np.stack([pick_label(truth, r, ctx.geometry, self.label_config, grid)
+                        for r in rows])
+        return out if len(rows) == m else _scatter(out, rows, m, (g, g))
 
-    def place(self, ctx: Context, picked: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-        from .labels import feas_label, qual_label
+    def feas(self, ctx: Context, picked: Sequence[int],
+             which: Sequence[int] | None = None) -> np.ndarray:
+        """``(len(which), H_l, W_l)`` feasibility labels of the entries ``which`` of ``picked``."""
+        from .labels import feas_label
 
         idx = self._scene_index(ctx, picked)
-        feas, qual = [], []
-        for a, o in enumerate(idx):
-            others = [q for b, q in enumerate(idx) if b != a and q != o]
-            feas.append(feas_label(self.scene, o, others, ctx.geometry, self.label_config))
-            qual.append(qual_label(self.scene, o, ctx.geometry, self.label_config))
-        return np.stack(feas), np.stack(qual)
+        out = [feas_label(self.scene, idx[a], [q for b, q in enumerate(idx)
+                                               if b != a and q != idx[a]],
+                          ctx.geometry, self.label_config)
+               for a in _rows(which, len(picked))]
+        g = ctx.geometry.grid_size
+        return np.stack(out) if out else np.zeros((0, g, g), dtype=np.float32)
+
+    def qual(self, ctx: Context, picked: Sequence[int],
+             which: Sequence[int] | None = None) -> np.ndarray:
+        """``(len(which), H_l, W_l)`` quality labels of the entries ``which`` of ``picked``."""
+        from .labels import qual_label
+
+        idx = self._scene_index(ctx, [picked[a] for a in _rows(which, len(picked))])
+        out = [qual_label(self.scene, o, ctx.geometry, self.label_config) for o in idx]
+        g = ctx.geometry.grid_size
+        return np.stack(out) if out else np.zeros((0, g, g), dtype=np.float32)
+
+    def place(self, ctx: Context, picked: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """``(Q_feas, Q_qual)`` labels of every picked object."""
+        return self.feas(ctx, picked), self.qual(ctx, picked)
 
 
 class MixedHeatmaps:
@@ -162,8 +233,16 @@ class MixedHeatmaps:
         return next(s for s in (self.pick_source, self.place_source)
                     if isinstance(s, LabelHeatmaps))
 
-    def pick(self, ctx: Context) -> np.ndarray:
-        return self.pick_source.pick(ctx)
+    def pick(self, ctx: Context, robots: Sequence[int] | None = None) -> np.ndarray:
+        return self.pick_source.pick(ctx, robots)
+
+    def feas(self, ctx: Context, picked: Sequence[int],
+             which: Sequence[int] | None = None) -> np.ndarray:
+        return self.place_source.feas(ctx, picked, which)
+
+    def qual(self, ctx: Context, picked: Sequence[int],
+             which: Sequence[int] | None = None) -> np.ndarray:
+        return self.place_source.qual(ctx, picked, which)
 
     def place(self, ctx: Context, picked: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         return self.place_source.place(ctx, picked)

@@ -27,6 +27,7 @@ for region proposal.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -93,9 +94,15 @@ class ObjectSelection:
         # Purposeful moves: an object is offered when a free suitable target of it can be
         # reached now ("ready"), or when it stands on a target another object still needs
         # ("blocking": it must make room). Any other move only parks an object.
-        ready = np.zeros((m, n), dtype=bool)
-        for o in np.flatnonzero(~placed):
-            ready[:, o] = self._ready_robots(ctx, ws, int(o))
+        unplaced = ~placed
+
+        def ready_of(cols: np.ndarray) -> np.ndarray:
+            """``(m, n)`` bool: robots for which the unplaced objects ``cols`` (bool ``(n,)``)
+            are ready; other columns False (computed only where asked: it is costly)."""
+            out = np.zeros((m, n), dtype=bool)
+            for o in np.flatnonzero(cols & unplaced):
+                out[:, o] = self._ready_robots(ctx, ws, int(o))
+            return out
         # Open targets an unplaced object of their colour still needs.
         need_col = list(set(est.object_colors[~placed].tolist()))
         needed = open_t[np.isin(tgt.object_colors[open_t], need_col)]
@@ -106,9 +113,10 @@ class ObjectSelection:
         # The plan's moves; after a decision in which no robot moved, the paper's rules (any
         # blocking object may be parked, recovery) get this decision instead.
         if self.config.rule_parking == "cycles" and getattr(self, "_idle_decisions", 0) < 1:
-            planned = self._planned_moves(ctx, ws, ok, ready, blocking)
+            planned = self._planned_moves(ctx, ws, ok, ready_of, blocking)
             if planned is not None:
                 return planned
+        ready = ready_of(np.ones(n, dtype=bool))
         purposeful = ok & (ready | blocking[None, :])
         if purposeful.any():
             return purposeful
@@ -123,7 +131,8 @@ class ObjectSelection:
             return opener
         return ok  # last resort: any reachable unplaced object (parking moves)
 
-    def _planned_moves(self, ctx: Context, ws: Workspace, ok: np.ndarray, ready: np.ndarray,
+    def _planned_moves(self, ctx: Context, ws: Workspace, ok: np.ndarray,
+                       ready_of: Callable[[np.ndarray], np.ndarray],
                        blocking: np.ndarray) -> np.ndarray | None:
         """``parking="cycles"``: the moves the decision's :class:`~maner_agents.maner.labels.
         TargetPlan` (perceived scene) calls for, or ``None`` when there is none.
@@ -155,7 +164,8 @@ class ObjectSelection:
         # A ready object no robot can take to its planned target may still fill another
         # suitable target (the paper rule's readiness).
         lost = plan.ready & ~planned_ok.any(axis=0)
-        planned_ok[:, lost] = ready[:, lost]
+        if lost.any():
+            planned_ok[:, lost] = ready_of(lost)[:, lost]
         direct = ok & planned_ok
         # Handover: robots that reach the object cannot reach its target and the other way
         # round; one of the first puts it where one of the second can pick it up.

@@ -391,7 +391,9 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
         q_pick = None
         if cfg.variant != "no-pick":
             t0 = time.perf_counter()
-            q_pick = np.asarray(self._source.pick(ctx), dtype=np.float64)
+            # Only the rows of robots offered an object can change the choice (others: NaN).
+            rows = None if cfg.full_heatmaps else np.flatnonzero(ok.any(axis=1)).tolist()
+            q_pick = np.asarray(self._source.pick(ctx, rows), dtype=np.float64)
             timings["networks"] += time.perf_counter() - t0
             decision.q_pick = q_pick
         choice = self._select_objects(q_pick, ok, ctx, ws)
@@ -491,15 +493,24 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
             robots[r].object_xy = est.object_positions[o].copy()
             robots[r].object_uv = est.object_pixels[o].copy()
             robots[r].status = "proposed"
-        q_place_all = None
+        maps: dict[int, Any] = {}
         if cfg.variant != "no-place":
+            picked = [int(choice[r]) for r in active]  # type: ignore[arg-type]
             t0 = time.perf_counter()
-            q_f, q_q = self._source.place(ctx, [choice[r] for r in active])
+            if cfg.full_heatmaps:
+                q_f, q_q = self._source.place(ctx, picked)
+                decision.q_feas[active] = q_f
+                decision.q_qual[active] = q_q
+                decision.q_place[active] = cfg.w_feas * q_f + cfg.w_qual * q_q
+            else:  # Q_place on demand (_place_map); σ's quality cost reads Q_qual
+                decision.q_feas[active] = np.nan
+                decision.q_place[active] = np.nan
+                decision.q_qual[active] = (self._source.qual(ctx, picked)
+                                           if cfg.rule_quality_weight > 0 else np.nan)
             timings["networks"] += time.perf_counter() - t0
-            decision.q_feas[active] = q_f
-            decision.q_qual[active] = q_q
-            decision.q_place[active] = cfg.w_feas * q_f + cfg.w_qual * q_q
-            q_place_all = decision.q_place
+            for a, r in enumerate(active):
+                maps[r] = (decision.q_place[r] if cfg.full_heatmaps else
+                           _PlaceMap(self._source, decision, ctx, picked, a, r, cfg, timings))
         handover = getattr(self, "_handover", {})
         for r in active:
             if choice[r] in handover and r not in relocate:
@@ -512,10 +523,30 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
                 rd.place_target = np.array([relocate[r]], dtype=np.int64)
                 rd.place_cost = ws.pick_cost[r, choice[r]] + np.zeros(1)
                 continue
-            self._regions(robots[r], None if q_place_all is None else q_place_all[r], ctx, ws,
-                          timings)
+            self._regions(robots[r], maps.get(r), ctx, ws, timings)
             if cfg.rule_parking == "cycles":
                 self._revise_regions(robots[r], ctx, ws)
+
+
+class _PlaceMap:
+    """Robot ``r``'s ``Q_place`` evaluated when region proposal first needs it (calling the
+    object returns it): Φ_feas (and Φ_qual where the decision has not evaluated it) for entry
+    ``a`` of the decision's picked objects, written into ``decision``."""
+
+    def __init__(self, source: Any, decision: Decision, ctx: Context, picked: list[int],
+                 a: int, r: int, cfg: ManerPolicyConfig, timings: dict[str, float]) -> None:
+        self._args = (source, decision, ctx, picked, a, r, cfg, timings)
+
+    def __call__(self) -> np.ndarray:
+        source, decision, ctx, picked, a, r, cfg, timings = self._args
+        if np.isnan(decision.q_place[r]).any():
+            t0 = time.perf_counter()
+            decision.q_feas[r] = source.feas(ctx, picked, [a])[0]
+            if np.isnan(decision.q_qual[r]).any():
+                decision.q_qual[r] = source.qual(ctx, picked, [a])[0]
+            decision.q_place[r] = cfg.w_feas * decision.q_feas[r] + cfg.w_qual * decision.q_qual[r]
+            timings["networks"] += time.perf_counter() - t0
+        return decision.q_place[r]
 
 
 class ManerOraclePolicy(ManerPolicy):

@@ -116,6 +116,15 @@ class ManerPolicyConfig:
         the planning margin walls it off, as σ does (:func:`maner_env.rules.pick_place_goals`);
         ``False``: at the planning radius only (before this option existed), which refuses
         targets in narrow pockets that σ and the classical baselines reach.
+    full_heatmaps : bool
+        Evaluate every heatmap of lines 9 and 15-16 in each decision: Φ_pick for every robot,
+        Φ_feas (and, with ``quality_weight`` 0, Φ_qual) for every picked object. ``False``
+        (default) evaluates only those whose values can change the decision -- Φ_pick for
+        robots offered an object, Φ_feas when ``Q_place`` ranks more valid patches than ``k``
+        (with at most ``k`` every valid patch becomes a region whatever its score) -- and
+        leaves the others NaN in :class:`~.decision.Decision`. The same decisions up to the
+        last float bits of a batch size (1e-7 on the heatmaps), about a quarter less network
+        time. :mod:`.candidates` and ``maner render`` switch it on (they read every heatmap).
     """
 
     variant: str = "maner"
@@ -146,6 +155,7 @@ class ManerPolicyConfig:
     reselect_unplanned: bool = True
     avoid_stranding: bool = False
     bare_fallback: bool = True
+    full_heatmaps: bool = False
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -169,6 +179,8 @@ class ManerPolicyConfig:
             raise ValueError(f"route_factor must be None or a float in [0, 1], got {rf!r}")
         if not isinstance(self.avoid_stranding, bool):
             raise ValueError(f"avoid_stranding must be a bool, got {self.avoid_stranding!r}")
+        if not isinstance(self.full_heatmaps, bool):
+            raise ValueError(f"full_heatmaps must be a bool, got {self.full_heatmaps!r}")
         if not isinstance(self.bare_fallback, bool):
             raise ValueError(f"bare_fallback must be a bool, got {self.bare_fallback!r}")
         if not isinstance(self.reselect_unplanned, bool):

@@ -17,7 +17,9 @@ the nearest valid place point (cell centre), where a point fits when σ's goals 
 the robot's start with its footprint blocked (``keeps_route``) and putting the object there takes
 no key point out of every robot's reach (``cuts_access``, lifted object removed; waived after
 ``2 * stall_steps`` decisions without progress outside recovery). ``no-place`` draws ``k``
-random valid place points instead.
+random valid place points instead. When ``V_r`` holds at most ``k`` patches each is a region
+whatever its score, so ``Q_place`` is only evaluated when ``V_r`` is larger (unless
+``full_heatmaps``; :class:`~maner_agents.maner.policy_config.ManerPolicyConfig`).
 
 :class:`RegionProposal` is a mixin of :class:`~maner_agents.maner.policy.ManerPolicy`; it reads
 the facts object selection left for this decision (``_recovery``, ``_blocking_mask``,
@@ -27,6 +29,7 @@ the facts object selection left for this decision (``_recovery``, ``_blocking_ma
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -37,6 +40,9 @@ from .decision import Context, RobotDecision
 from .workspace import Workspace
 
 __all__ = ["RegionProposal"]
+
+#: A robot's Q_place: the ``(H_l, W_l)`` map, a callable that evaluates it, or ``None``.
+QPlace = np.ndarray | Callable[[], np.ndarray] | None
 
 
 def _min_dist(pts: np.ndarray, others: np.ndarray) -> np.ndarray:
@@ -61,7 +67,7 @@ class RegionProposal:
     config: Any
     _rng: np.random.Generator
 
-    def _regions(self, rd: RobotDecision, q_place: np.ndarray | None, ctx: Context,
+    def _regions(self, rd: RobotDecision, q_place: QPlace, ctx: Context,
                  ws: Workspace, timings: dict[str, float]) -> None:
         """Lines 17-24: filter, k-means, snap to place points (or random points: no-place).
 
@@ -139,11 +145,13 @@ class RegionProposal:
         if not self._propose(rd, obj, q_place, ctx, ws, timings, cand, targets, tpos):
             rd.status = "wait: no valid place point"
 
-    def _propose(self, rd: RobotDecision, obj: int, q_place: np.ndarray | None, ctx: Context,
+    def _propose(self, rd: RobotDecision, obj: int, q_place: QPlace, ctx: Context,
                  ws: Workspace, timings: dict[str, float], cand: np.ndarray,
                  targets: np.ndarray, tpos: np.ndarray) -> bool:
         """Lines 17-24 on the place points ``cand``: filter, k-means, snap; fills ``rd``'s
-        regions and returns whether any place point was found."""
+        regions and returns whether any place point was found. ``q_place`` is the robot's
+        ``(H_l, W_l)`` Q_place, a callable returning it (evaluated only when the filter reads
+        it: more valid patches than ``k``), or ``None`` (``no-place``)."""
         k = self.config.effective_k
         geom = ctx.geometry
         g = geom.grid_size
@@ -169,25 +177,31 @@ class RegionProposal:
         ij = geom.patch_of_world(cand)
         valid[ij[:, 0], ij[:, 1]] = True
         rd.valid_patches = valid
-        qmax = float(q_place[valid].max())
-        sel = valid & (q_place > self.config.alpha * qmax)
-        if not sel.any():  # qmax <= 0: keep the best valid patches
-            sel = valid & (q_place >= qmax)
-        short = min(k, int(valid.sum())) - int(sel.sum())
-        if short > 0:  # pad S with the next-best valid patches so k regions exist
-            rest = np.flatnonzero((valid & ~sel).ravel())
-            best = rest[np.argsort(-q_place.ravel()[rest], kind="stable")[:short]]
-            sel.flat[best] = True
+        if int(valid.sum()) <= k:
+            # Every valid patch is a region (the filter pads S to k): Q_place is not read.
+            sel = valid.copy()
+        else:
+            if callable(q_place):  # evaluated on demand (ManerPolicyConfig.full_heatmaps)
+                q_place = q_place()
+            qmax = float(q_place[valid].max())
+            sel = valid & (q_place > self.config.alpha * qmax)
+            if not sel.any():  # qmax <= 0: keep the best valid patches
+                sel = valid & (q_place >= qmax)
+            short = k - int(sel.sum())
+            if short > 0:  # pad S with the next-best valid patches so k regions exist
+                rest = np.flatnonzero((valid & ~sel).ravel())
+                best = rest[np.argsort(-q_place.ravel()[rest], kind="stable")[:short]]
+                sel.flat[best] = True
         rd.filtered = sel
         si, sj = np.nonzero(sel)
         pts = geom.patch_center_world(np.column_stack([si, sj]))
-        w = q_place[si, sj].astype(np.float64)
         kk = min(k, len(pts))
         t0 = time.perf_counter()
         if kk == len(pts):
             lab = np.arange(len(pts))
             centers = pts.copy()
         else:
+            w = np.asarray(q_place[si, sj], dtype=np.float64)
             from sklearn.cluster import KMeans
 
             km = KMeans(n_clusters=kk, n_init=self.config.kmeans_n_init,

@@ -115,7 +115,8 @@ def run_rendered_episode(policy: Any, env: Any, seed: int, max_steps: int | None
     interval : float
         Simulated seconds between frames during execution (> 0).
     panel : bool
-        Add the heatmap panel column.
+        Add the heatmap panel column (a MANER policy's ``config.full_heatmaps`` is switched on
+        for it: the panel shows every heatmap; the decisions stay the same).
     labels : bool
         Write "current", "target" (and "decision") on the panels.
     height : int, optional
@@ -135,6 +136,11 @@ def run_rendered_episode(policy: Any, env: Any, seed: int, max_steps: int | None
         raise ValueError(f"interval must be > 0 seconds, got {interval!r}")
     if height is not None and (int(height) != height or height < 16):
         raise ValueError(f"height must be an int >= 16 pixels, got {height!r}")
+    config = getattr(policy, "config", None)
+    if panel and getattr(config, "full_heatmaps", True) is False:
+        from dataclasses import replace
+
+        policy.config = replace(config, full_heatmaps=True)
     base = env.unwrapped
     frames: list[np.ndarray] = []
     state: dict[str, Any] = {"panel": None}

@@ -148,6 +148,7 @@ def _combined(decision: Any, name: str, robots: list[int] | None) -> np.ndarray 
     idx = list(range(len(maps))) if robots is None else list(robots)
     if name != "q_pick":  # only robots that picked an object have place heatmaps
         idx = [r for r in idx if decision.robots[r].object_index is not None]
+    idx = [r for r in idx if not np.isnan(maps[r]).any()]  # NaN: not evaluated
     if not idx:
         return None
     return maps[idx].max(axis=0)
@@ -172,7 +173,8 @@ def decision_tiles(decision: Any, image: np.ndarray, robots: list[int] | None = 
     -------
     dict
         ``{name: (S, S, 3) uint8}`` for each of :data:`HEATMAP_NAMES`; a heatmap the variant
-        does not compute (e.g. ``q_pick`` of ``no-pick``) is the plain image. ``q_place`` also
+        does not compute (e.g. ``q_pick`` of ``no-pick``, or one the decision did not evaluate,
+        see ``ManerPolicyConfig.full_heatmaps``) is the plain image. ``q_place`` also
         shows the regions (:func:`draw_regions`).
     """
     img = _check_image(image)
