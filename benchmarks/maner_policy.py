@@ -21,7 +21,8 @@ Printed:
 3. **Breakdown** at 3 x 16: CPU ms per decision in perception (Z_t, the perceived scene, its
    planning geometry), the networks (input encoding and the three networks), k-means, σ (region
    combinations and planner calls) and the rest (object selection, place-point validity,
-   snapping), measured around those steps with the thread CPU clock.
+   snapping), measured around those steps with the thread CPU clock; then the network
+   samples per decision (Φ_pick, Φ_feas, Φ_qual inputs evaluated).
 
 Networks: the shipped weights when present, else freshly initialised ``cpu``-preset networks
 (same architecture, hence the same cost); ``--oracle`` uses the label functions instead.
@@ -86,6 +87,7 @@ class Episode:
     decisions: int
     solved: bool
     parts: dict[str, float] = field(default_factory=dict)
+    samples: dict[str, int] = field(default_factory=dict)
 
 
 class _PartClock:
@@ -94,9 +96,19 @@ class _PartClock:
     def __init__(self, policy: Any) -> None:
         self.spent: dict[str, float] = dict.fromkeys(PARTS, 0.0)
         self._wrap(policy, "_perceive", "perception")
-        self._wrap(policy._source, "pick", "networks")
-        self._wrap(policy._source, "place", "networks")
+        # pick, feas and qual: the policy asks for Φ_feas / Φ_qual one by one where it needs
+        # them (``place`` calls both, through these wrappers when it is used).
+        for name in ("pick", "feas", "qual"):
+            self._wrap(policy._source, name, "networks")
         self._wrap(policy, "_choose", "sigma")
+        self.samples: dict[str, int] = {"pick": 0, "feas": 0, "qual": 0}
+        run = getattr(policy._source, "_run", None)  # networks only (not the label functions)
+        if run is not None:
+            def counted(name: str, imgs: Any, maps: Any) -> Any:
+                self.samples[name] += len(maps)
+                return run(name, imgs, maps)
+
+            policy._source._run = counted
 
     def _wrap(self, obj: Any, name: str, part: str) -> None:
         inner = getattr(obj, name)
@@ -165,7 +177,7 @@ def run_episode(make: Callable[[], ManerPolicy], m: int, n: int, seed: int,
     solved = placed_count(scene, env.unwrapped.config.success_tol) == len(scene.target_positions)
     parts = dict(clock.spent)
     parts["other"] = max(act_cpu - sum(parts[p] for p in PARTS[:4]), 0.0)
-    return Episode(it, decisions, bool(solved), parts)
+    return Episode(it, decisions, bool(solved), parts, dict(clock.samples))
 
 
 @dataclass
@@ -307,6 +319,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(f"breakdown at {name}, CPU ms per decision over {dec} decisions: " + ", ".join(
         f"{p} {1000 * sum(e.parts[p] for e in ref.episodes) / max(dec, 1):.1f}" for p in PARTS)
         + f"; total {ref.ms_per_decision():.1f}")
+    samples = {n: sum(e.samples.get(n, 0) for e in ref.episodes) / max(dec, 1)
+               for n in ("pick", "feas", "qual")}
+    if any(samples.values()):
+        print("network samples per decision: " + ", ".join(f"{n} {v:.2f}"
+                                                          for n, v in samples.items())
+              + f"; total {sum(samples.values()):.2f}")
     print(f"summary: exponent objects {b_obj:.2f} (<= {TARGET_EXPONENT['objects']}), robots "
           f"{b_rob:.2f} (<= {TARGET_EXPONENT['robots']}), IT {name} {it:.3f} s "
           f"(<= {TARGET_IT_S})")
