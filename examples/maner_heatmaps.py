@@ -29,14 +29,16 @@ def main() -> None:
     ap.add_argument("--oracle", action="store_true", help="label functions instead of networks")
     args = ap.parse_args()
 
+    # full_heatmaps: evaluate every heatmap (by default a decision skips those that cannot
+    # change it, and the panel would show them blank; the actions are the same either way).
     if args.oracle:
-        policy = ManerOraclePolicy()
+        policy = ManerOraclePolicy(full_heatmaps=True)
     else:
         try:
-            policy = ManerPolicy.from_pretrained()
+            policy = ManerPolicy.from_pretrained(full_heatmaps=True)
         except CheckpointNotFoundError as exc:
             print(f"{exc}\n-> using the label-function oracle instead")
-            policy = ManerOraclePolicy()
+            policy = ManerOraclePolicy(full_heatmaps=True)
 
     env = maner_env.parallel_env(n_agents=3, n_objects=8)
     obs, infos = env.reset(seed=args.seed)
