@@ -249,10 +249,9 @@ class CandidateGenerator:
         if isinstance(objects_per_robot, bool) or not isinstance(
                 objects_per_robot, (int, np.integer)) or objects_per_robot < 1:
             raise ValueError(f"objects_per_robot must be an int >= 1, got {objects_per_robot!r}")
-        if not getattr(policy.config, "full_heatmaps", True):
-            from dataclasses import replace
+        from .policy_config import use_full_heatmaps
 
-            policy.config = replace(policy.config, full_heatmaps=True)
+        use_full_heatmaps(policy)
         self.policy = policy
         self.objects_per_robot = int(objects_per_robot)
         self.regions_per_object = int(policy.config.effective_k)

@@ -33,12 +33,21 @@ def _rows(which: Sequence[int] | None, n: int) -> list[int]:
     return rows
 
 
-def _scatter(values: np.ndarray, rows: list[int], n: int, shape: tuple[int, ...]) -> np.ndarray:
-    """``(n, *shape)`` float array: ``values`` at ``rows``, NaN elsewhere."""
-    out = np.full((n, *shape), np.nan, dtype=np.float32)
+def _scatter(values: np.ndarray, rows: list[int], n: int) -> np.ndarray:
+    """``(n, H_l, W_l)`` float array: ``values`` (``(len(rows), H_l, W_l)``) at ``rows``, NaN
+    elsewhere."""
+    out = np.full((n, *values.shape[1:]), np.nan, dtype=np.float32)
     if rows:
         out[rows] = values
     return out
+
+
+def _stacked(maps: list[np.ndarray], ctx: Context) -> np.ndarray:
+    """``maps`` stacked, or ``(0, H_l, W_l)`` when there is none."""
+    if maps:
+        return np.stack(maps)
+    g = ctx.geometry.grid_size
+    return np.zeros((0, g, g), dtype=np.float32)
 
 
 class NetworkHeatmaps:
@@ -94,16 +103,16 @@ class NetworkHeatmaps:
         from .encoding import pick_input
 
         pos = ctx.robot_positions
-        m, g = len(pos), ctx.geometry.grid_size
+        m = len(pos)
         rows = _rows(robots, m)
         if not rows:
-            return _scatter(np.zeros((0, g, g)), rows, m, (g, g))
+            return _scatter(_stacked([], ctx), rows, m)
         images = self.images(ctx)
         inputs = [pick_input(ctx.current, ctx.target, pos[r], np.delete(pos, r, axis=0),
                              ctx.geometry, ctx.spec, images=images) for r in rows]
         out = self._run("pick", np.stack([x.img for x in inputs]),
                         np.stack([x.map for x in inputs]))
-        return out if len(rows) == m else _scatter(out, rows, m, (g, g))
+        return out if len(rows) == m else _scatter(out, rows, m)
 
     def feas(self, ctx: Context, picked: Sequence[int],
              which: Sequence[int] | None = None) -> np.ndarray:
@@ -118,10 +127,7 @@ class NetworkHeatmaps:
             others = [q for b, q in enumerate(picked) if b != a]
             maps.append(feas_input(est.blocked, pos[picked[a]], pos[others], ctx.geometry,
                                    ctx.spec).map)
-        if not maps:
-            g = ctx.geometry.grid_size
-            return np.zeros((0, g, g), dtype=np.float32)
-        return self._run("feas", None, np.stack(maps))
+        return self._run("feas", None, np.stack(maps)) if maps else _stacked([], ctx)
 
     def qual(self, ctx: Context, picked: Sequence[int],
              which: Sequence[int] | None = None) -> np.ndarray:
@@ -134,8 +140,7 @@ class NetworkHeatmaps:
                              int(est.object_colors[picked[a]]), ctx.geometry, images=images)
                   for a in _rows(which, len(picked))]
         if not inputs:
-            g = ctx.geometry.grid_size
-            return np.zeros((0, g, g), dtype=np.float32)
+            return _stacked([], ctx)
         return self._run("qual", np.stack([x.img for x in inputs]),
                          np.stack([x.map for x in inputs]))
 
@@ -175,14 +180,12 @@ class LabelHeatmaps:
         from .labels import pick_label, planning_grid
 
         truth = self._truth()
-        m, g = truth.n_robots, ctx.geometry.grid_size
+        m = truth.n_robots
         rows = _rows(robots, m)
-        if not rows:
-            return _scatter(np.zeros((0, g, g)), rows, m, (g, g))
-        grid = planning_grid(truth)
-        out = np.stack([pick_label(truth, r, ctx.geometry, self.label_config, grid)
-                        for r in rows])
-        return out if len(rows) == m else _scatter(out, rows, m, (g, g))
+        grid = planning_grid(truth) if rows else None
+        out = _stacked([pick_label(truth, r, ctx.geometry, self.label_config, grid)
+                        for r in rows], ctx)
+        return out if len(rows) == m else _scatter(out, rows, m)
 
     def feas(self, ctx: Context, picked: Sequence[int],
              which: Sequence[int] | None = None) -> np.ndarray:
@@ -194,8 +197,7 @@ class LabelHeatmaps:
                                                if b != a and q != idx[a]],
                           ctx.geometry, self.label_config)
                for a in _rows(which, len(picked))]
-        g = ctx.geometry.grid_size
-        return np.stack(out) if out else np.zeros((0, g, g), dtype=np.float32)
+        return _stacked(out, ctx)
 
     def qual(self, ctx: Context, picked: Sequence[int],
              which: Sequence[int] | None = None) -> np.ndarray:
@@ -203,9 +205,8 @@ class LabelHeatmaps:
         from .labels import qual_label
 
         idx = self._scene_index(ctx, [picked[a] for a in _rows(which, len(picked))])
-        out = [qual_label(self.scene, o, ctx.geometry, self.label_config) for o in idx]
-        g = ctx.geometry.grid_size
-        return np.stack(out) if out else np.zeros((0, g, g), dtype=np.float32)
+        return _stacked([qual_label(self.scene, o, ctx.geometry, self.label_config)
+                         for o in idx], ctx)
 
     def place(self, ctx: Context, picked: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         """``(Q_feas, Q_qual)`` labels of every picked object."""

@@ -244,7 +244,6 @@ class HeatmapNet(nn.Module):
         config = config.for_net(net_name)
         self.config = config
         self.in_channels = in_channels(net_name)
-        self.class_channels = config.class_channels
         g = config.grid_size
         self.encoder = PatchEncoder(encoder_channels(net_name, config), config)
         self.pos_embed = nn.Parameter(torch.zeros(1, g * g, config.d_model))
@@ -275,7 +274,7 @@ class HeatmapNet(nn.Module):
             )
         b = x.shape[0]
         g = cfg.grid_size
-        if self.class_channels:
+        if cfg.class_channels:
             x = self._with_class_channels(x)
         tokens = self.encoder(x).flatten(2).transpose(1, 2)  # (B, g*g, d)
         tokens = self.embed_dropout(tokens + self.pos_embed)

@@ -57,6 +57,7 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -510,7 +511,7 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
             timings["networks"] += time.perf_counter() - t0
             for a, r in enumerate(active):
                 maps[r] = (decision.q_place[r] if cfg.full_heatmaps else
-                           _PlaceMap(self._source, decision, ctx, picked, a, r, cfg, timings))
+                           partial(self._place_map, decision, ctx, picked, a, r, timings))
         handover = getattr(self, "_handover", {})
         for r in active:
             if choice[r] in handover and r not in relocate:
@@ -527,23 +528,18 @@ class ManerPolicy(ObjectSelection, RegionProposal, SigmaChoice, BasePolicy):
             if cfg.rule_parking == "cycles":
                 self._revise_regions(robots[r], ctx, ws)
 
-
-class _PlaceMap:
-    """Robot ``r``'s ``Q_place`` evaluated when region proposal first needs it (calling the
-    object returns it): Φ_feas (and Φ_qual where the decision has not evaluated it) for entry
-    ``a`` of the decision's picked objects, written into ``decision``."""
-
-    def __init__(self, source: Any, decision: Decision, ctx: Context, picked: list[int],
-                 a: int, r: int, cfg: ManerPolicyConfig, timings: dict[str, float]) -> None:
-        self._args = (source, decision, ctx, picked, a, r, cfg, timings)
-
-    def __call__(self) -> np.ndarray:
-        source, decision, ctx, picked, a, r, cfg, timings = self._args
+    def _place_map(self, decision: Decision, ctx: Context, picked: list[int], a: int, r: int,
+                   timings: dict[str, float]) -> np.ndarray:
+        """Robot ``r``'s ``Q_place``, evaluated when region proposal first asks for it (bound
+        with ``functools.partial`` by :meth:`_propose_regions`): Φ_feas, and Φ_qual where the
+        decision has not evaluated it, for entry ``a`` of the picked objects, written into
+        ``decision``."""
+        cfg = self.config
         if np.isnan(decision.q_place[r]).any():
             t0 = time.perf_counter()
-            decision.q_feas[r] = source.feas(ctx, picked, [a])[0]
+            decision.q_feas[r] = self._source.feas(ctx, picked, [a])[0]
             if np.isnan(decision.q_qual[r]).any():
-                decision.q_qual[r] = source.qual(ctx, picked, [a])[0]
+                decision.q_qual[r] = self._source.qual(ctx, picked, [a])[0]
             decision.q_place[r] = cfg.w_feas * decision.q_feas[r] + cfg.w_qual * decision.q_qual[r]
             timings["networks"] += time.perf_counter() - t0
         return decision.q_place[r]

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
-__all__ = ["ASSIGNMENTS", "LABEL_PRESETS", "PARKINGS", "VARIANTS", "ManerPolicyConfig"]
+__all__ = ["ASSIGNMENTS", "LABEL_PRESETS", "PARKINGS", "VARIANTS", "ManerPolicyConfig",
+           "use_full_heatmaps"]
 
 #: Variants accepted by :class:`~maner_agents.maner.policy.ManerPolicy` /
 #: :func:`~maner_agents.maner.policy.make_policy` (see :mod:`maner_agents.maner.policy`).
@@ -254,3 +256,12 @@ class ManerPolicyConfig:
     def effective_k(self) -> int:
         """Regions per pair actually used (1 for ``variant="k1"``)."""
         return 1 if self.variant == "k1" else int(self.k)
+
+
+def use_full_heatmaps(policy: Any) -> None:
+    """Switch a MANER policy's :attr:`ManerPolicyConfig.full_heatmaps` on (for code that shows
+    or reads every heatmap of a decision: the decisions stay the same); any other policy, or
+    one already evaluating every heatmap, is left as it is."""
+    config = getattr(policy, "config", None)
+    if isinstance(config, ManerPolicyConfig) and not config.full_heatmaps:
+        policy.config = replace(config, full_heatmaps=True)

@@ -136,11 +136,10 @@ def run_rendered_episode(policy: Any, env: Any, seed: int, max_steps: int | None
         raise ValueError(f"interval must be > 0 seconds, got {interval!r}")
     if height is not None and (int(height) != height or height < 16):
         raise ValueError(f"height must be an int >= 16 pixels, got {height!r}")
-    config = getattr(policy, "config", None)
-    if panel and getattr(config, "full_heatmaps", True) is False:
-        from dataclasses import replace
+    if panel:
+        from .policy_config import use_full_heatmaps
 
-        policy.config = replace(config, full_heatmaps=True)
+        use_full_heatmaps(policy)
     base = env.unwrapped
     frames: list[np.ndarray] = []
     state: dict[str, Any] = {"panel": None}
