@@ -126,7 +126,8 @@ class ManerPolicyConfig:
         (with at most ``k`` every valid patch becomes a region whatever its score) -- and
         leaves the others NaN in :class:`~.decision.Decision`. The same decisions up to the
         last float bits of a batch size (1e-7 on the heatmaps), about a quarter less network
-        time. :mod:`.candidates` and ``maner render`` switch it on (they read every heatmap).
+        time. :mod:`.candidates` and ``maner render`` switch it on (:func:`use_full_heatmaps`:
+        they read every heatmap).
     """
 
     variant: str = "maner"
